@@ -1,0 +1,1 @@
+"""sfm: a Numba social force engine (SPEC sections 1-3)."""
