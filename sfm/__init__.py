@@ -1,1 +1,32 @@
-"""sfm: a Numba social force engine (SPEC sections 1-3)."""
+"""sfm: a Numba social force engine (SPEC sections 1-3).
+
+Helbing goal and obstacle forces, Zanlungo collision-predictive agent forces and the M-angle-bin Social
+Force Representation of Gil & Sanfeliu, for thousands of agents, handed back as plain arrays::
+
+    import numpy as np, sfm
+    forces = sfm.compute_forces(positions, velocities, goals, obstacles=sfm.Obstacles.from_geometries(walls))
+    state = sfm.step(sfm.State.create(positions, goals), dt=0.05)
+"""
+from sfm.forces import Forces, compute_forces, goal_force
+from sfm.geometry import Obstacles
+from sfm.neighbors import CellGrid, neighbor_pairs
+from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
+from sfm.simulate import State, integrate, rollout, step
+
+__all__ = [
+    "DEFAULT_PARAMS",
+    "PERSON",
+    "ROBOT",
+    "CellGrid",
+    "Forces",
+    "Interaction",
+    "Obstacles",
+    "Params",
+    "State",
+    "compute_forces",
+    "goal_force",
+    "integrate",
+    "neighbor_pairs",
+    "rollout",
+    "step",
+]

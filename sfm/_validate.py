@@ -1,0 +1,73 @@
+"""Input checks shared by the public functions: precise errors before anything reaches a kernel."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def first_bad_row(array: np.ndarray) -> int | None:
+    """Index of the first row holding NaN or inf, or None."""
+    finite = np.isfinite(array)
+    if finite.all():
+        return None
+    if array.ndim > 1:
+        finite = finite.reshape(len(array), -1).all(axis=1)
+    return int(np.flatnonzero(~finite)[0])
+
+
+def points(name: str, value, n: int | None = None) -> np.ndarray:
+    """A finite float64 ``[N, 2]`` array (C-contiguous); ``n`` fixes N when given."""
+    try:
+        array = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array of shape (N, 2): {exc}") from exc
+    if array.ndim == 1 and array.size == 0:
+        array = array.reshape(0, 2)
+    if array.ndim != 2 or array.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {array.shape}")
+    if n is not None and len(array) != n:
+        raise ValueError(f"{name} has {len(array)} rows but positions has {n}")
+    row = first_bad_row(array)
+    if row is not None:
+        raise ValueError(f"{name} has NaN or inf at row {row}")
+    return array
+
+
+def per_agent(name: str, value, n: int, default: float, *, nonnegative: bool = True) -> np.ndarray:
+    """A finite float64 ``[N]`` array from a scalar, an ``[N]`` array or None (-> ``default``)."""
+    if value is None:
+        return np.full(n, float(default))
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number or an array of shape (N,): {exc}") from exc
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    if array.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {array.shape}")
+    row = first_bad_row(array)
+    if row is not None:
+        raise ValueError(f"{name} has NaN or inf at row {row}")
+    if nonnegative and np.any(array < 0):
+        raise ValueError(f"{name} is negative at row {int(np.flatnonzero(array < 0)[0])}")
+    return np.ascontiguousarray(array)
+
+
+def kinds(value, n: int, n_kinds: int) -> np.ndarray:
+    """An int64 ``[N]`` array of kinds in ``0 .. n_kinds - 1`` (None -> all 0)."""
+    if value is None:
+        return np.zeros(n, dtype=np.int64)
+    array = np.asarray(value)
+    if array.ndim == 0:
+        array = np.full(n, array)
+    if array.shape != (n,):
+        raise ValueError(f"kinds must have shape ({n},), got {array.shape}")
+    if array.dtype.kind not in "iub":
+        if array.dtype.kind == "f" and np.all(np.isfinite(array)) and np.all(array == np.round(array)):
+            array = array.astype(np.int64)
+        else:
+            raise ValueError(f"kinds must be integers (0 = person, 1 = robot), got dtype {array.dtype}")
+    bad = (array < 0) | (array >= n_kinds)
+    if np.any(bad):
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"kinds has {array[row]} at row {row}; valid kinds are 0 .. {n_kinds - 1}")
+    return np.ascontiguousarray(array, dtype=np.int64)

@@ -1,0 +1,69 @@
+"""Angle bins of the Social Force Representation (SPEC 2.6, paper eqs. 8-10).
+
+A force belongs to bin ``i`` when its direction, measured from the agent's reference heading, lies in
+``[2 pi i / M - pi / M, 2 pi i / M + pi / M)``; bin 0 is centred straight ahead, bins count
+counter-clockwise. The kernels classify directions with a "diamond angle" (a monotonic, trig-free stand-in
+for ``atan2``) against thresholds precomputed here, because an ``atan2`` per pair would dominate a step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def diamond_angle(x, y):
+    """A monotonic function of the angle of ``(x, y)`` in ``[0, 2 pi)``, with values in ``[0, 4)``."""
+    s = abs(x) + abs(y)
+    if s == 0.0:
+        return 0.0
+    if y >= 0.0:
+        if x >= 0.0:
+            return y / s
+        return 1.0 - x / s
+    if x < 0.0:
+        return 2.0 - y / s
+    return 3.0 + x / s
+
+
+@njit(cache=True, inline="always")
+def bin_of(lx, ly, thresholds):
+    """Bin of a direction given in the heading frame; ``thresholds`` from :func:`bin_thresholds`."""
+    a = diamond_angle(lx, ly)
+    m = thresholds.shape[0]
+    c = 0
+    for j in range(m):
+        if a >= thresholds[j]:
+            c += 1
+    return c % m
+
+
+def bin_thresholds(n_bins: int) -> np.ndarray:
+    """Diamond angles of the bin boundaries ``(2 j + 1) pi / M``, ``[M]`` ascending."""
+    if not isinstance(n_bins, int | np.integer) or n_bins < 1:
+        raise ValueError(f"n_bins must be a positive integer, got {n_bins!r}")
+    angles = (2 * np.arange(n_bins) + 1) * math.pi / n_bins
+    return np.array([diamond_angle(math.cos(a), math.sin(a)) for a in angles])
+
+
+def reference_headings(
+    velocities: np.ndarray, headings: np.ndarray | None, min_speed: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit heading vectors ``(cos [N], sin [N])`` of SPEC 2.6.
+
+    The direction of the velocity when ``|v| >= min_speed``; otherwise the given heading (radians), or +x.
+    """
+    speed = np.hypot(velocities[:, 0], velocities[:, 1])
+    moving = speed >= min_speed
+    if headings is None:
+        cos_h = np.ones(len(velocities))
+        sin_h = np.zeros(len(velocities))
+    else:
+        cos_h = np.cos(headings)
+        sin_h = np.sin(headings)
+    safe = np.where(moving, speed, 1.0)
+    cos_h = np.where(moving, velocities[:, 0] / safe, cos_h)
+    sin_h = np.where(moving, velocities[:, 1] / safe, sin_h)
+    return np.ascontiguousarray(cos_h), np.ascontiguousarray(sin_h)

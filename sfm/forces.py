@@ -1,0 +1,207 @@
+"""The public force computation: goal, agent and obstacle forces with their angle bins (SPEC 2.1-2.6)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from sfm import _validate
+from sfm._agents import agent_forces
+from sfm._obstacles import obstacle_forces
+from sfm.bins import bin_thresholds, reference_headings
+from sfm.geometry import Obstacles
+from sfm.neighbors import CellGrid, default_chunks
+from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
+
+BinFrame = Literal["world", "heading"]
+NeighborSearch = Literal["grid", "all_pairs"]
+
+
+@dataclass(frozen=True)
+class Forces:
+    """Forces on N agents, m/s² (unit mass). Arrays are float64 and C-contiguous.
+
+    Attributes:
+        goal: ``[N, 2]`` goal force ``k (v0 - v)`` (eq. 1).
+        agent: ``[N, 2]`` sum of the forces from other agents (eq. 3, or eq. 2 with ``agent_model="helbing"``).
+        obstacle: ``[N, 2]`` sum of the obstacle forces (eq. 2).
+        total: ``[N, 2]`` ``goal + agent + obstacle`` (eq. 4).
+        agent_bins: ``[N, M, 2]`` agent forces summed per angle bin (eq. 9), in ``bin_frame``.
+        obstacle_bins: ``[N, M, 2]`` obstacle forces summed per angle bin (eq. 10), in ``bin_frame``.
+        headings: ``[N]`` reference heading of each agent used by the bins, radians.
+        time_to_collision: ``[N]`` ``min_q t_qp`` of SPEC 2.3 before the ``t_min`` clip, s; inf when no agent
+            approaches inside the cone (always inf with ``agent_model="helbing"``).
+        bin_frame: ``"world"`` or ``"heading"`` (x ahead, y to the left).
+    """
+
+    goal: np.ndarray
+    agent: np.ndarray
+    obstacle: np.ndarray
+    total: np.ndarray
+    agent_bins: np.ndarray
+    obstacle_bins: np.ndarray
+    headings: np.ndarray
+    time_to_collision: np.ndarray
+    bin_frame: str
+
+    def __len__(self) -> int:
+        return len(self.total)
+
+    @property
+    def n_bins(self) -> int:
+        return self.agent_bins.shape[1]
+
+
+def compute_forces(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    goals: np.ndarray,
+    *,
+    obstacles: Obstacles | None = None,
+    params: Params | None = None,
+    kinds: np.ndarray | None = None,
+    desired_speed: float | np.ndarray | None = None,
+    k: float | np.ndarray | None = None,
+    n_bins: int = 4,
+    bin_frame: BinFrame = "world",
+    headings: np.ndarray | None = None,
+    neighbor_search: NeighborSearch = "grid",
+) -> Forces:
+    """Social forces on every agent of a scene.
+
+    Args:
+        positions: ``[N, 2]`` m. N = 0 and N = 1 are valid.
+        velocities: ``[N, 2]`` m/s.
+        goals: ``[N, 2]`` m; an agent standing on its goal (closer than 1e-9 m) has zero desired velocity.
+        obstacles: static obstacles (``sfm.Obstacles``) or None.
+        params: model parameters; ``sfm.Params()`` by default.
+        kinds: ``[N]`` int, 0 = person (default), 1 = robot; interactions are looked up by pair of kinds.
+        desired_speed: scalar or ``[N]`` m/s, >= 0; default ``params.desired_speed``.
+        k: scalar or ``[N]`` inverse relaxation time, 1/s, >= 0; default by kind (``params.k_person``,
+            ``params.k_robot``).
+        n_bins: number M of angle bins (SPEC 2.6).
+        bin_frame: ``"world"`` or ``"heading"``: the frame of the bin vectors.
+        headings: ``[N]`` radians, the reference heading of agents slower than ``params.heading_min_speed``
+            (default +x).
+        neighbor_search: ``"grid"`` (O(N) at constant density) or ``"all_pairs"`` (O(N²) reference).
+
+    Returns:
+        The :class:`Forces`.
+
+    Raises:
+        ValueError: naming the array and row of any NaN/inf, wrong shape, mismatched length or negative speed.
+    """
+    params = DEFAULT_PARAMS if params is None else params
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
+    positions = _validate.points("positions", positions)
+    n = len(positions)
+    velocities = _validate.points("velocities", velocities, n)
+    goals = _validate.points("goals", goals, n)
+    kinds_ = _validate.kinds(kinds, n, N_KINDS)
+    speed0 = _validate.per_agent("desired_speed", desired_speed, n, params.desired_speed)
+    k_ = params.k_by_kind()[kinds_] if k is None else _validate.per_agent("k", k, n, 0.0)
+    headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
+    thresholds = bin_thresholds(n_bins)
+    if bin_frame not in ("world", "heading"):
+        raise ValueError(f"bin_frame must be 'world' or 'heading', got {bin_frame!r}")
+    if obstacles is not None and not isinstance(obstacles, Obstacles):
+        raise ValueError(f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}")
+
+    goal = goal_force(positions, velocities, goals, speed0, k_)
+    cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
+    heading_frame = bin_frame == "heading"
+    agent = np.zeros((n, 2))
+    agent_bins = np.zeros((n, n_bins, 2))
+    ttc = np.full(n, math.inf)
+    if n > 1:
+        if neighbor_search == "grid":
+            grid = CellGrid.build(positions, params.agent_cutoff)
+        elif neighbor_search == "all_pairs":
+            grid = CellGrid.all_pairs(n)
+        else:
+            raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
+        order = grid.order
+        agent_forces(
+            np.ascontiguousarray(positions[order]),
+            np.ascontiguousarray(velocities[order]),
+            np.ascontiguousarray(kinds_[order]),
+            order,
+            grid.cell_of,
+            grid.cell_start,
+            grid.nx,
+            grid.ny,
+            grid.reach,
+            params.pair_table(),
+            params.agent_model == "zanlungo",
+            params.delta == "predicted",
+            params.t_min,
+            math.cos(params.cone_angle),
+            params.agent_cutoff**2,
+            params.max_exponent,
+            cos_h,
+            sin_h,
+            thresholds,
+            heading_frame,
+            default_chunks(n),
+            max(grid.max_candidates(), 1),
+            agent,
+            agent_bins,
+            ttc,
+        )
+    obstacle = np.zeros((n, 2))
+    obstacle_bins = np.zeros((n, n_bins, 2))
+    if obstacles is not None and obstacles.n_shapes and n:
+        og = obstacles.grid(params.obstacle_cutoff)
+        o = params.obstacle
+        obstacle_forces(
+            positions,
+            obstacles.vertices,
+            obstacles.chain_start,
+            obstacles.chain_closed,
+            obstacles.shape_start,
+            obstacles.shape_solid,
+            obstacles.shape_bbox,
+            og.origin,
+            og.cell,
+            og.nx,
+            og.ny,
+            og.cell_start,
+            og.items,
+            o.A,
+            o.B,
+            o.d,
+            params.obstacle_cutoff,
+            params.max_exponent,
+            cos_h,
+            sin_h,
+            thresholds,
+            heading_frame,
+            default_chunks(n),
+            obstacle,
+            obstacle_bins,
+        )
+    total = goal + agent + obstacle
+    return Forces(
+        goal=goal,
+        agent=agent,
+        obstacle=obstacle,
+        total=total,
+        agent_bins=agent_bins,
+        obstacle_bins=obstacle_bins,
+        headings=np.arctan2(sin_h, cos_h),
+        time_to_collision=ttc,
+        bin_frame=bin_frame,
+    )
+
+
+def goal_force(
+    positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, desired_speed: np.ndarray, k: np.ndarray
+) -> np.ndarray:
+    """``k (s e - v)`` with ``e`` the unit vector to the goal (zero on the goal), ``[N, 2]`` (SPEC 2.1)."""
+    to_goal = goals - positions
+    dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
+    scale = np.where(dist >= 1e-9, desired_speed / np.where(dist >= 1e-9, dist, 1.0), 0.0)
+    return k[:, None] * (to_goal * scale[:, None] - velocities)

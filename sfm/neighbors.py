@@ -1,0 +1,206 @@
+"""Neighbour search: a uniform cell grid with agents counting-sorted by cell.
+
+Agents are sorted so that each cell's agents are contiguous and cells are numbered row by row; the
+candidates of an agent are then ``2 * reach + 1`` contiguous ranges (one per row of cells), which keeps the
+force kernels streaming through memory. At constant density the work per agent is constant, so a step is
+O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding everybody: the O(N²) reference
+path, sharing every line of force code with the fast path.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+
+@dataclass(frozen=True)
+class CellGrid:
+    """Agents sorted by cell.
+
+    Attributes:
+        origin: ``[2]`` lower-left corner of cell (0, 0), m.
+        cell: cell side, m.
+        nx, ny: number of cells along x and y.
+        reach: cells to visit on each side, ``ceil(cutoff / cell)``.
+        cell_start: ``[nx * ny + 1]`` offsets into the sorted order; cell (ix, iy) is ``iy * nx + ix``.
+        order: ``[N]`` original index of each sorted agent.
+        cell_of: ``[N]`` cell of each sorted agent.
+    """
+
+    origin: np.ndarray
+    cell: float
+    nx: int
+    ny: int
+    reach: int
+    cell_start: np.ndarray
+    order: np.ndarray
+    cell_of: np.ndarray
+
+    @classmethod
+    def build(cls, positions: np.ndarray, cutoff: float, *, cell: float | None = None) -> "CellGrid":
+        """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 2``).
+
+        The cell grows when the agents are spread so widely that the grid would need more than about
+        ``4 N`` cells, so memory stays O(N) whatever the positions.
+        """
+        n = len(positions)
+        if n == 0:
+            return cls.all_pairs(0)
+        lo = positions.min(axis=0)
+        extent = positions.max(axis=0) - lo
+        side = cutoff / 2.0 if cell is None else float(cell)
+        max_cells = 4 * n + 16
+        side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) / max_cells), 1e-6)
+        nx = int(extent[0] // side) + 1
+        ny = int(extent[1] // side) + 1
+        while nx * ny > 4 * max_cells:  # one very long, thin extent
+            side *= 2.0
+            nx = int(extent[0] // side) + 1
+            ny = int(extent[1] // side) + 1
+        reach = int(math.ceil(cutoff / side))
+        cell_start, order, cell_of = _counting_sort(positions, lo[0], lo[1], side, nx, ny)
+        return cls(lo.astype(np.float64), side, nx, ny, reach, cell_start, order, cell_of)
+
+    def max_candidates(self) -> int:
+        """The most agents any agent scans: the largest population of a ``(2 reach + 1)²`` window."""
+        counts = np.diff(self.cell_start).reshape(self.ny, self.nx)
+        r = self.reach
+        padded = np.zeros((self.ny + 2 * r + 1, self.nx + 2 * r + 1), dtype=np.int64)
+        padded[r + 1 : r + 1 + self.ny, r + 1 : r + 1 + self.nx] = counts
+        s = padded.cumsum(axis=0).cumsum(axis=1)
+        w = 2 * r + 1
+        window = s[w:, w:] - s[:-w, w:] - s[w:, :-w] + s[:-w, :-w]
+        return int(window.max()) if window.size else 0
+
+    @classmethod
+    def all_pairs(cls, n: int) -> "CellGrid":
+        """One cell with every agent: the all-pairs reference path."""
+        return cls(
+            origin=np.zeros(2),
+            cell=math.inf,
+            nx=1,
+            ny=1,
+            reach=0,
+            cell_start=np.array([0, n], dtype=np.int64),
+            order=np.arange(n, dtype=np.int64),
+            cell_of=np.zeros(n, dtype=np.int64),
+        )
+
+
+@njit(cache=True)
+def _counting_sort(positions, x0, y0, cell, nx, ny):
+    # positions [N, 2]; returns cell_start [nx*ny + 1], order [N], cell_of [N] (sorted)
+    n = positions.shape[0]
+    cells = np.empty(n, np.int64)
+    cell_start = np.zeros(nx * ny + 1, np.int64)
+    for i in range(n):
+        ix = min(max(int((positions[i, 0] - x0) / cell), 0), nx - 1)
+        iy = min(max(int((positions[i, 1] - y0) / cell), 0), ny - 1)
+        c = iy * nx + ix
+        cells[i] = c
+        cell_start[c + 1] += 1
+    for c in range(nx * ny):
+        cell_start[c + 1] += cell_start[c]
+    cursor = cell_start[:-1].copy()
+    order = np.empty(n, np.int64)
+    cell_of = np.empty(n, np.int64)
+    for i in range(n):
+        c = cells[i]
+        order[cursor[c]] = i
+        cell_of[cursor[c]] = c
+        cursor[c] += 1
+    return cell_start, order, cell_of
+
+
+@njit(cache=True, inline="always")
+def row_range(cell_start, c, nx, ny, reach, dy):
+    """Sorted-index range ``[start, end)`` of the cells in row ``iy + dy`` within ``reach`` of cell ``c``.
+
+    Returns (0, 0) when that row is outside the grid.
+    """
+    ix = c % nx
+    iy = c // nx + dy
+    if iy < 0 or iy >= ny:
+        return 0, 0
+    lo = max(ix - reach, 0)
+    hi = min(ix + reach, nx - 1)
+    return cell_start[iy * nx + lo], cell_start[iy * nx + hi + 1]
+
+
+@njit(cache=True, parallel=True)
+def _count_pairs(pos_s, cell_of, cell_start, nx, ny, reach, cutoff2, counts):
+    n = pos_s.shape[0]
+    for i in prange(n):
+        c = cell_of[i]
+        m = 0
+        for dy in range(-reach, reach + 1):
+            start, end = row_range(cell_start, c, nx, ny, reach, dy)
+            for j in range(max(start, i + 1), end):
+                dx = pos_s[i, 0] - pos_s[j, 0]
+                dy_ = pos_s[i, 1] - pos_s[j, 1]
+                if dx * dx + dy_ * dy_ <= cutoff2:
+                    m += 1
+        counts[i] = m
+
+
+@njit(cache=True, parallel=True)
+def _fill_pairs(pos_s, order, cell_of, cell_start, nx, ny, reach, cutoff2, offsets, out):
+    n = pos_s.shape[0]
+    for i in prange(n):
+        c = cell_of[i]
+        k = offsets[i]
+        for dy in range(-reach, reach + 1):
+            start, end = row_range(cell_start, c, nx, ny, reach, dy)
+            for j in range(max(start, i + 1), end):
+                dx = pos_s[i, 0] - pos_s[j, 0]
+                dy_ = pos_s[i, 1] - pos_s[j, 1]
+                if dx * dx + dy_ * dy_ <= cutoff2:
+                    a, b = order[i], order[j]
+                    out[k, 0] = min(a, b)
+                    out[k, 1] = max(a, b)
+                    k += 1
+
+
+def neighbor_pairs(positions: np.ndarray, cutoff: float, *, method: str = "grid") -> np.ndarray:
+    """Every unordered pair of agents at distance ``<= cutoff``.
+
+    Args:
+        positions: ``[N, 2]`` finite positions, m.
+        cutoff: m, > 0.
+        method: ``"grid"`` (O(N) at constant density) or ``"all_pairs"`` (the O(N²) reference).
+
+    Returns:
+        ``[P, 2]`` int64 rows ``(i, j)`` with ``i < j``, sorted lexicographically.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise ValueError(f"positions must have shape (N, 2), got {positions.shape}")
+    if not np.all(np.isfinite(positions)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
+        raise ValueError(f"positions has NaN or inf at row {row}")
+    if not (cutoff > 0 and math.isfinite(cutoff)):
+        raise ValueError(f"cutoff must be a positive finite number, got {cutoff!r}")
+    if method == "grid":
+        grid = CellGrid.build(positions, cutoff)
+    elif method == "all_pairs":
+        grid = CellGrid.all_pairs(len(positions))
+    else:
+        raise ValueError(f"method must be 'grid' or 'all_pairs', got {method!r}")
+    pos_s = np.ascontiguousarray(positions[grid.order])
+    counts = np.zeros(len(positions), dtype=np.int64)
+    args = (grid.cell_of, grid.cell_start, grid.nx, grid.ny, grid.reach, cutoff * cutoff)
+    _count_pairs(pos_s, *args, counts)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    out = np.empty((int(counts.sum()), 2), dtype=np.int64)
+    _fill_pairs(pos_s, grid.order, *args, offsets, out)
+    if len(out):
+        out = out[np.lexsort((out[:, 1], out[:, 0]))]
+    return out
+
+
+def default_chunks(n: int) -> int:
+    """How many slices ``prange`` splits N agents into: a few per thread, for load balance."""
+    return max(1, min(n, 8 * numba.get_num_threads()))

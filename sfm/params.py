@@ -1,0 +1,122 @@
+"""Model parameters (SPEC 2.4), with every default in exactly one place.
+
+The defaults are the values the IRI group's Extended Social Force Model (ESFM) code uses for the
+collision-prediction model: person-person from Zanlungo, Ikeda & Kanda (2011), "Social force model with
+explicit collision prediction", EPL 93; person-robot from Ferrer, Garrell & Sanfeliu (2013), "Robot companion:
+a social-force based approach with human awareness-navigation in crowded environments", IROS; person-obstacle
+from Helbing & Molnar (1995) as used in the same code.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Final, Literal
+
+import numpy as np
+
+PERSON: Final = 0
+ROBOT: Final = 1
+N_KINDS: Final = 2
+
+AgentModel = Literal["zanlungo", "helbing"]
+Delta = Literal["current", "predicted"]
+
+
+@dataclass(frozen=True)
+class Interaction:
+    """Strength, range and contact distance of one repulsive interaction (paper eqs. 2-3).
+
+    Attributes:
+        A: strength in m/s² (unit mass, so a force is an acceleration).
+        B: range in m; must be positive.
+        d: contact distance in m (``d_z`` in eq. 2, ``d_q`` in SPEC 2.3).
+    """
+
+    A: float
+    B: float
+    d: float
+
+    def __post_init__(self) -> None:
+        for name in ("A", "B", "d"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"Interaction.{name} must be finite, got {getattr(self, name)!r}")
+        if self.B <= 0:
+            raise ValueError(f"Interaction.B must be > 0, got {self.B!r}")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every parameter of the engine. Frozen: derive variants with ``dataclasses.replace``.
+
+    Interactions are looked up by the pair (kind of the agent that feels the force, kind of the agent that
+    exerts it); ``PERSON = 0``, ``ROBOT = 1``.
+    """
+
+    # Inverse relaxation times k = 1/tau of the goal force (eq. 1), by kind of the agent, 1/s.
+    k_person: float = 1.52  # Zanlungo et al. 2011 (SPEC 2.4, person <- person row)
+    k_robot: float = 2.3  # Ferrer et al. 2013, IRI ESFM (SPEC 2.4, person <- robot row)
+    desired_speed: float = 1.3  # m/s, SPEC 2.4
+
+    person_from_person: Interaction = Interaction(A=1.13, B=0.71, d=0.0)  # Zanlungo et al. 2011
+    person_from_robot: Interaction = Interaction(A=2.66, B=0.79, d=0.4)  # Ferrer et al. 2013
+    # SPEC 2.4 gives no robot rows; a robot steered by the engine treats people as people treat it, and
+    # other robots as people treat people. Override when the robot has its own planner.
+    robot_from_person: Interaction = Interaction(A=2.66, B=0.79, d=0.4)
+    robot_from_robot: Interaction = Interaction(A=1.13, B=0.71, d=0.0)
+    obstacle: Interaction = Interaction(A=10.0, B=0.1, d=0.2)  # Helbing & Molnar 1995, IRI ESFM
+
+    agent_model: AgentModel = "zanlungo"  # SPEC 2.3; "helbing" is the isotropic alternative (eq. 2)
+    delta: Delta = "current"  # SPEC 2.3: "current" = paper eq. 3, "predicted" = Zanlungo et al. 2011
+    t_min: float = 0.1  # s, SPEC 2.3: keeps |v_p| / t_p bounded
+    cone_angle: float = math.pi / 4  # rad, SPEC 2.3: q must approach inside this cone
+    agent_cutoff: float = 6.0  # m, SPEC 2.3
+    obstacle_cutoff: float = 3.0  # m, SPEC 2.2: exp((0.2 - 3) / 0.1) ~ 7e-13
+    heading_min_speed: float = 0.05  # m/s, SPEC 2.6: slower agents take the given heading or +x
+
+    dt: float = 0.05  # s, SPEC 2.5 default simulator step
+    max_speed_factor: float = 1.3  # SPEC 2.5: max speed = 1.3 x desired speed
+
+    # Numerical guard, not a model parameter: exponents of the repulsions are clipped here so that an
+    # agent deep inside an obstacle gets a huge but finite force (exp(300) ~ 2e130). With B = 0.1 m the
+    # formula is exact up to 30 m of penetration.
+    max_exponent: float = 300.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float | int) and not isinstance(value, bool):
+                if not math.isfinite(value):
+                    raise ValueError(f"Params.{f.name} must be finite, got {value!r}")
+        positive = ("t_min", "agent_cutoff", "obstacle_cutoff", "dt", "max_exponent")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"Params.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Params.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0 < self.cone_angle <= math.pi:
+            raise ValueError(f"Params.cone_angle must be in (0, pi], got {self.cone_angle!r}")
+        if self.agent_model not in ("zanlungo", "helbing"):
+            raise ValueError(f"Params.agent_model must be 'zanlungo' or 'helbing', got {self.agent_model!r}")
+        if self.delta not in ("current", "predicted"):
+            raise ValueError(f"Params.delta must be 'current' or 'predicted', got {self.delta!r}")
+
+    def pair_table(self) -> np.ndarray:
+        """Interaction parameters by pair, shape ``[N_KINDS, N_KINDS, 3]`` = (A, B, d)[kind_p, kind_q]."""
+        table = np.empty((N_KINDS, N_KINDS, 3))
+        rows = {
+            (PERSON, PERSON): self.person_from_person,
+            (PERSON, ROBOT): self.person_from_robot,
+            (ROBOT, PERSON): self.robot_from_person,
+            (ROBOT, ROBOT): self.robot_from_robot,
+        }
+        for (p, q), inter in rows.items():
+            table[p, q] = (inter.A, inter.B, inter.d)
+        return table
+
+    def k_by_kind(self) -> np.ndarray:
+        """Inverse relaxation time by kind, shape ``[N_KINDS]``, 1/s."""
+        return np.array([self.k_person, self.k_robot])
+
+
+DEFAULT_PARAMS: Final = Params()

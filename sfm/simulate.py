@@ -1,0 +1,191 @@
+"""Stepping agents through time with the engine's forces (SPEC 2.5), for use inside other programs.
+
+A :class:`State` is an immutable snapshot; :func:`step` returns a new one, so a caller can keep, compare or
+branch states freely. Agents carry stable integer ``ids`` so that adding and removing agents between steps
+never confuses who is who.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sfm import _validate
+from sfm.forces import Forces, compute_forces
+from sfm.geometry import Obstacles
+from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """Agents at one instant. Build with :meth:`State.create`.
+
+    Attributes:
+        positions: ``[N, 2]`` m.
+        velocities: ``[N, 2]`` m/s.
+        goals: ``[N, 2]`` m.
+        kinds: ``[N]`` int64, 0 = person, 1 = robot.
+        desired_speed: ``[N]`` m/s.
+        ids: ``[N]`` int64, unique and stable across steps.
+        time: s.
+        next_id: the id the next added agent gets.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    goals: np.ndarray
+    kinds: np.ndarray
+    desired_speed: np.ndarray
+    ids: np.ndarray
+    time: float = 0.0
+    next_id: int = 0
+
+    @classmethod
+    def create(
+        cls,
+        positions: np.ndarray,
+        goals: np.ndarray,
+        velocities: np.ndarray | None = None,
+        *,
+        kinds: np.ndarray | None = None,
+        desired_speed: float | np.ndarray | None = None,
+        params: Params | None = None,
+        time: float = 0.0,
+    ) -> "State":
+        """A validated state; velocities default to zero, desired speed to ``params.desired_speed``."""
+        params = DEFAULT_PARAMS if params is None else params
+        pos = _validate.points("positions", positions)
+        n = len(pos)
+        vel = np.zeros((n, 2)) if velocities is None else _validate.points("velocities", velocities, n)
+        return cls(
+            positions=pos,
+            velocities=vel,
+            goals=_validate.points("goals", goals, n),
+            kinds=_validate.kinds(kinds, n, N_KINDS),
+            desired_speed=_validate.per_agent("desired_speed", desired_speed, n, params.desired_speed),
+            ids=np.arange(n, dtype=np.int64),
+            time=float(time),
+            next_id=n,
+        )
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def add(
+        self,
+        positions: np.ndarray,
+        goals: np.ndarray,
+        velocities: np.ndarray | None = None,
+        *,
+        kinds: np.ndarray | None = None,
+        desired_speed: float | np.ndarray | None = None,
+        params: Params | None = None,
+    ) -> "State":
+        """A new state with more agents appended; they get fresh ids."""
+        new = State.create(positions, goals, velocities, kinds=kinds, desired_speed=desired_speed, params=params)
+        m = len(new)
+        return State(
+            positions=np.concatenate([self.positions, new.positions]),
+            velocities=np.concatenate([self.velocities, new.velocities]),
+            goals=np.concatenate([self.goals, new.goals]),
+            kinds=np.concatenate([self.kinds, new.kinds]),
+            desired_speed=np.concatenate([self.desired_speed, new.desired_speed]),
+            ids=np.concatenate([self.ids, np.arange(self.next_id, self.next_id + m, dtype=np.int64)]),
+            time=self.time,
+            next_id=self.next_id + m,
+        )
+
+    def remove(self, which: np.ndarray) -> "State":
+        """A new state without the agents selected by a boolean mask ``[N]`` or an array of row indices."""
+        which = np.asarray(which)
+        keep = np.ones(len(self), dtype=bool)
+        if which.dtype == bool:
+            if which.shape != (len(self),):
+                raise ValueError(f"remove mask must have shape ({len(self)},), got {which.shape}")
+            keep &= ~which
+        else:
+            if which.size and (which.min() < -len(self) or which.max() >= len(self)):
+                raise ValueError(f"remove index out of range for {len(self)} agents")
+            keep[which] = False
+        return self.select(keep)
+
+    def select(self, keep: np.ndarray) -> "State":
+        """A new state with only the rows where ``keep`` ``[N]`` is True."""
+        return replace(
+            self,
+            positions=self.positions[keep],
+            velocities=self.velocities[keep],
+            goals=self.goals[keep],
+            kinds=self.kinds[keep],
+            desired_speed=self.desired_speed[keep],
+            ids=self.ids[keep],
+        )
+
+    def with_goals(self, goals: np.ndarray) -> "State":
+        """A new state with other goals ``[N, 2]``."""
+        return replace(self, goals=_validate.points("goals", goals, len(self)))
+
+
+def integrate(state: State, forces: Forces, dt: float, params: Params | None = None) -> State:
+    """Semi-implicit Euler: ``v <- clip(v + F dt, max_speed)``, ``x <- x + v dt`` (SPEC 2.5)."""
+    params = DEFAULT_PARAMS if params is None else params
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+    v = state.velocities + forces.total * dt
+    max_speed = params.max_speed_factor * state.desired_speed
+    speed = np.hypot(v[:, 0], v[:, 1])
+    too_fast = speed > max_speed
+    if np.any(too_fast):
+        v[too_fast] *= (max_speed[too_fast] / speed[too_fast])[:, None]
+    return replace(state, positions=state.positions + v * dt, velocities=v, time=state.time + dt)
+
+
+def step(
+    state: State,
+    dt: float | None = None,
+    *,
+    obstacles: Obstacles | None = None,
+    params: Params | None = None,
+) -> State:
+    """Advance every agent by ``dt`` (default ``params.dt``) under the total social force."""
+    params = DEFAULT_PARAMS if params is None else params
+    dt = params.dt if dt is None else dt
+    forces = compute_forces(
+        state.positions,
+        state.velocities,
+        state.goals,
+        obstacles=obstacles,
+        params=params,
+        kinds=state.kinds,
+        desired_speed=state.desired_speed,
+    )
+    return integrate(state, forces, dt, params)
+
+
+def rollout(
+    state: State,
+    steps: int,
+    dt: float | None = None,
+    *,
+    obstacles: Obstacles | None = None,
+    params: Params | None = None,
+    progress: bool = False,
+) -> tuple[State, np.ndarray]:
+    """Run ``steps`` steps and record every position.
+
+    Returns:
+        The final state and the trajectories ``[steps + 1, N, 2]`` (row 0 is the initial state).
+    """
+    if not isinstance(steps, int | np.integer) or steps < 0:
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    trajectory = np.empty((steps + 1, len(state), 2))
+    trajectory[0] = state.positions
+    iterator = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="rollout", unit="step")
+    for t in iterator:
+        state = step(state, dt, obstacles=obstacles, params=params)
+        trajectory[t + 1] = state.positions
+    return state, trajectory

@@ -1,0 +1,120 @@
+"""The compiled engine against the slow NumPy reference of SPEC 2.1-2.6 (tests/reference.py)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import sfm
+from tests import reference
+from tests.scenes import random_obstacles, random_scene
+
+RTOL = 1e-9
+
+
+def assert_rows_close(actual, expected, scale, what):
+    """Each row equal to 1e-9 of the summed magnitude of its contributions (and of its own size)."""
+    actual = actual.reshape(len(actual), -1)
+    expected = expected.reshape(len(expected), -1)
+    bound = RTOL * (np.abs(expected).max(axis=1) + scale) + 1e-300
+    err = np.abs(actual - expected).max(axis=1) if actual.size else np.zeros(0)
+    bad = np.flatnonzero(err > bound)
+    assert bad.size == 0, f"{what}: row {bad[:5]} differs by {err[bad[:5]]} (bound {bound[bad[:5]]})"
+
+
+VARIANTS = [
+    dict(),
+    dict(delta="predicted"),
+    dict(agent_model="helbing"),
+    dict(t_min=0.3, cone_angle=1.2),
+]
+
+
+@pytest.mark.parametrize("variant", range(len(VARIANTS)))
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("bin_frame", ["world", "heading"])
+def test_engine_equals_reference(seed, variant, bin_frame):
+    rng = np.random.default_rng(1000 * variant + seed)
+    scene = random_scene(rng, n=int(rng.integers(2, 45)))
+    geometries = random_obstacles(rng, 12.0)
+    params = dataclasses.replace(sfm.Params(), **VARIANTS[variant])
+    n_bins = int(rng.integers(1, 9))
+    got = sfm.compute_forces(
+        scene["positions"], scene["velocities"], scene["goals"],
+        obstacles=sfm.Obstacles.from_geometries(geometries), params=params, kinds=scene["kinds"],
+        desired_speed=scene["desired_speed"], n_bins=n_bins, bin_frame=bin_frame, headings=scene["headings"],
+    )
+    want = reference.forces(
+        scene["positions"], scene["velocities"], scene["goals"], geometries=geometries, params=params,
+        kinds=scene["kinds"], desired_speed=scene["desired_speed"], n_bins=n_bins, bin_frame=bin_frame,
+        headings=scene["headings"],
+    )
+    # The scenes must exercise what they claim to: inside obstacles, robots, standing agents, interactions.
+    assert np.any(want["obstacle_scale"] > 0)
+    assert np.any(want["agent_scale"] > 0) or len(scene["positions"]) < 5
+    scale_all = want["agent_scale"] + want["obstacle_scale"] + want["goal_scale"]
+    assert_rows_close(got.goal, want["goal"], want["goal_scale"], "goal")
+    assert_rows_close(got.agent, want["agent"], want["agent_scale"], "agent")
+    assert_rows_close(got.obstacle, want["obstacle"], want["obstacle_scale"], "obstacle")
+    assert_rows_close(got.total, want["total"], scale_all, "total")
+    assert_rows_close(got.agent_bins, want["agent_bins"], want["agent_scale"], "agent_bins")
+    assert_rows_close(got.obstacle_bins, want["obstacle_bins"], want["obstacle_scale"], "obstacle_bins")
+    np.testing.assert_allclose(np.cos(got.headings), np.cos(want["headings"]), atol=1e-12)
+    np.testing.assert_allclose(np.sin(got.headings), np.sin(want["headings"]), atol=1e-12)
+
+
+def test_reference_scenes_put_agents_inside_obstacles():
+    """Guard on the generator: some agents of these scenes stand inside polygons."""
+    from shapely.geometry import Point
+
+    inside = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        scene = random_scene(rng, n=int(rng.integers(2, 45)))
+        geometries = random_obstacles(rng, 12.0)
+        polys = [g for g in geometries if g.geom_type in ("Polygon", "MultiPolygon")]
+        inside += sum(any(p.contains(Point(x)) for p in polys) for x in scene["positions"])
+    assert inside > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_grid_equals_all_pairs(seed):
+    rng = np.random.default_rng(seed)
+    n = 1500
+    side = np.sqrt(n / 0.7)
+    positions = rng.uniform(0, side, (n, 2))
+    positions[:20] = positions[20:40]  # coincident agents
+    velocities = rng.normal(0, 1, (n, 2))
+    goals = rng.uniform(0, side, (n, 2))
+    kinds = (rng.random(n) < 0.05).astype(int)
+    for params in (sfm.Params(), sfm.Params(agent_model="helbing"), sfm.Params(agent_cutoff=2.5)):
+        grid = sfm.compute_forces(positions, velocities, goals, params=params, kinds=kinds)
+        full = sfm.compute_forces(positions, velocities, goals, params=params, kinds=kinds, neighbor_search="all_pairs")
+        np.testing.assert_allclose(grid.agent, full.agent, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(grid.agent_bins, full.agent_bins, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(grid.time_to_collision, full.time_to_collision)
+
+
+@pytest.mark.parametrize("cutoff", [0.5, 2.0, 7.0])
+def test_neighbor_pairs_equal_brute_force(cutoff):
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(0, 30, (700, 2))
+    positions[-5:] = positions[:5]
+    d = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    i, j = np.nonzero(np.triu(d <= cutoff, k=1))
+    brute = np.column_stack([i, j])
+    np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff), brute)
+    np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff, method="all_pairs"), brute)
+
+
+def test_grid_survives_far_spread_agents():
+    """Two agents 1e7 m apart must not allocate a giant grid; forces stay those of all pairs."""
+    positions = np.array([[0.0, 0.0], [1e7, 1e7], [1.0, 0.0], [1e7 + 1, 1e7]])
+    velocities = np.array([[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    grid = sfm.CellGrid.build(positions, 6.0)
+    assert grid.nx * grid.ny <= 4 * (4 * len(positions) + 16)
+    a = sfm.compute_forces(positions, velocities, positions + 10)
+    b = sfm.compute_forces(positions, velocities, positions + 10, neighbor_search="all_pairs")
+    np.testing.assert_allclose(a.agent, b.agent, rtol=1e-12)
+    assert np.all(np.linalg.norm(a.agent, axis=1) > 0)
