@@ -1,0 +1,134 @@
+"""Bad input gets a clear error; edge cases (N = 0, 1, coincident agents, inside obstacles) stay finite."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, Polygon, box
+
+import sfm
+
+
+def _scene(n=3):
+    rng = np.random.default_rng(0)
+    return rng.uniform(0, 5, (n, 2)), rng.normal(0, 1, (n, 2)), rng.uniform(0, 5, (n, 2))
+
+
+@pytest.mark.parametrize("name", ["positions", "velocities", "goals"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_nan_and_inf_are_named_with_their_row(name, bad):
+    x, v, g = _scene(5)
+    arrays = dict(positions=x, velocities=v, goals=g)
+    arrays[name][3, 1] = bad
+    with pytest.raises(ValueError, match=f"{name} has NaN or inf at row 3"):
+        sfm.compute_forces(arrays["positions"], arrays["velocities"], arrays["goals"])
+
+
+def test_wrong_shapes_and_lengths():
+    x, v, g = _scene(4)
+    with pytest.raises(ValueError, match=r"positions must have shape \(N, 2\), got \(4, 3\)"):
+        sfm.compute_forces(np.zeros((4, 3)), v, g)
+    with pytest.raises(ValueError, match="velocities has 3 rows but positions has 4"):
+        sfm.compute_forces(x, v[:3], g)
+    with pytest.raises(ValueError, match="goals has 5 rows"):
+        sfm.compute_forces(x, v, np.zeros((5, 2)))
+    with pytest.raises(ValueError, match=r"desired_speed must be a scalar or have shape \(4,\)"):
+        sfm.compute_forces(x, v, g, desired_speed=np.ones(3))
+    with pytest.raises(ValueError, match="kinds must have shape"):
+        sfm.compute_forces(x, v, g, kinds=[0, 1])
+    with pytest.raises(ValueError, match="numeric array"):
+        sfm.compute_forces([["a", "b"]], [[0, 0]], [[0, 0]])
+
+
+def test_negative_speeds_and_bad_kinds():
+    x, v, g = _scene(4)
+    with pytest.raises(ValueError, match="desired_speed is negative at row 2"):
+        sfm.compute_forces(x, v, g, desired_speed=[1.0, 1.0, -0.1, 1.0])
+    with pytest.raises(ValueError, match="k is negative at row 0"):
+        sfm.compute_forces(x, v, g, k=[-1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="desired_speed has NaN or inf at row 1"):
+        sfm.compute_forces(x, v, g, desired_speed=[1.0, np.nan, 1.0, 1.0])
+    with pytest.raises(ValueError, match="kinds has 2 at row 1"):
+        sfm.compute_forces(x, v, g, kinds=[0, 2, 0, 0])
+    with pytest.raises(ValueError, match="kinds must be integers"):
+        sfm.compute_forces(x, v, g, kinds=[0, 0.5, 0, 0])
+
+
+def test_bad_options():
+    x, v, g = _scene(3)
+    with pytest.raises(ValueError, match="bin_frame"):
+        sfm.compute_forces(x, v, g, bin_frame="robot")
+    with pytest.raises(ValueError, match="n_bins"):
+        sfm.compute_forces(x, v, g, n_bins=0)
+    with pytest.raises(ValueError, match="neighbor_search"):
+        sfm.compute_forces(x, v, g, neighbor_search="kdtree")
+    with pytest.raises(ValueError, match="obstacles must be an sfm.Obstacles"):
+        sfm.compute_forces(x, v, g, obstacles=[box(0, 0, 1, 1)])
+    with pytest.raises(ValueError, match="Params.B must be > 0|Interaction.B must be > 0"):
+        sfm.Params(obstacle=sfm.Interaction(A=1.0, B=0.0, d=0.0))
+    with pytest.raises(ValueError, match="Params.t_min must be > 0"):
+        sfm.Params(t_min=0.0)
+    with pytest.raises(ValueError, match="Params.delta"):
+        sfm.Params(delta="future")
+    with pytest.raises(ValueError, match="Params.agent_cutoff must be finite"):
+        sfm.Params(agent_cutoff=float("nan"))
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_zero_and_one_agent(n):
+    x, v, g = _scene(n)
+    obstacles = sfm.Obstacles.from_geometries([box(1, 1, 2, 2)])
+    f = sfm.compute_forces(x, v, g, obstacles=obstacles)
+    assert f.total.shape == (n, 2) and f.agent_bins.shape == (n, 4, 2) and f.obstacle_bins.shape == (n, 4, 2)
+    assert np.all(f.agent == 0.0) and np.all(np.isfinite(f.total))
+    empty = sfm.compute_forces(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+    assert len(empty) == 0
+    state = sfm.State.create(x, g)
+    final, traj = sfm.rollout(state, 3, obstacles=obstacles)
+    assert traj.shape == (4, n, 2)
+
+
+def test_coincident_agents_get_no_force_from_each_other_and_no_nan():
+    x = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [3.0, 1.0]])
+    v = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 0.0], [-1.0, 0.0]])
+    f = sfm.compute_forces(x, v, x + 5.0)
+    g = sfm.compute_forces(x[[0, 3]], v[[0, 3]], x[[0, 3]] + 5.0)
+    assert np.all(np.isfinite(f.total))
+    np.testing.assert_allclose(f.agent[0], g.agent[0], rtol=1e-14)  # only agent 3 acts on agent 0
+
+
+def test_agents_inside_and_on_obstacles_get_finite_forces():
+    obstacles = sfm.Obstacles.from_geometries([box(0, 0, 2, 2), LineString([(5, 0), (5, 4)])])
+    x = np.array([[1.0, 1.0], [0.0, 1.0], [2.0, 2.0], [5.0, 1.0], [5.0, 4.0], [1.0, 1e-12]])
+    f = sfm.compute_forces(x, np.zeros_like(x), x, obstacles=obstacles)
+    assert np.all(np.isfinite(f.total)) and np.all(np.isfinite(f.obstacle_bins))
+    assert np.all(np.linalg.norm(f.obstacle, axis=1) > 0)
+    assert f.obstacle[1, 0] < 0  # on the left side of the box: pushed out to -x
+    assert f.obstacle[3, 0] < 0  # on the wall, which runs +y: pushed to its left, -x
+
+
+def test_invalid_and_empty_geometries_are_named():
+    bowtie = Polygon([(0, 0), (1, 1), (1, 0), (0, 1)])
+    with pytest.raises(ValueError, match="obstacle 1 is not a valid polygon: Self-intersection"):
+        sfm.Obstacles.from_geometries([box(0, 0, 1, 1), bowtie])
+    with pytest.raises(ValueError, match="obstacle 0 is empty"):
+        sfm.Obstacles.from_geometries([Polygon()])
+    with pytest.raises(ValueError, match="obstacle 0 is a Point"):
+        sfm.Obstacles.from_geometries([Point(0, 0)])
+    with pytest.raises(ValueError, match="obstacle 2 is a list"):
+        sfm.Obstacles.from_geometries([box(0, 0, 1, 1), box(2, 2, 3, 3), [(0, 0), (1, 1)]])
+    with pytest.raises(ValueError, match="fewer than 2 distinct points"):
+        sfm.Obstacles.from_geometries([LineString([(0, 0), (0, 0)])])
+    with pytest.raises(ValueError, match="non-finite"):
+        sfm.Obstacles.from_geometries([LineString([(0, 0), (np.nan, 1)])])
+
+
+def test_state_validation():
+    with pytest.raises(ValueError, match="goals has 1 rows but positions has 2"):
+        sfm.State.create([[0, 0], [1, 1]], [[0, 0]])
+    state = sfm.State.create([[0, 0], [1, 1]], [[0, 0], [1, 1]])
+    with pytest.raises(ValueError, match="dt must be a positive finite number"):
+        sfm.step(state, dt=-0.1)
+    with pytest.raises(ValueError, match="remove index out of range"):
+        state.remove(np.array([5]))
+    with pytest.raises(ValueError, match="steps must be a non-negative integer"):
+        sfm.rollout(state, -1)
