@@ -1,0 +1,192 @@
+"""Leave-one-out evaluation on the five ETH/UCY test sets (SPEC 4, 5, 7) and the paper's table layout.
+
+A model is a *predictor*: ``predict(windows, samples, rng) -> (k, P, pred_len, 2)`` absolute positions in
+metres. Register new ones with `register_predictor` (e.g. the SoFGAN head, once trained); `evaluate`
+looks them up by name.
+"""
+from __future__ import annotations
+
+import zlib
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from learned.baselines import cvm, cvm_s
+from learned.data import SCENES, Windows, load_split
+from learned.metrics import ade_fde, collision_pct
+
+Predictor = Callable[[Windows, int, np.random.Generator], np.ndarray]
+"""(windows, samples, rng) -> (k, P, pred_len, 2). A deterministic predictor may return k = 1."""
+
+_PREDICTORS: dict[str, Predictor] = {}
+
+
+def register_predictor(name: str, predictor: Predictor, *, replace: bool = False) -> None:
+    """Make ``predictor`` available to `evaluate` as ``model=name``."""
+    if name in _PREDICTORS and not replace:
+        raise ValueError(f"a predictor named {name!r} is already registered (pass replace=True)")
+    _PREDICTORS[name] = predictor
+
+
+def predictors() -> tuple[str, ...]:
+    """Names of the registered predictors."""
+    return tuple(_PREDICTORS)
+
+
+def _predict_cvm_s(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    return cvm_s(windows.obs, samples, rng, pred_len=windows.pred_len)
+
+
+def _predict_cvm(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    return cvm(windows.obs, pred_len=windows.pred_len)[None]  # deterministic: k = 1
+
+
+def _predict_gt(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    # The ground truth itself: mADE = mFDE = 0, and %c is the data's own collision rate.
+    return np.asarray(windows.pred)[None]
+
+
+register_predictor("cvm-s", _predict_cvm_s)
+register_predictor("cvm", _predict_cvm)
+register_predictor("gt", _predict_gt)
+
+
+def _scene_rng(seed: int, scene: str) -> np.random.Generator:
+    # Keyed by scene name, so a scene's numbers do not depend on which other scenes are evaluated.
+    return np.random.default_rng([seed, zlib.crc32(scene.encode())])
+
+
+def evaluate_windows(
+    windows: Windows, model: str = "cvm-s", samples: int = 20, rng: np.random.Generator | None = None
+) -> dict:
+    """Evaluate one predictor on one set of windows.
+
+    Returns:
+        ``{"scene_mode": {"ade", "fde"}, "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians",
+        "num_windows", "samples"}`` (metres, percent; ``samples`` is the k the predictor returned).
+    """
+    if model not in _PREDICTORS:
+        raise ValueError(f"unknown model {model!r}; registered: {sorted(_PREDICTORS)}")
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1, got {samples}")
+    if windows.num_peds == 0:
+        raise ValueError("no windows to evaluate")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    pred = np.asarray(_PREDICTORS[model](windows, samples, rng), dtype=np.float64)
+    expected = (windows.num_peds, windows.pred_len, 2)
+    if pred.ndim != 4 or pred.shape[1:] != expected:
+        raise ValueError(f"predictor {model!r} returned shape {pred.shape}, expected (k, *{expected})")
+    gt, sse = windows.pred, windows.seq_start_end
+    s_ade, s_fde = ade_fde(pred, gt, sse, mode="scene")
+    a_ade, a_fde = ade_fde(pred, gt, sse, mode="agent")
+    return {
+        "scene_mode": {"ade": s_ade, "fde": s_fde},
+        "agent_mode": {"ade": a_ade, "fde": a_fde},
+        "collision_pct": collision_pct(pred, sse),
+        "num_pedestrians": windows.num_peds,
+        "num_windows": windows.num_windows,
+        "samples": int(pred.shape[0]),
+    }
+
+
+def evaluate(
+    model: str = "cvm-s",
+    samples: int = 20,
+    scenes: Sequence[str] = SCENES,
+    min_peds: int = 1,
+    seed: int = 0,
+    progress: bool = True,
+    root: str | None = None,
+) -> dict:
+    """Evaluate a registered predictor on the test split of each scene.
+
+    Args:
+        model: a registered predictor name (``cvm-s``, ``cvm``, ``gt``, ...).
+        samples: k, samples asked of the predictor (deterministic ones return 1).
+        scenes: scene names; results keep this order, followed by ``avg``.
+        min_peds: minimum complete pedestrians per window (1 = default; 2 = Social GAN's loader).
+        seed: seeds one generator per scene (keyed by scene name).
+        progress: show a tqdm bar over scenes (on stderr).
+        root: data folder; defaults to the repository's ``data/eth_ucy``.
+
+    Returns:
+        ``{"model", "samples", "min_peds", "results": {scene: {"scene_mode": {"ade", "fde"},
+        "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians", "num_windows"}, ..., "avg": ...}}``.
+        ``samples`` is the k actually evaluated (1 for ``cvm`` and ``gt``). ``avg`` is the plain mean of
+        the scenes' errors and ``%c`` (as the paper's tables), with ``num_pedestrians`` and ``num_windows``
+        summed.
+    """
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("no scenes given")
+    if len(set(scenes)) != len(scenes):
+        raise ValueError(f"scenes repeat: {scenes}")
+    if model not in _PREDICTORS:
+        raise ValueError(f"unknown model {model!r}; registered: {sorted(_PREDICTORS)}")
+    results: dict[str, dict] = {}
+    ks: set[int] = set()
+    bar = tqdm(scenes, desc=f"evaluate {model}", unit="scene", disable=not progress)
+    for scene in bar:
+        bar.set_postfix_str(scene)
+        w = load_split(scene, "test", min_peds=min_peds, root=root)
+        r = evaluate_windows(w, model, samples, _scene_rng(seed, scene))
+        ks.add(r.pop("samples"))
+        results[scene] = r
+    results["avg"] = _average([results[s] for s in scenes])
+    return {"model": model, "samples": max(ks), "min_peds": min_peds, "results": results}
+
+
+def _average(rows: Sequence[Mapping]) -> dict:
+    def mean(get: Callable[[Mapping], float]) -> float:
+        return float(np.mean([get(r) for r in rows]))
+
+    return {
+        "scene_mode": {m: mean(lambda r: r["scene_mode"][m]) for m in ("ade", "fde")},
+        "agent_mode": {m: mean(lambda r: r["agent_mode"][m]) for m in ("ade", "fde")},
+        "collision_pct": mean(lambda r: r["collision_pct"]),
+        "num_pedestrians": int(sum(r["num_pedestrians"] for r in rows)),
+        "num_windows": int(sum(r["num_windows"] for r in rows)),
+    }
+
+
+def _label(result: Mapping) -> str:
+    name = str(result["model"]).upper()
+    return f"{name}-{result['samples']}" if result["samples"] > 1 else name
+
+
+def format_tables(results: Mapping | Iterable[Mapping]) -> str:
+    """The paper's layout as Markdown tables: rows = models, columns = scenes then AVG.
+
+    Three tables: ``scene`` mode and ``agent`` mode (cells ``mADE/mFDE``, metres, 2 decimals) and ``%c``
+    (3 decimals).
+
+    Args:
+        results: one `evaluate` result or several (one row each); columns are the scenes of the first.
+    """
+    rows = [results] if isinstance(results, Mapping) else list(results)
+    if not rows:
+        raise ValueError("no results to format")
+    cols = list(rows[0]["results"])  # scenes in order, then "avg"
+    for r in rows[1:]:
+        if set(r["results"]) != set(cols):
+            raise ValueError(f"results of {r['model']!r} cover {list(r['results'])}, the first covers {cols}")
+    header = "| model | " + " | ".join(c.upper() for c in cols) + " |"
+    rule = "|---" * (len(cols) + 1) + "|"
+
+    def table(title: str, cell: Callable[[Mapping], str]) -> str:
+        body = [
+            f"| {_label(r)} | " + " | ".join(cell(r["results"][c]) for c in cols) + " |" for r in rows
+        ]
+        return "\n".join([title, "", header, rule, *body])
+
+    def errors(mode: str) -> Callable[[Mapping], str]:
+        return lambda c: f"{c[mode]['ade']:.2f}/{c[mode]['fde']:.2f}"
+
+    return "\n\n".join(
+        [
+            table("mADE/mFDE (m), scene mode (best sample per window, Social GAN)", errors("scene_mode")),
+            table("mADE/mFDE (m), agent mode (best sample per pedestrian)", errors("agent_mode")),
+            table("%c (colliding pedestrians per frame, %)", lambda c: f"{c['collision_pct']:.3f}"),
+        ]
+    ) + "\n"
