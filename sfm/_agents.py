@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from sfm._fastmath import exp_inplace
 from sfm.bins import bin_of
 from sfm.neighbors import row_range
 
@@ -29,6 +30,7 @@ def agent_forces(
     nx,
     ny,
     reach,
+    row_reach,  # [2 reach + 1] columns to visit per row offset
     pair_table,  # [2, 2, 3] (A, B, d) by (kind of p, kind of q)
     zanlungo,  # bool: collision prediction (True) or isotropic Helbing (False)
     predicted_delta,  # bool: delta from |d'| (Zanlungo 2011) instead of the current distance (paper)
@@ -48,15 +50,21 @@ def agent_forces(
 ):
     n = pos_s.shape[0]
     m_bins = thresholds.shape[0]
+    cos2 = cos_cone * cos_cone
+    table_A = np.ascontiguousarray(pair_table[:, :, 0])
+    table_inv_B = 1.0 / pair_table[:, :, 1]
+    table_d = np.ascontiguousarray(pair_table[:, :, 2])
     per_chunk = (n + n_chunks - 1) // n_chunks
     for chunk in prange(n_chunks):
-        # Scratch for the neighbours within the cut-off of one agent.
-        rx = np.empty(capacity)
-        ry = np.empty(capacity)
-        wx = np.empty(capacity)
-        wy = np.empty(capacity)
+        # Scratch for the neighbours within the cut-off of one agent: their sorted index and distance²,
+        # then their force vectors.
+        nbr = np.empty(capacity, np.int64)
         dd = np.empty(capacity)
-        kq = np.empty(capacity, np.int64)
+        fxb = np.empty(capacity)
+        fyb = np.empty(capacity)
+        arg = np.empty(capacity)
+        bits = np.empty(capacity, np.int64)
+        bins_k = np.empty(capacity, np.int64)
         acc = np.zeros((m_bins, 2))
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
@@ -67,35 +75,36 @@ def agent_forces(
             kp = kind_s[i]
             c = cell_of[i]
             m = 0
-            t_first = math.inf
+            # min_q t_qp kept as a fraction num / den, so that no candidate pays for a division.
+            t_num = math.inf
+            t_den = 1.0
             for dy in range(-reach, reach + 1):
-                start, end = row_range(cell_start, c, nx, ny, reach, dy)
+                start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
                 for j in range(start, end):
+                    # Branch-free compaction: write every candidate, advance only for neighbours. About
+                    # half the candidates of a window are within the cut-off, so a branch here would be
+                    # mispredicted half of the time.
                     ex = px - pos_s[j, 0]
                     ey = py - pos_s[j, 1]
                     d2 = ex * ex + ey * ey
-                    if d2 > cutoff2 or d2 < COINCIDENT * COINCIDENT:
-                        continue  # also skips j == i
-                    ux = vel_s[j, 0] - vx
-                    uy = vel_s[j, 1] - vy
-                    rx[m] = ex
-                    ry[m] = ey
-                    wx[m] = ux
-                    wy[m] = uy
+                    nbr[m] = j
                     dd[m] = d2
-                    kq[m] = kind_s[j]
-                    m += 1
+                    near = (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
                     if zanlungo:
+                        ux = vel_s[j, 0] - vx
+                        uy = vel_s[j, 1] - vy
                         rw = ex * ux + ey * uy
                         w2 = ux * ux + uy * uy
-                        if w2 > 0.0 and rw >= cos_cone * math.sqrt(d2 * w2):
-                            t = rw / w2
-                            if t < t_first:
-                                t_first = t
+                        if cos_cone >= 0.0:
+                            cone = (rw >= 0.0) & (rw * rw >= cos2 * d2 * w2)
+                        else:
+                            cone = rw >= cos_cone * math.sqrt(d2 * w2)
+                        better = near & cone & (w2 > 0.0) & (rw * t_den < t_num * w2)
+                        t_num = rw if better else t_num
+                        t_den = w2 if better else t_den
+                    m += near
+            t_first = t_num / t_den
             out_ttc[p] = t_first
-            ch = cos_h[p]
-            sh = sin_h[p]
-            acc[:, :] = 0.0
             tx = 0.0
             ty = 0.0
             speed = math.sqrt(vx * vx + vy * vy)
@@ -104,40 +113,57 @@ def agent_forces(
                 active = active and t_first < math.inf and speed > 0.0
             if active:
                 tp = max(t_min, t_first)
+                scale = speed / tp
+                # Three simple loops instead of one: geometry (sqrt, division), exp, then the sums, so
+                # that the first two run as SIMD code.
                 for k in range(m):
-                    A = pair_table[kp, kq[k], 0]
-                    B = pair_table[kp, kq[k], 1]
-                    dq = pair_table[kp, kq[k], 2]
+                    j = nbr[k]
+                    kk = kind_s[j]
+                    rx = px - pos_s[j, 0]
+                    ry = py - pos_s[j, 1]
                     d = math.sqrt(dd[k])
                     if zanlungo:
-                        qx = rx[k] - wx[k] * tp
-                        qy = ry[k] - wy[k] * tp
+                        qx = rx - (vel_s[j, 0] - vx) * tp
+                        qy = ry - (vel_s[j, 1] - vy) * tp
                         qn = math.sqrt(qx * qx + qy * qy)
-                        if qn < COINCIDENT:
-                            qx = rx[k]
-                            qy = ry[k]
-                            qn = d
-                        delta = (qn if predicted_delta else d) - dq
-                        mag = A * (speed / tp) * math.exp(min(-delta / B, max_exponent)) / qn
-                        fx = mag * qx
-                        fy = mag * qy
+                        tiny = qn < COINCIDENT
+                        qx = rx if tiny else qx
+                        qy = ry if tiny else qy
+                        qn = d if tiny else qn
+                        delta = (qn if predicted_delta else d) - table_d[kp, kk]
+                        arg[k] = min(-delta * table_inv_B[kp, kk], max_exponent)
+                        coef = table_A[kp, kk] * scale / qn
+                        fxb[k] = coef * qx
+                        fyb[k] = coef * qy
                     else:
-                        mag = A * math.exp(min((dq - d) / B, max_exponent)) / d
-                        fx = mag * rx[k]
-                        fy = mag * ry[k]
-                    tx += fx
-                    ty += fy
-                    lx = ch * fx + sh * fy
-                    ly = -sh * fx + ch * fy
-                    b = bin_of(lx, ly, thresholds)
-                    if heading_frame:
-                        acc[b, 0] += lx
-                        acc[b, 1] += ly
-                    else:
-                        acc[b, 0] += fx
-                        acc[b, 1] += fy
+                        arg[k] = min((table_d[kp, kk] - d) * table_inv_B[kp, kk], max_exponent)
+                        coef = table_A[kp, kk] / d
+                        fxb[k] = coef * rx
+                        fyb[k] = coef * ry
+                exp_inplace(arg, m, bits)
+                for k in range(m):
+                    fxb[k] *= arg[k]
+                    fyb[k] *= arg[k]
+                    tx += fxb[k]
+                    ty += fyb[k]
+            else:
+                m = 0
             out_total[p, 0] = tx
             out_total[p, 1] = ty
+            # Bins: directions classified in a SIMD loop, then a short scalar scatter.
+            ch = cos_h[p]
+            sh = sin_h[p]
+            for k in range(m):
+                lx = ch * fxb[k] + sh * fyb[k]
+                ly = -sh * fxb[k] + ch * fyb[k]
+                bins_k[k] = bin_of(lx, ly, thresholds)
+                if heading_frame:
+                    fxb[k] = lx
+                    fyb[k] = ly
+            acc[:, :] = 0.0
+            for k in range(m):
+                acc[bins_k[k], 0] += fxb[k]
+                acc[bins_k[k], 1] += fyb[k]
             for b in range(m_bins):
                 out_bins[p, b, 0] = acc[b, 0]
                 out_bins[p, b, 1] = acc[b, 1]

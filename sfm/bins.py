@@ -15,29 +15,26 @@ from numba import njit
 
 @njit(cache=True, inline="always")
 def diamond_angle(x, y):
-    """A monotonic function of the angle of ``(x, y)`` in ``[0, 2 pi)``, with values in ``[0, 4)``."""
-    s = abs(x) + abs(y)
-    if s == 0.0:
-        return 0.0
-    if y >= 0.0:
-        if x >= 0.0:
-            return y / s
-        return 1.0 - x / s
-    if x < 0.0:
-        return 2.0 - y / s
-    return 3.0 + x / s
+    """A monotonic function of the angle of ``(x, y)`` in ``[0, 2 pi)``, with values in ``[0, 4)``.
+
+    Written with selects rather than nested branches: force directions are unpredictable, and a
+    mispredicted branch per pair costs more than the arithmetic.
+    """
+    t = y / (abs(x) + abs(y))
+    sx = math.copysign(1.0, x)
+    v = (1.0 - sx) + sx * t  # t for x >= 0, 2 - t for x < 0
+    return v + 4.0 * (v < 0.0)  # the fourth quadrant wraps to [3, 4)
 
 
 @njit(cache=True, inline="always")
 def bin_of(lx, ly, thresholds):
     """Bin of a direction given in the heading frame; ``thresholds`` from :func:`bin_thresholds`."""
-    a = diamond_angle(lx, ly)
+    a = diamond_angle(lx, ly)  # NaN for a zero vector, which then lands in bin 0
     m = thresholds.shape[0]
     c = 0
     for j in range(m):
-        if a >= thresholds[j]:
-            c += 1
-    return c % m
+        c += a >= thresholds[j]
+    return c if c < m else 0  # c == m: the last boundary wraps to bin 0 (no integer division)
 
 
 def bin_thresholds(n_bins: int) -> np.ndarray:

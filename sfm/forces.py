@@ -134,6 +134,7 @@ def compute_forces(
             grid.nx,
             grid.ny,
             grid.reach,
+            grid.row_reach,
             params.pair_table(),
             params.agent_model == "zanlungo",
             params.delta == "predicted",

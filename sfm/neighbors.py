@@ -2,7 +2,10 @@
 
 Agents are sorted so that each cell's agents are contiguous and cells are numbered row by row; the
 candidates of an agent are then ``2 * reach + 1`` contiguous ranges (one per row of cells), which keeps the
-force kernels streaming through memory. At constant density the work per agent is constant, so a step is
+force kernels streaming through memory. Each row range is only as wide as the cut-off circle allows at that
+row's distance (``row_reach``), so with cells of a quarter of the cut-off an agent scans about 1.5 times the
+area of its cut-off circle instead of 2.9 times for a square of 3 x 3 cells of the cut-off's size.
+Neighbours are the agents at distance strictly below the cut-off. At constant density the work per agent is constant, so a step is
 O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding everybody: the O(N²) reference
 path, sharing every line of force code with the fast path.
 """
@@ -24,7 +27,8 @@ class CellGrid:
         origin: ``[2]`` lower-left corner of cell (0, 0), m.
         cell: cell side, m.
         nx, ny: number of cells along x and y.
-        reach: cells to visit on each side, ``ceil(cutoff / cell)``.
+        reach: rows of cells to visit above and below, ``ceil(cutoff / cell)``.
+        row_reach: ``[2 reach + 1]`` cells to visit left and right in row offset ``dy`` (index ``dy + reach``).
         cell_start: ``[nx * ny + 1]`` offsets into the sorted order; cell (ix, iy) is ``iy * nx + ix``.
         order: ``[N]`` original index of each sorted agent.
         cell_of: ``[N]`` cell of each sorted agent.
@@ -35,13 +39,14 @@ class CellGrid:
     nx: int
     ny: int
     reach: int
+    row_reach: np.ndarray
     cell_start: np.ndarray
     order: np.ndarray
     cell_of: np.ndarray
 
     @classmethod
     def build(cls, positions: np.ndarray, cutoff: float, *, cell: float | None = None) -> "CellGrid":
-        """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 2``).
+        """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 4``).
 
         The cell grows when the agents are spread so widely that the grid would need more than about
         ``4 N`` cells, so memory stays O(N) whatever the positions.
@@ -51,7 +56,7 @@ class CellGrid:
             return cls.all_pairs(0)
         lo = positions.min(axis=0)
         extent = positions.max(axis=0) - lo
-        side = cutoff / 2.0 if cell is None else float(cell)
+        side = cutoff / 4.0 if cell is None else float(cell)
         max_cells = 4 * n + 16
         side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) / max_cells), 1e-6)
         nx = int(extent[0] // side) + 1
@@ -61,19 +66,27 @@ class CellGrid:
             nx = int(extent[0] // side) + 1
             ny = int(extent[1] // side) + 1
         reach = int(math.ceil(cutoff / side))
+        # Two agents whose cells are dy rows and dx columns apart are at least (|dy| - 1) and (|dx| - 1)
+        # cells apart; visit a cell only when that lower bound is below the cut-off.
+        gaps = np.maximum(np.abs(np.arange(-reach, reach + 1)) - 1, 0) * side
+        row_reach = np.ceil(np.sqrt(np.maximum(cutoff**2 - gaps**2, 0.0)) / side).astype(np.int64)
         cell_start, order, cell_of = _counting_sort(positions, lo[0], lo[1], side, nx, ny)
-        return cls(lo.astype(np.float64), side, nx, ny, reach, cell_start, order, cell_of)
+        return cls(lo.astype(np.float64), side, nx, ny, reach, row_reach, cell_start, order, cell_of)
 
     def max_candidates(self) -> int:
-        """The most agents any agent scans: the largest population of a ``(2 reach + 1)²`` window."""
+        """The most agents any agent scans: the largest population of a window of cells."""
         counts = np.diff(self.cell_start).reshape(self.ny, self.nx)
         r = self.reach
-        padded = np.zeros((self.ny + 2 * r + 1, self.nx + 2 * r + 1), dtype=np.int64)
-        padded[r + 1 : r + 1 + self.ny, r + 1 : r + 1 + self.nx] = counts
-        s = padded.cumsum(axis=0).cumsum(axis=1)
-        w = 2 * r + 1
-        window = s[w:, w:] - s[:-w, w:] - s[w:, :-w] + s[:-w, :-w]
-        return int(window.max()) if window.size else 0
+        w = int(self.row_reach.max())
+        # Row sums over every horizontal window width, then the rows of the window added up.
+        padded = np.zeros((self.ny + 2 * r, self.nx + 2 * w + 1), dtype=np.int64)
+        padded[r : r + self.ny, w + 1 : w + 1 + self.nx] = counts
+        csum = padded.cumsum(axis=1)
+        total = np.zeros((self.ny, self.nx), dtype=np.int64)
+        for k, hr in enumerate(self.row_reach):
+            rows = csum[k : k + self.ny]
+            total += rows[:, w + 1 + hr : w + 1 + hr + self.nx] - rows[:, w - hr : w - hr + self.nx]
+        return int(total.max()) if total.size else 0
 
     @classmethod
     def all_pairs(cls, n: int) -> "CellGrid":
@@ -84,6 +97,7 @@ class CellGrid:
             nx=1,
             ny=1,
             reach=0,
+            row_reach=np.zeros(1, dtype=np.int64),
             cell_start=np.array([0, n], dtype=np.int64),
             order=np.arange(n, dtype=np.int64),
             cell_of=np.zeros(n, dtype=np.int64),
@@ -117,7 +131,7 @@ def _counting_sort(positions, x0, y0, cell, nx, ny):
 
 @njit(cache=True, inline="always")
 def row_range(cell_start, c, nx, ny, reach, dy):
-    """Sorted-index range ``[start, end)`` of the cells in row ``iy + dy`` within ``reach`` of cell ``c``.
+    """Sorted-index range ``[start, end)`` of the cells in row ``iy + dy`` within ``reach`` columns of cell ``c``.
 
     Returns (0, 0) when that row is outside the grid.
     """
@@ -131,33 +145,33 @@ def row_range(cell_start, c, nx, ny, reach, dy):
 
 
 @njit(cache=True, parallel=True)
-def _count_pairs(pos_s, cell_of, cell_start, nx, ny, reach, cutoff2, counts):
+def _count_pairs(pos_s, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, counts):
     n = pos_s.shape[0]
     for i in prange(n):
         c = cell_of[i]
         m = 0
         for dy in range(-reach, reach + 1):
-            start, end = row_range(cell_start, c, nx, ny, reach, dy)
+            start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
             for j in range(max(start, i + 1), end):
                 dx = pos_s[i, 0] - pos_s[j, 0]
                 dy_ = pos_s[i, 1] - pos_s[j, 1]
-                if dx * dx + dy_ * dy_ <= cutoff2:
+                if dx * dx + dy_ * dy_ < cutoff2:
                     m += 1
         counts[i] = m
 
 
 @njit(cache=True, parallel=True)
-def _fill_pairs(pos_s, order, cell_of, cell_start, nx, ny, reach, cutoff2, offsets, out):
+def _fill_pairs(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, offsets, out):
     n = pos_s.shape[0]
     for i in prange(n):
         c = cell_of[i]
         k = offsets[i]
         for dy in range(-reach, reach + 1):
-            start, end = row_range(cell_start, c, nx, ny, reach, dy)
+            start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
             for j in range(max(start, i + 1), end):
                 dx = pos_s[i, 0] - pos_s[j, 0]
                 dy_ = pos_s[i, 1] - pos_s[j, 1]
-                if dx * dx + dy_ * dy_ <= cutoff2:
+                if dx * dx + dy_ * dy_ < cutoff2:
                     a, b = order[i], order[j]
                     out[k, 0] = min(a, b)
                     out[k, 1] = max(a, b)
@@ -165,7 +179,7 @@ def _fill_pairs(pos_s, order, cell_of, cell_start, nx, ny, reach, cutoff2, offse
 
 
 def neighbor_pairs(positions: np.ndarray, cutoff: float, *, method: str = "grid") -> np.ndarray:
-    """Every unordered pair of agents at distance ``<= cutoff``.
+    """Every unordered pair of agents at distance ``< cutoff``.
 
     Args:
         positions: ``[N, 2]`` finite positions, m.
@@ -191,7 +205,7 @@ def neighbor_pairs(positions: np.ndarray, cutoff: float, *, method: str = "grid"
         raise ValueError(f"method must be 'grid' or 'all_pairs', got {method!r}")
     pos_s = np.ascontiguousarray(positions[grid.order])
     counts = np.zeros(len(positions), dtype=np.int64)
-    args = (grid.cell_of, grid.cell_start, grid.nx, grid.ny, grid.reach, cutoff * cutoff)
+    args = (grid.cell_of, grid.cell_start, grid.nx, grid.ny, grid.reach, grid.row_reach, cutoff * cutoff)
     _count_pairs(pos_s, *args, counts)
     offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     out = np.empty((int(counts.sum()), 2), dtype=np.int64)

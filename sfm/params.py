@@ -69,7 +69,7 @@ class Params:
     delta: Delta = "current"  # SPEC 2.3: "current" = paper eq. 3, "predicted" = Zanlungo et al. 2011
     t_min: float = 0.1  # s, SPEC 2.3: keeps |v_p| / t_p bounded
     cone_angle: float = math.pi / 4  # rad, SPEC 2.3: q must approach inside this cone
-    agent_cutoff: float = 6.0  # m, SPEC 2.3
+    agent_cutoff: float = 6.0  # m, SPEC 2.3; agents at distance < cutoff interact
     obstacle_cutoff: float = 3.0  # m, SPEC 2.2: exp((0.2 - 3) / 0.1) ~ 7e-13
     heading_min_speed: float = 0.05  # m/s, SPEC 2.6: slower agents take the given heading or +x
 

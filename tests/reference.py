@@ -43,7 +43,7 @@ def agent_contributions(positions, velocities, kinds, params: Params):
     for p in range(n):
         r = positions[p] - positions  # r_qp = x_p - x_q, one row per q
         d = np.linalg.norm(r, axis=1)
-        near = (d <= params.agent_cutoff) & (d >= 1e-9)
+        near = (d < params.agent_cutoff) & (d >= 1e-9)
         near[p] = False
         qs = np.flatnonzero(near)
         forces = []

@@ -102,7 +102,7 @@ def test_neighbor_pairs_equal_brute_force(cutoff):
     positions = rng.uniform(0, 30, (700, 2))
     positions[-5:] = positions[:5]
     d = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
-    i, j = np.nonzero(np.triu(d <= cutoff, k=1))
+    i, j = np.nonzero(np.triu(d < cutoff, k=1))
     brute = np.column_stack([i, j])
     np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff), brute)
     np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff, method="all_pairs"), brute)
