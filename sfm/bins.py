@@ -7,6 +7,7 @@ for ``atan2``) against thresholds precomputed here, because an ``atan2`` per pai
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -38,11 +39,18 @@ def bin_of(lx, ly, thresholds):
 
 
 def bin_thresholds(n_bins: int) -> np.ndarray:
-    """Diamond angles of the bin boundaries ``(2 j + 1) pi / M``, ``[M]`` ascending."""
-    if not isinstance(n_bins, int | np.integer) or n_bins < 1:
+    """Diamond angles of the bin boundaries ``(2 j + 1) pi / M``, ``[M]`` ascending (read-only)."""
+    if not isinstance(n_bins, int | np.integer) or isinstance(n_bins, bool) or n_bins < 1:
         raise ValueError(f"n_bins must be a positive integer, got {n_bins!r}")
+    return _thresholds(int(n_bins))
+
+
+@functools.lru_cache(maxsize=64)
+def _thresholds(n_bins: int) -> np.ndarray:
     angles = (2 * np.arange(n_bins) + 1) * math.pi / n_bins
-    return np.array([diamond_angle(math.cos(a), math.sin(a)) for a in angles])
+    out = np.array([diamond_angle(math.cos(a), math.sin(a)) for a in angles])
+    out.flags.writeable = False
+    return out
 
 
 def reference_headings(

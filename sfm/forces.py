@@ -16,6 +16,7 @@ from sfm.neighbors import CellGrid, default_chunks
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
 
 BinFrame = Literal["world", "heading"]
+_SMALL_SCENE = 48
 NeighborSearch = Literal["grid", "all_pairs"]
 
 
@@ -116,13 +117,14 @@ def compute_forces(
     agent = np.zeros((n, 2))
     agent_bins = np.zeros((n, n_bins, 2))
     ttc = np.full(n, math.inf)
+    if neighbor_search not in ("grid", "all_pairs"):
+        raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
     if n > 1:
-        if neighbor_search == "grid":
+        # Below a few dozen agents scanning everybody is cheaper than building a grid, and equal to it.
+        if neighbor_search == "grid" and n > _SMALL_SCENE:
             grid = CellGrid.build(positions, params.agent_cutoff)
-        elif neighbor_search == "all_pairs":
-            grid = CellGrid.all_pairs(n)
         else:
-            raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
+            grid = CellGrid.all_pairs(n)
         order = grid.order
         agent_forces(
             np.ascontiguousarray(positions[order]),

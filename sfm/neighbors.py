@@ -74,19 +74,13 @@ class CellGrid:
         return cls(lo.astype(np.float64), side, nx, ny, reach, row_reach, cell_start, order, cell_of)
 
     def max_candidates(self) -> int:
-        """The most agents any agent scans: the largest population of a window of cells."""
-        counts = np.diff(self.cell_start).reshape(self.ny, self.nx)
-        r = self.reach
-        w = int(self.row_reach.max())
-        # Row sums over every horizontal window width, then the rows of the window added up.
-        padded = np.zeros((self.ny + 2 * r, self.nx + 2 * w + 1), dtype=np.int64)
-        padded[r : r + self.ny, w + 1 : w + 1 + self.nx] = counts
-        csum = padded.cumsum(axis=1)
-        total = np.zeros((self.ny, self.nx), dtype=np.int64)
-        for k, hr in enumerate(self.row_reach):
-            rows = csum[k : k + self.ny]
-            total += rows[:, w + 1 + hr : w + 1 + hr + self.nx] - rows[:, w - hr : w - hr + self.nx]
-        return int(total.max()) if total.size else 0
+        """An upper bound on the agents any agent scans: window cells x the fullest cell, at most N."""
+        n = len(self.order)
+        if self.nx * self.ny == 1:
+            return n
+        window_cells = int(np.sum(2 * np.minimum(self.row_reach, self.nx) + 1))
+        fullest = int(np.max(self.cell_start[1:] - self.cell_start[:-1]))
+        return min(n, window_cells * fullest)
 
     @classmethod
     def all_pairs(cls, n: int) -> "CellGrid":

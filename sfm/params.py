@@ -8,6 +8,7 @@ from Helbing & Molnar (1995) as used in the same code.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Final, Literal
@@ -103,20 +104,34 @@ class Params:
 
     def pair_table(self) -> np.ndarray:
         """Interaction parameters by pair, shape ``[N_KINDS, N_KINDS, 3]`` = (A, B, d)[kind_p, kind_q]."""
-        table = np.empty((N_KINDS, N_KINDS, 3))
-        rows = {
-            (PERSON, PERSON): self.person_from_person,
-            (PERSON, ROBOT): self.person_from_robot,
-            (ROBOT, PERSON): self.robot_from_person,
-            (ROBOT, ROBOT): self.robot_from_robot,
-        }
-        for (p, q), inter in rows.items():
-            table[p, q] = (inter.A, inter.B, inter.d)
-        return table
+        return _pair_table(self)
 
     def k_by_kind(self) -> np.ndarray:
         """Inverse relaxation time by kind, shape ``[N_KINDS]``, 1/s."""
-        return np.array([self.k_person, self.k_robot])
+        return _k_by_kind(self)
+
+
+# Built once per Params value (Params is frozen and hashable); the arrays are read-only.
+@functools.lru_cache(maxsize=256)
+def _pair_table(self: Params) -> np.ndarray:
+    table = np.empty((N_KINDS, N_KINDS, 3))
+    rows = {
+        (PERSON, PERSON): self.person_from_person,
+        (PERSON, ROBOT): self.person_from_robot,
+        (ROBOT, PERSON): self.robot_from_person,
+        (ROBOT, ROBOT): self.robot_from_robot,
+    }
+    for (p, q), inter in rows.items():
+        table[p, q] = (inter.A, inter.B, inter.d)
+    table.flags.writeable = False
+    return table
+
+
+@functools.lru_cache(maxsize=256)
+def _k_by_kind(self: Params) -> np.ndarray:
+    out = np.array([self.k_person, self.k_robot])
+    out.flags.writeable = False
+    return out
 
 
 DEFAULT_PARAMS: Final = Params()

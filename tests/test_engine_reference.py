@@ -118,3 +118,23 @@ def test_grid_survives_far_spread_agents():
     b = sfm.compute_forces(positions, velocities, positions + 10, neighbor_search="all_pairs")
     np.testing.assert_allclose(a.agent, b.agent, rtol=1e-12)
     assert np.all(np.linalg.norm(a.agent, axis=1) > 0)
+
+
+@pytest.mark.parametrize("delta", ["current", "predicted"])
+def test_engine_equals_reference_through_the_cell_grid(delta):
+    """Scenes above the small-scene threshold take the cell grid; they too equal the reference."""
+    rng = np.random.default_rng(77)
+    scene = random_scene(rng, n=160, size=25.0)
+    geometries = random_obstacles(rng, 25.0)
+    params = sfm.Params(delta=delta)
+    got = sfm.compute_forces(scene["positions"], scene["velocities"], scene["goals"],
+                             obstacles=sfm.Obstacles.from_geometries(geometries), params=params,
+                             kinds=scene["kinds"], desired_speed=scene["desired_speed"], bin_frame="heading",
+                             headings=scene["headings"])
+    want = reference.forces(scene["positions"], scene["velocities"], scene["goals"], geometries=geometries,
+                            params=params, kinds=scene["kinds"], desired_speed=scene["desired_speed"],
+                            bin_frame="heading", headings=scene["headings"])
+    assert sfm.CellGrid.build(scene["positions"], params.agent_cutoff).nx > 1
+    assert_rows_close(got.agent, want["agent"], want["agent_scale"], "agent")
+    assert_rows_close(got.agent_bins, want["agent_bins"], want["agent_scale"], "agent_bins")
+    assert_rows_close(got.total, want["total"], want["agent_scale"] + want["obstacle_scale"] + want["goal_scale"], "total")

@@ -1,0 +1,233 @@
+"""Engine benchmark: one full step (forces + bins + integration) on the counter-flow scene, beside peers.
+
+Usage::
+
+    python bench/engine.py                      # N = 10 .. 100 000, with and without obstacles, all peers
+    python bench/engine.py --sizes 10 1000 --no-peers
+
+Writes ``bench/results/engine.md`` (the table), ``bench/results/engine.json`` and
+``bench/results/engine.png`` (ms per step against N, log-log). Each of our configurations runs in a fresh
+worker process, so that its peak memory (resident set size above the process after import) is its own.
+The compile times are measured in two more fresh processes: one with an empty Numba cache (first), one
+reusing it (cached).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from scene import counterflow_scene  # noqa: E402
+
+RESULTS = ROOT / "bench" / "results"
+SIZES = (10, 100, 1_000, 10_000, 100_000)
+DT = 0.05  # s, SPEC 2.5
+
+
+def _steps_for(n: int) -> tuple[int, int]:
+    """(warm-up, timed) steps: enough for a stable median, few at large N."""
+    if n <= 1_000:
+        return 10, 100
+    if n <= 10_000:
+        return 5, 30
+    return 2, 8
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
+    """Time our step in this process; returns the median and the peak memory above the baseline."""
+    import numba
+
+    import sfm
+
+    scene = counterflow_scene(n, obstacles=obstacles, seed=seed)
+    obs = sfm.Obstacles.from_geometries([*scene.pillars, *scene.walls]) if obstacles else None
+    state = sfm.State.create(np.array(scene.positions), np.array(scene.goals), desired_speed=scene.desired_speed)
+    sfm.step(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2))), DT, obstacles=obs)  # load the kernels
+    base = _rss_mb()
+    warmup, steps = _steps_for(n)
+    for _ in range(warmup):
+        state = sfm.step(state, DT, obstacles=obs)
+    times = []
+    cpu0 = time.process_time()
+    wall0 = time.perf_counter()
+    for _ in range(steps):
+        t = time.perf_counter()
+        state = sfm.step(state, DT, obstacles=obs)
+        times.append(time.perf_counter() - t)
+    cpu_per_wall = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
+    speed = np.linalg.norm(state.velocities, axis=1).mean()
+    return {
+        "n": n,
+        "obstacles": obstacles,
+        "segments": obs.n_segments if obs is not None else 0,
+        "ms_per_step": 1000 * float(np.median(times)),
+        "ms_p90": 1000 * float(np.percentile(times, 90)),
+        "steps": steps,
+        "peak_mb": _rss_mb(),  # the whole worker process: interpreter, numba, scene and engine
+        "step_mb": max(_rss_mb() - base, 0.0),  # what stepping added on top
+        "threads": numba.get_num_threads(),
+        "threading_layer": numba.threading_layer(),
+        "cpu_per_wall": cpu_per_wall,
+        "mean_speed": float(speed),
+    }
+
+
+def _run_worker(n: int, obstacles: bool, env: dict | None = None) -> dict:
+    cmd = [sys.executable, __file__, "--worker", str(n), "1" if obstacles else "0"]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compile_times() -> dict:
+    """Seconds to import the engine and run a first step with obstacles, from an empty cache and cached."""
+    code = (
+        "import time; t = time.perf_counter(); import numpy as np, sfm; from shapely.geometry import box;"
+        "o = sfm.Obstacles.from_geometries([box(0, 0, 1, 1)]);"
+        "s = sfm.State.create(np.random.default_rng(0).uniform(0, 5, (20, 2)), np.ones((20, 2)));"
+        "sfm.step(s, 0.05, obstacles=o); print(time.perf_counter() - t)"
+    )
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+        run = lambda: float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,  # noqa: E731
+                                           text=True, env=env).stdout.split()[-1])
+        first = run()
+        cached = run()
+    return {"first_s": first, "cached_s": cached}
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, {platform.system()}"
+
+
+def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -> str:
+    by_key = {(p["name"], p["n"], p["obstacles"]): p for p in peers}
+    names = sorted({p["name"] for p in peers})
+    lines = [
+        f"Machine: {meta['machine']}; sofgan engine on {meta['threads']} threads ({meta['threading_layer']}).",
+        f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
+        "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
+        "both bin sets and the integration for us). Command: `python bench/engine.py`.",
+        "",
+        "| N | obstacles | sofgan ms/step | peak RSS MB | " + " | ".join(f"{n} ms/step (× ours)" for n in names) + " |",
+        "|---:|:---:|---:|---:|" + "---:|" * len(names),
+    ]
+    for r in rows:
+        cells = []
+        for name in names:
+            p = by_key.get((name, r["n"], r["obstacles"]))
+            if p is None:
+                cells.append("–")
+            elif p["ms_per_step"] is None:
+                cells.append(f"skipped ({p['skipped']})")
+            else:
+                cells.append(f"{p['ms_per_step']:.3g} ({p['ms_per_step'] / r['ms_per_step']:.1f}×)")
+        lines.append(
+            f"| {r['n']:,} | {'yes' if r['obstacles'] else 'no'} | {r['ms_per_step']:.3g} | {r['peak_mb']:.0f} | "
+            + " | ".join(cells) + " |"
+        )
+    lines += [
+        "",
+        f"Compile time (import + first step): {compile_s['first_s']:.1f} s with an empty Numba cache, "
+        f"{compile_s['cached_s']:.1f} s from the cache.",
+    ]
+    notes = {p["name"]: (p["version"], p["notes"]) for p in peers if p.get("notes")}
+    if notes:
+        lines += ["", "Peers (versions and what each step computes):", ""]
+        lines += [f"* **{name}** {ver}: {note}" for name, (ver, note) in sorted(notes.items())]
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], peers: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    styles = {False: "-", True: "--"}
+    for obstacles in (False, True):
+        ours = [r for r in rows if r["obstacles"] == obstacles]
+        ax.plot([r["n"] for r in ours], [r["ms_per_step"] for r in ours], "o" + styles[obstacles], color="k",
+                label=f"sofgan {'with' if obstacles else 'no'} obstacles")
+        for name, color in zip(sorted({p["name"] for p in peers}), ("tab:red", "tab:blue", "tab:green", "tab:orange")):
+            pts = [p for p in peers if p["name"] == name and p["obstacles"] == obstacles and p["ms_per_step"]]
+            if pts:
+                ax.plot([p["n"] for p in pts], [p["ms_per_step"] for p in pts], "s" + styles[obstacles],
+                        color=color, label=f"{name} {'with' if obstacles else 'no'} obstacles")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("agents N")
+    ax.set_ylabel("ms per step (median)")
+    ax.set_title("One simulation step, counter-flow room at 0.7 agents/m²")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
+    parser.add_argument("--no-peers", action="store_true", help="time only our engine")
+    parser.add_argument("--peer-steps", type=int, default=20, help="timed steps per peer (default 20)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--worker", nargs=2, metavar=("N", "OBSTACLES"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        print(json.dumps(worker(int(args.worker[0]), args.worker[1] == "1")))
+        return
+
+    from tqdm import tqdm
+
+    configs = [(n, obst) for n in args.sizes for obst in (False, True)]
+    rows, peers = [], []
+    for n, obst in tqdm(configs, desc="engine benchmark", unit="config"):
+        rows.append(_run_worker(n, obst))
+        if not args.no_peers:
+            from peers import run_all
+
+            scene = counterflow_scene(n, obstacles=obst)
+            steps = max(3, min(args.peer_steps, 200_000 // max(n, 1)))
+            for res in run_all(scene, steps, DT, warmup=2):
+                peers.append({"name": res.name, "version": res.version, "n": n, "obstacles": obst,
+                              "ms_per_step": res.ms_per_step, "skipped": res.skipped, "notes": res.notes,
+                              "dt_s": res.extra.get("dt_s") if res.extra else None})
+    compile_s = compile_times()
+    meta = {"machine": machine(), "threads": rows[0]["threads"], "threading_layer": rows[0]["threading_layer"]}
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = markdown(rows, peers, compile_s, meta)
+    (args.out / "engine.md").write_text(table)
+    (args.out / "engine.json").write_text(json.dumps({"meta": meta, "compile": compile_s, "engine": rows,
+                                                      "peers": peers}, indent=1))
+    plot(rows, peers, args.out / "engine.png")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
