@@ -19,7 +19,7 @@ from sfm.neighbors import row_range
 COINCIDENT = 1e-9
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def agent_forces(
     pos_s,  # [N, 2] positions sorted by cell, m
     vel_s,  # [N, 2] velocities, same order, m/s

@@ -15,7 +15,7 @@ _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e00
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def exp_inplace(x, m, bits):
     """``x[:m] = exp(x[:m])`` with arguments clipped to [-700, 700]; ``bits`` is int64 scratch ``>= m``."""
     for i in range(m):

@@ -21,7 +21,7 @@ _END = 1e-12
 _ON_BOUNDARY = 1e-9
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _segment(vertices, chain_start, chain_closed, ch, s):
     """End points of segment ``s`` of chain ``ch``."""
     a0 = chain_start[ch]
@@ -31,20 +31,20 @@ def _segment(vertices, chain_start, chain_closed, ch, s):
     return vertices[ia, 0], vertices[ia, 1], vertices[ib, 0], vertices[ib, 1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _n_segments(chain_start, chain_closed, ch):
     nv = chain_start[ch + 1] - chain_start[ch]
     return nv if chain_closed[ch] else nv - 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _param(px, py, ax, ay, bx, by):
     ex = bx - ax
     ey = by - ay
     return ((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _inside(px, py, vertices, chain_start, chain_closed, c0, c1):
     """Even-odd rule over chains ``c0 .. c1 - 1`` (a polygon's exterior and holes)."""
     inside = False
@@ -58,7 +58,7 @@ def _inside(px, py, vertices, chain_start, chain_closed, c0, c1):
     return inside
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _push(fx, fy, ch_, sh_, thresholds, heading_frame, acc):
     lx = ch_ * fx + sh_ * fy
     ly = -sh_ * fx + ch_ * fy
@@ -71,7 +71,7 @@ def _push(fx, fy, ch_, sh_, thresholds, heading_frame, acc):
         acc[b, 1] += fy
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def obstacle_forces(
     positions,  # [N, 2] m
     vertices,  # [V, 2] obstacle vertices, m

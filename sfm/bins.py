@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def diamond_angle(x, y):
     """A monotonic function of the angle of ``(x, y)`` in ``[0, 2 pi)``, with values in ``[0, 4)``.
 
@@ -27,7 +27,7 @@ def diamond_angle(x, y):
     return v + 4.0 * (v < 0.0)  # the fourth quadrant wraps to [3, 4)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def bin_of(lx, ly, thresholds):
     """Bin of a direction given in the heading frame; ``thresholds`` from :func:`bin_thresholds`."""
     a = diamond_angle(lx, ly)  # NaN for a zero vector, which then lands in bin 0
