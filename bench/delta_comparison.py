@@ -25,7 +25,7 @@ STEPS = 400  # 20 s
 
 
 def head_on(delta: str, offset: float) -> tuple[dict, np.ndarray]:
-    state = sfm.State.create([[-5.0, 0.0], [5.0, offset]], [[5.0, offset], [-5.0, 0.0]], [[1.3, 0.0], [-1.3, 0.0]])
+    state = sfm.State.create([[-5.0, 0.0], [5.0, offset]], [[5.0, 0.0], [-5.0, offset]], [[1.3, 0.0], [-1.3, 0.0]])
     _, traj = sfm.rollout(state, STEPS, DT, params=sfm.Params(delta=delta))
     gap = np.linalg.norm(traj[:, 0] - traj[:, 1], axis=1)
     side_by_side = np.flatnonzero(traj[:, 0, 0] >= traj[:, 1, 0])
@@ -42,7 +42,7 @@ def main() -> None:
     out = ROOT / "bench" / "results"
     out.mkdir(parents=True, exist_ok=True)
     lines = [
-        "Head-on encounter: two walkers 10 m apart, 1.3 m/s, default parameters, dt 0.05 s, 20 s.",
+        "Head-on encounter: two walkers 10 m apart on parallel lanes, 1.3 m/s, default parameters, dt 0.05 s, 20 s.",
         "Command: `python bench/delta_comparison.py`. Free walking would pass after 10 / 2.6 = 3.85 s.",
         "",
         "| lateral offset (m) | delta | closest distance (m) | max lateral deviation (m) | time to pass (s) | both home |",
@@ -76,7 +76,7 @@ def main() -> None:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("x (m)")
-    fig.suptitle("Head-on encounter: paths with the two delta choices (solid: walker 1, dashed: walker 2)")
+    fig.suptitle("Head-on encounter, two delta choices (solid: walker from the left, dashed: from the right)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "delta.png", dpi=110)
     plt.close(fig)

@@ -12,7 +12,7 @@ import sfm
 @pytest.mark.parametrize("delta", ["current", "predicted"])
 @pytest.mark.parametrize("offset", [1e-3, 0.05, 0.3])
 def test_head_on_agents_swerve_and_pass(delta, offset):
-    state = sfm.State.create([[-5.0, 0.0], [5.0, offset]], [[5.0, offset], [-5.0, 0.0]], [[1.3, 0.0], [-1.3, 0.0]])
+    state = sfm.State.create([[-5.0, 0.0], [5.0, offset]], [[5.0, 0.0], [-5.0, offset]], [[1.3, 0.0], [-1.3, 0.0]])
     _, traj = sfm.rollout(state, 400, params=sfm.Params(delta=delta))  # 20 s
     gap = np.linalg.norm(traj[:, 0] - traj[:, 1], axis=1)
     assert gap.min() > 0.3
@@ -63,7 +63,7 @@ def test_crowd_of_200_crossing_a_room_reaches_its_goals():
 def test_robot_is_avoided_more_widely_than_a_person():
     """The person <- robot row (A 2.66, d 0.4) keeps people farther from a robot than from a person."""
     def closest(kind):
-        s = sfm.State.create([[-5.0, 0.0], [5.0, 0.1]], [[5.0, 0.1], [-5.0, 0.0]], [[1.3, 0.0], [-1.3, 0.0]],
+        s = sfm.State.create([[-5.0, 0.0], [5.0, 0.1]], [[5.0, 0.0], [-5.0, 0.1]], [[1.3, 0.0], [-1.3, 0.0]],
                              kinds=[0, kind])
         _, traj = sfm.rollout(s, 400)
         return np.linalg.norm(traj[:, 0] - traj[:, 1], axis=1).min()
