@@ -109,7 +109,9 @@ def compute_forces(
     if bin_frame not in ("world", "heading"):
         raise ValueError(f"bin_frame must be 'world' or 'heading', got {bin_frame!r}")
     if obstacles is not None and not isinstance(obstacles, Obstacles):
-        raise ValueError(f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}")
+        raise ValueError(
+            f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}"
+        )
 
     goal = goal_force(positions, velocities, goals, speed0, k_)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)

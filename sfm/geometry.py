@@ -26,6 +26,8 @@ from shapely.geometry import LinearRing, LineString, MultiLineString, MultiPolyg
 from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
+from sfm.maps import homography_transform, mask_to_polygons, read_occupancy_grid
+
 # Vertices closer than this are merged so that no segment has zero length.
 _MIN_SEGMENT = 1e-9
 
@@ -116,11 +118,7 @@ class Obstacles:
         Raises:
             ValueError: the YAML or the image cannot be read, or a required key is missing or wrong.
         """
-        from sfm.maps import read_occupancy_grid
-
         occupied, transform = read_occupancy_grid(yaml_path, unknown_is_obstacle=unknown_is_obstacle)
-        from sfm.maps import mask_to_polygons
-
         return cls.from_geometries(mask_to_polygons(occupied, transform))
 
     @classmethod
@@ -132,8 +130,6 @@ class Obstacles:
             homography: ``[3, 3]`` with ``[x, y, 1]^T ~ H [col, row, 1]^T``; pixel centres are at integer
                 (col, row), so pixel (r, c) covers ``[c - 0.5, c + 0.5] x [r - 0.5, r + 0.5]``.
         """
-        from sfm.maps import homography_transform, mask_to_polygons
-
         walkable = np.asarray(walkable)
         if walkable.ndim != 2 or walkable.size == 0:
             raise ValueError(f"walkable must be a non-empty 2-D mask, got shape {walkable.shape}")

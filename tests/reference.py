@@ -172,7 +172,7 @@ def forces(
     goals,
     *,
     geometries=(),
-    params: Params = Params(),
+    params: Params | None = None,
     kinds=None,
     desired_speed=None,
     k=None,
@@ -181,6 +181,7 @@ def forces(
     headings=None,
 ):
     """Everything ``sfm.compute_forces`` returns, plus the per-agent scale of what was summed."""
+    params = Params() if params is None else params
     n = len(positions)
     kinds = np.zeros(n, dtype=int) if kinds is None else np.asarray(kinds)
     speed = np.full(n, params.desired_speed) if desired_speed is None else np.broadcast_to(desired_speed, (n,))
