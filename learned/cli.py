@@ -44,6 +44,46 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenes(args: argparse.Namespace) -> int:
+    try:
+        if args.action == "build":
+            from learned.scenes import build
+
+            for f in build(tuple(args.scenes)):
+                print(f"{f.path}: {f.shapes} shapes" + (f", {f.dropped} specks dropped" if f.dropped else ""))
+        else:
+            from learned.scene_pictures import DOCS_SCENES, draw_all
+
+            out = args.out or DOCS_SCENES
+            for scene, pct in draw_all(tuple(args.scenes), out, seed=args.seed).items():
+                shares = ", ".join(f"{pct[s]:.2f}% outside {s} obstacles" for s in pct)
+                print(f"{out}/{scene}.png: {shares}")
+    except ValueError as exc:
+        print(f"sofgan scenes: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_features(args: argparse.Namespace) -> int:
+    import time
+
+    from learned.features import build_all
+
+    t0 = time.perf_counter()
+    try:
+        reports = build_all(tuple(args.scenes), tuple(args.splits), obstacles=args.obstacles,
+                            min_peds=args.min_peds, cache_dir=args.cache_dir, n_bins=args.bins)
+    except ValueError as exc:
+        print(f"sofgan features: error: {exc}", file=sys.stderr)
+        return 2
+    for r in reports:
+        print(f"{r.scene:>6} {r.split:<5} {r.num_peds:>6} pedestrian-windows {r.seconds:6.2f} s "
+              f"{r.bytes / 1e6:6.1f} MB  {r.path}")
+    total = sum(r.bytes for r in reports) / 1e6
+    print(f"all: {time.perf_counter() - t0:.1f} s, {total:.1f} MB of cache")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sofgan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -67,6 +107,27 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
+
+    sc = sub.add_parser("scenes", help="build the scene obstacle files (data/scenes) or draw their pictures")
+    sc.add_argument("action", choices=("build", "draw"),
+                    help="build: obstacles_*.wkt from oracle.png/H_sgan.txt/map.xml; draw: docs/scenes/*.png")
+    sc.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
+                    help=f"scenes (default: {' '.join(SCENES)})")
+    sc.add_argument("--out", help="draw: output folder (default: docs/scenes)")
+    sc.add_argument("--seed", type=int, default=0, help="draw: seed of the sampled tracks (default: 0)")
+    sc.set_defaults(func=_cmd_scenes)
+
+    ft = sub.add_parser("features", help="build (or check) the cached SoFGAN input features of every split")
+    ft.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
+                    help=f"scenes (default: {' '.join(SCENES)})")
+    ft.add_argument("--splits", nargs="+", default=["train", "val", "test"], metavar="SPLIT",
+                    help="splits (default: train val test)")
+    ft.add_argument("--obstacles", choices=("mask", "map", "none"), default="mask",
+                    help="scene obstacles: mask (oracle.png), map (map.xml for ETH/HOTEL), none (default: mask)")
+    ft.add_argument("--min-peds", type=int, default=1, help="minimum complete pedestrians per window (default: 1)")
+    ft.add_argument("--bins", type=int, default=4, help="M, angle bins (default: 4)")
+    ft.add_argument("--cache-dir", help="cache folder (default: .cache/features in the repository)")
+    ft.set_defaults(func=_cmd_features)
     return parser
 
 

@@ -1,0 +1,446 @@
+"""SoFGAN inputs for every window of a split (SPEC 6), computed by `sfm` with no future leak (SPEC 4).
+
+For pedestrian-window ``p`` and observed step ``t = 0 .. T-1`` (``T = obs_len = 8``), with ``x_t`` its
+position (m, rounded to 4 decimals by the loader):
+
+=============== ===================== ===========================================================================
+name            shape                 definition (units)
+=============== ===================== ===========================================================================
+``X_rel``       ``[P, T, 2]``         first differences ``x_t - x_{t-1}``; zero at ``t = 0`` (m per step)
+``F_total_obs`` ``[P, T, 2]``         second differences with the pedestrian at rest before ``x_0``, i.e.
+                                      ``X_rel[t] - X_rel[t-1]`` with ``X_rel[-1] = 0``: zero at ``t = 0``,
+                                      ``x_1 - x_0`` at ``t = 1`` (Δt = 1, unit mass: m per step²). Integrating
+                                      twice from ``x_0`` at rest (``v += F; x += v``) gives back ``x_t`` exactly:
+                                      "the forces necessary to generate the trajectory starting at the first
+                                      position" (paper section 4).
+``X_r``         ``[P, T, 2]``         ``x_t - x_0`` (m)
+``g_r_GT``      ``[P, 2]``            final ground-truth position minus ``x_0`` (m). A training target: the only
+                                      field that reads the future.
+``velocity``    ``[P, T, 2]``         backward difference ``(x_t - x_{t-1}) / DT`` over one 0.4 s step (m/s); at
+                                      ``t = 0`` from the frame before the window when the pedestrian is there,
+                                      else zero
+``desired_speed`` ``[P]``             mean observed speed ``mean_{t=1..T-1} |x_t - x_{t-1}| / DT`` (m/s)
+``f_goal``      ``[P, T, 2]``         the goal term of `sfm.compute_forces` (`sfm.goal_force`):
+                                      ``k (s e_t - v_t)``, goal = ``x_{T-1}``, ``s = desired_speed``,
+                                      ``k = params.k_person`` (m/s²). At ``t = T-1`` the pedestrian stands on
+                                      its goal, so ``f_goal = -k v``.
+``R_p``         ``[P, T, 2, M, 2]``   Social Force Representation (SPEC 2.6), heading frame (x ahead, y left):
+                                      ``R_p[:, :, 0]`` agent-force bins, ``R_p[:, :, 1]`` obstacle-force bins
+                                      (m/s²)
+=============== ===================== ===========================================================================
+
+``R_p`` at step ``t`` comes from one `sfm.compute_forces` call on EVERY pedestrian present in the raw file at
+that frame (complete over the window or not), with velocities as above (backward differences; zero for
+someone absent from the previous frame) and the scene's obstacles. Those forces depend on the frame only,
+not on the window, so they are computed once per raw frame and gathered for every window containing it.
+Nothing after a window's last observed frame enters any field but ``g_r_GT``. The goal term uses
+observed data from later observed steps (goal = last observed position), as SPEC 6 defines it.
+
+Splits are cached on disk (`split_features`): one ``<scene>_<split>.npz`` per split under ``cache_dir``,
+holding a key that hashes the trajectory files' bytes, the obstacle files' bytes, every parameter, the
+source of `sfm` and of this module, and `FEATURES_VERSION`; a file whose key differs is rebuilt.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Final, Literal, Sequence
+
+import numpy as np
+
+import sfm
+from learned.data import DT, SCENES, SPLITS, FrameTable, Windows, load_split, split_files
+from learned.scenes import MAP_SCENES, obstacle_file, read_wkt
+
+FEATURES_VERSION: Final = 1  # bump when the definitions above change
+N_BINS: Final = 4  # M, angle bins (SPEC 6)
+CACHE_DIR: Final = Path(__file__).resolve().parent.parent / ".cache" / "features"
+
+ObstacleChoice = Literal["mask", "map", "none"]
+OBSTACLE_CHOICES: Final = ("mask", "map", "none")
+
+# The scene whose obstacles act on each sequence. Train/val splits hold other scenes' sequences, and each
+# file feels its own scene's obstacles. crowds_zara03 was filmed by the ZARA camera (OpenTraj gives it the
+# same H.txt as zara01/02); 87 % of its positions fall on zara2's walkable pixels (zara1's: 87.2 %).
+# uni_examples has no reference frame and its view is not documented (Y-Net issue #46), so it gets none.
+SEQUENCE_SCENE: Final[dict[str, str | None]] = {
+    "biwi_eth": "eth",
+    "biwi_hotel": "hotel",
+    "crowds_zara01": "zara1",
+    "crowds_zara02": "zara2",
+    "crowds_zara03": "zara2",
+    "students001": "univ",
+    "students003": "univ",
+    "uni_examples": None,
+}
+
+_FIELDS: Final = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "g_r_GT", "velocity", "desired_speed",
+                  "seq_start_end", "ped_ids", "frames")
+
+
+@dataclass(frozen=True, eq=False)
+class Features:
+    """SoFGAN inputs of every pedestrian-window of a split, packed like `learned.data.Windows`.
+
+    Attributes (P pedestrian-windows, W windows, T observed steps, M bins; see the module docstring):
+        X_rel: ``[P, T, 2]`` m per step.
+        f_goal: ``[P, T, 2]`` m/s².
+        R_p: ``[P, T, 2, M, 2]`` m/s², ``[:, :, 0]`` agent bins, ``[:, :, 1]`` obstacle bins, heading frame.
+        F_total_obs: ``[P, T, 2]`` m per step².
+        X_r: ``[P, T, 2]`` m.
+        g_r_GT: ``[P, 2]`` m.
+        velocity: ``[P, T, 2]`` m/s.
+        desired_speed: ``[P]`` m/s.
+        seq_start_end: ``[W, 2]`` int64, as in `Windows`.
+        ped_ids: ``[P]`` int64.
+        frames: ``[W, obs_len + pred_len]`` int64 raw frame ids.
+        key: the cache key these were built under ("" when not built through the cache).
+    """
+
+    X_rel: np.ndarray
+    f_goal: np.ndarray
+    R_p: np.ndarray
+    F_total_obs: np.ndarray
+    X_r: np.ndarray
+    g_r_GT: np.ndarray
+    velocity: np.ndarray
+    desired_speed: np.ndarray
+    seq_start_end: np.ndarray
+    ped_ids: np.ndarray
+    frames: np.ndarray
+    key: str = ""
+
+    @property
+    def num_peds(self) -> int:
+        return len(self.X_rel)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays by name (everything but ``key``)."""
+        return {name: getattr(self, name) for name in _FIELDS}
+
+
+@dataclass(frozen=True, eq=False)
+class FrameForces:
+    """Per-row results for one file's `FrameTable` (rows sorted by frame, then ped id).
+
+    Attributes:
+        velocity: ``[R, 2]`` m/s, backward difference to the previous unique frame (zero if absent there).
+        agent_bins: ``[R, M, 2]`` m/s², heading frame, from all pedestrians present at the row's frame.
+        obstacle_bins: ``[R, M, 2]`` m/s², heading frame.
+    """
+
+    velocity: np.ndarray
+    agent_bins: np.ndarray
+    obstacle_bins: np.ndarray
+
+
+# --------------------------------------------------------------------------------------- per frame
+def _row_keys(table: FrameTable) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """A strictly increasing int64 key per row, ``frame_index * K + (ped - ped_min)``, and the frame index."""
+    frame_index = np.repeat(np.arange(len(table.frames), dtype=np.int64), np.diff(table.offsets))
+    ped_min = int(table.ped_ids.min()) if len(table.ped_ids) else 0
+    width = (int(table.ped_ids.max()) - ped_min + 1) if len(table.ped_ids) else 1
+    return frame_index * width + (table.ped_ids - ped_min), frame_index, width, ped_min
+
+
+def backward_velocities(table: FrameTable) -> np.ndarray:
+    """``[R, 2]`` m/s: ``(x_i - x_{i-1}) / DT`` against the previous unique frame, zero where the pedestrian
+    is absent there (its first frame, or after a gap)."""
+    keys, frame_index, width, _ = _row_keys(table)
+    prev = keys - width
+    j = np.clip(np.searchsorted(keys, prev), 0, max(len(keys) - 1, 0))
+    found = (frame_index > 0) & (keys[j] == prev) if len(keys) else np.zeros(0, bool)
+    velocity = np.zeros((len(keys), 2))
+    velocity[found] = (table.positions[found] - table.positions[j[found]]) / DT
+    return velocity
+
+
+def frame_forces(
+    table: FrameTable, obstacles: sfm.Obstacles | None, params: sfm.Params, n_bins: int = N_BINS
+) -> FrameForces:
+    """Agent and obstacle bins of every pedestrian at every frame of one file: one `sfm.compute_forces`
+    call per frame over everyone present in it."""
+    velocity = backward_velocities(table)
+    rows = len(table.ped_ids)
+    agent_bins = np.zeros((rows, n_bins, 2))
+    obstacle_bins = np.zeros((rows, n_bins, 2))
+    positions = np.ascontiguousarray(table.positions)
+    for i in range(len(table.frames)):
+        lo, hi = int(table.offsets[i]), int(table.offsets[i + 1])
+        if hi == lo:
+            continue
+        pos = positions[lo:hi]
+        # Goals are irrelevant here (the goal term is per window, see window_features); on-goal agents
+        # make it zero work.
+        forces = sfm.compute_forces(pos, velocity[lo:hi], pos, obstacles=obstacles, params=params,
+                                    n_bins=n_bins, bin_frame="heading")
+        agent_bins[lo:hi] = forces.agent_bins
+        obstacle_bins[lo:hi] = forces.obstacle_bins
+    return FrameForces(velocity=velocity, agent_bins=agent_bins, obstacle_bins=obstacle_bins)
+
+
+# -------------------------------------------------------------------------------------- per window
+def window_rows(windows: Windows, file_index: int, peds: np.ndarray) -> np.ndarray:
+    """Row indices ``[p, T]`` into ``windows.tables[file_index]`` of the observed steps of the
+    pedestrian-windows ``peds`` (all from that file)."""
+    table = windows.tables[file_index]
+    keys, _, width, ped_min = _row_keys(table)
+    start = windows.start_index[windows.window_of[peds]]
+    frame_index = start[:, None] + np.arange(windows.obs_len)
+    wanted = frame_index * width + (windows.ped_ids[peds] - ped_min)[:, None]
+    rows = np.searchsorted(keys, wanted)
+    if np.any(rows >= len(keys)) or np.any(keys[np.minimum(rows, len(keys) - 1)] != wanted):
+        raise ValueError(f"{windows.files[file_index]}: a window pedestrian is missing from its frame table")
+    return rows
+
+
+def compute_features(
+    windows: Windows,
+    obstacles: Sequence[sfm.Obstacles | None],
+    params: sfm.Params | None = None,
+    n_bins: int = N_BINS,
+) -> Features:
+    """Features of every pedestrian-window (no cache; see `split_features`).
+
+    Args:
+        windows: from `learned.data.load_split` / `load_files` / `windows`.
+        obstacles: one `sfm.Obstacles` (or None) per file of ``windows.files``.
+        params: engine parameters; ``sfm.Params()`` by default.
+        n_bins: M, angle bins.
+
+    Raises:
+        ValueError: ``obstacles`` does not match the files, or ``n_bins`` < 1.
+    """
+    params = sfm.DEFAULT_PARAMS if params is None else params
+    if len(obstacles) != len(windows.files):
+        raise ValueError(f"got {len(obstacles)} obstacle sets for {len(windows.files)} files")
+    if not isinstance(n_bins, int) or n_bins < 1:
+        raise ValueError(f"n_bins must be a positive integer, got {n_bins!r}")
+    T = windows.obs_len
+    P = windows.num_peds
+    velocity = np.zeros((P, T, 2))
+    R_p = np.zeros((P, T, 2, n_bins, 2))
+    source_of_ped = windows.source[windows.window_of]
+    for k, table in enumerate(windows.tables):
+        peds = np.flatnonzero(source_of_ped == k)
+        if len(peds) == 0:
+            continue
+        per_frame = frame_forces(table, obstacles[k], params, n_bins)
+        rows = window_rows(windows, k, peds)
+        velocity[peds] = per_frame.velocity[rows]
+        R_p[peds, :, 0] = per_frame.agent_bins[rows]
+        R_p[peds, :, 1] = per_frame.obstacle_bins[rows]
+    return _assemble(windows, velocity, R_p, params)
+
+
+def _assemble(windows: Windows, velocity: np.ndarray, R_p: np.ndarray, params: sfm.Params) -> Features:
+    obs = np.asarray(windows.obs, dtype=np.float64)  # [P, T, 2]
+    P, T, _ = obs.shape
+    X_rel = np.zeros_like(obs)
+    X_rel[:, 1:] = obs[:, 1:] - obs[:, :-1]
+    F_total_obs = X_rel - np.concatenate([np.zeros((P, 1, 2)), X_rel[:, :-1]], axis=1)
+    X_r = obs - obs[:, :1]
+    g_r_GT = np.asarray(windows.traj[:, -1], dtype=np.float64) - obs[:, 0]
+    desired_speed = np.linalg.norm(X_rel[:, 1:], axis=2).mean(axis=1) / DT if T > 1 else np.zeros(P)
+    goals = np.repeat(obs[:, -1:], T, axis=1)
+    f_goal = sfm.goal_force(
+        obs.reshape(-1, 2), velocity.reshape(-1, 2), goals.reshape(-1, 2),
+        np.repeat(desired_speed, T), np.full(P * T, params.k_person),
+    ).reshape(P, T, 2)
+    return Features(
+        X_rel=X_rel, f_goal=f_goal, R_p=R_p, F_total_obs=F_total_obs, X_r=X_r, g_r_GT=g_r_GT,
+        velocity=velocity, desired_speed=desired_speed,
+        seq_start_end=np.asarray(windows.seq_start_end), ped_ids=np.asarray(windows.ped_ids),
+        frames=np.asarray(windows.frames),
+    )
+
+
+# ------------------------------------------------------------------------------------------ obstacles
+def sequence_of(path: str | Path) -> str:
+    """The sequence of a Social-GAN file: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
+    stem = Path(path).stem
+    for suffix in ("_train", "_val"):
+        if stem.endswith(suffix):
+            return stem[: -len(suffix)]
+    return stem
+
+
+def obstacle_scene(path: str | Path) -> str | None:
+    """The scene whose obstacles act in file ``path`` (`SEQUENCE_SCENE`); ValueError if unknown."""
+    seq = sequence_of(path)
+    if seq not in SEQUENCE_SCENE:
+        raise ValueError(f"{path}: unknown sequence {seq!r} (known: {sorted(SEQUENCE_SCENE)}); "
+                         "pass obstacles='none' for data without scene obstacles")
+    return SEQUENCE_SCENE[seq]
+
+
+def obstacle_paths(files: Sequence[str | Path], obstacles: ObstacleChoice,
+                   scenes_root: str | Path | None = None) -> list[Path | None]:
+    """The WKT file used for each trajectory file (None: no obstacles). ``"map"`` uses map.xml obstacles
+    for ETH/HOTEL sequences and the mask for UCY ones, which have no map."""
+    if obstacles not in OBSTACLE_CHOICES:
+        raise ValueError(f"obstacles must be one of {OBSTACLE_CHOICES}, got {obstacles!r}")
+    if obstacles == "none":
+        return [None] * len(files)
+    out: list[Path | None] = []
+    for f in files:
+        scene = obstacle_scene(f)
+        if scene is None:
+            out.append(None)
+        else:
+            source = "map" if obstacles == "map" and scene in MAP_SCENES else "mask"
+            out.append(obstacle_file(scene, source, scenes_root))
+    return out
+
+
+def _load_obstacles(paths: Sequence[Path | None]) -> list[sfm.Obstacles | None]:
+    """Each WKT file read once, however many trajectory files share it."""
+    loaded: dict[Path, sfm.Obstacles] = {}
+    for p in paths:
+        if p is not None and p not in loaded:
+            loaded[p] = sfm.Obstacles.from_geometries(read_wkt(p))
+    return [None if p is None else loaded[p] for p in paths]
+
+
+# ----------------------------------------------------------------------------------------------- cache
+def _code_digest() -> str:
+    """Hash of the engine's and this module's source: a changed force means changed features."""
+    h = hashlib.sha256()
+    for path in sorted(Path(sfm.__file__).parent.glob("*.py")) + [Path(__file__)]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
+def cache_key(
+    files: Sequence[str | Path],
+    obstacle_files: Sequence[Path | None],
+    params: sfm.Params,
+    n_bins: int,
+    obstacles: ObstacleChoice,
+    min_peds: int,
+) -> str:
+    """SHA-256 over everything the features depend on: the bytes of every trajectory and obstacle file,
+    every `sfm.Params` field, ``n_bins``, the obstacle choice, ``min_peds``, `FEATURES_VERSION` and the
+    code (`_code_digest`)."""
+    h = hashlib.sha256()
+    meta = {
+        "version": FEATURES_VERSION,
+        "params": {f.name: repr(getattr(params, f.name)) for f in fields(params)},
+        "n_bins": n_bins,
+        "obstacles": obstacles,
+        "min_peds": min_peds,
+        "code": _code_digest(),
+    }
+    h.update(json.dumps(meta, sort_keys=True).encode())
+    for f, o in zip(files, obstacle_files):
+        h.update(b"\0file\0" + Path(f).name.encode() + b"\0" + hashlib.sha256(Path(f).read_bytes()).digest())
+        h.update(b"\0obst\0" + (hashlib.sha256(o.read_bytes()).digest() if o is not None else b"none"))
+    return h.hexdigest()
+
+
+def cache_path(scene: str, split: str, cache_dir: str | Path | None = None) -> Path:
+    """Where `split_features` keeps ``scene``/``split``: ``<cache_dir>/<scene>_<split>.npz``."""
+    return Path(cache_dir if cache_dir is not None else CACHE_DIR) / f"{scene}_{split}.npz"
+
+
+def _read_cache(path: Path, key: str) -> Features | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            return Features(**{name: z[name] for name in _FIELDS}, key=key)
+    except (OSError, KeyError, ValueError):
+        return None  # missing, stale layout or truncated: rebuild
+
+
+def _write_cache(path: Path, features: Features) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    # Compressed: half of R_p is zeros (empty bins), so the files shrink about 4x for ~1 s per 50 MB.
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, key=np.array(features.key), **features.arrays())
+    os.replace(tmp, path)  # atomic: a reader never sees half a file
+
+
+def split_features(
+    scene: str,
+    split: str,
+    *,
+    params: sfm.Params | None = None,
+    n_bins: int = N_BINS,
+    obstacles: ObstacleChoice = "mask",
+    min_peds: int = 1,
+    data_root: str | Path | None = None,
+    scenes_root: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    use_cache: bool = True,
+) -> Features:
+    """Features of every window of ``<scene>/<split>`` (`learned.data.load_split`), cached on disk.
+
+    Args:
+        scene, split: e.g. ``"eth"``, ``"train"``.
+        params: engine parameters; ``sfm.Params()`` by default.
+        n_bins: M, angle bins.
+        obstacles: ``"mask"`` (oracle.png obstacles of each file's scene), ``"map"`` (map.xml for ETH/HOTEL
+            files, the mask for UCY files) or ``"none"``.
+        min_peds: minimum complete pedestrians per window, as in `load_split`.
+        data_root: trajectory root (default ``data/eth_ucy``); scenes_root: scene assets (``data/scenes``).
+        cache_dir: default ``.cache/features`` in the repository.
+        use_cache: False computes without reading or writing the cache.
+    """
+    params = sfm.DEFAULT_PARAMS if params is None else params
+    if not isinstance(params, sfm.Params):
+        raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
+    files = split_files(scene, split, data_root)
+    obstacle_files = obstacle_paths(files, obstacles, scenes_root)
+    key = cache_key(files, obstacle_files, params, n_bins, obstacles, min_peds)
+    path = cache_path(scene, split, cache_dir)
+    if use_cache:
+        cached = _read_cache(path, key)
+        if cached is not None:
+            return cached
+    windows = load_split(scene, split, min_peds=min_peds, root=data_root)
+    features = compute_features(windows, _load_obstacles(obstacle_files), params, n_bins)
+    features = Features(**features.arrays(), key=key)
+    if use_cache:
+        _write_cache(path, features)
+    return features
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    """One line of `build_all`: which split, how many pedestrian-windows, seconds, and the cache file."""
+
+    scene: str
+    split: str
+    num_peds: int
+    seconds: float
+    path: Path
+    bytes: int
+
+
+def build_all(
+    scenes: Sequence[str] = SCENES, splits: Sequence[str] = SPLITS, **kwargs
+) -> list[BuildReport]:
+    """`split_features` for every scene and split (building what is missing or stale); ``kwargs`` go to it."""
+    reports = []
+    for scene in scenes:
+        for split in splits:
+            t0 = time.perf_counter()
+            f = split_features(scene, split, **kwargs)
+            path = cache_path(scene, split, kwargs.get("cache_dir"))
+            size = path.stat().st_size if path.is_file() else 0
+            reports.append(BuildReport(scene, split, f.num_peds, time.perf_counter() - t0, path, size))
+    return reports
+
+
+if __name__ == "__main__":
+    import sys
+
+    from learned.cli import main
+
+    sys.exit(main(["features", *sys.argv[1:]]))

@@ -1,0 +1,323 @@
+"""Scene obstacles of the five ETH/UCY scenes in world metres (SPEC 3), built once and shipped as WKT.
+
+Two sources, both in the Social-GAN world frame of `data/eth_ucy` (metres):
+
+* ``"mask"`` (all five scenes): the walkable mask ``oracle.png`` (1 = walkable) taken through ``H_sgan.txt``
+  (``[x, y, 1]^T ~ H_sgan [col, row, 1]^T``) by `sfm.Obstacles.from_mask`: one polygon per connected
+  non-walkable region, simplified within half a pixel.
+* ``"map"`` (ETH and HOTEL only; UCY has no such map): OpenTraj's ``map.xml``. Its segments, chained where
+  one ends exactly where the next begins, become line strings (walls); its circles become polygons.
+
+``python -m learned.scenes build`` (or ``sofgan scenes build``) writes
+``data/scenes/<scene>/obstacles_mask.wkt`` and, for ETH/HOTEL, ``obstacles_map.wkt``; `scene_obstacles`
+reads those shipped files, so nothing is rebuilt at run time. ``sofgan scenes draw`` makes the overlay
+pictures (`learned.scene_pictures`).
+"""
+from __future__ import annotations
+
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final, Literal, Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon
+
+import sfm
+from learned.data import SCENES
+
+ObstacleSource = Literal["mask", "map"]
+OBSTACLE_SOURCES: Final = ("mask", "map")
+MAP_SCENES: Final = ("eth", "hotel")  # the scenes with an OpenTraj map.xml
+
+SCENES_ROOT: Final = Path(__file__).resolve().parent.parent / "data" / "scenes"
+
+# Non-walkable regions smaller than this are dropped from the mask obstacles. A speck of a few pixels is
+# annotation noise, not an obstacle, and each one would cost the kernels a shape. 0.05 m² is about
+# 110 px in UCY (2.1 cm x 2.4 cm pixels); none of the current masks has such a speck (the smallest region,
+# a HOTEL pole, is 1.75 m²), so nothing is dropped today; the build reports the count.
+MIN_AREA: Final = 0.05  # m²
+
+# Circles of map.xml become regular polygons with 4 * CIRCLE_QUAD_SEGS sides (32: the polygon's inradius
+# is 0.5 % short of the radius, 1 mm for HOTEL's 0.2 m poles).
+CIRCLE_QUAD_SEGS: Final = 8
+
+WKT_DECIMALS: Final = 6  # µm in world metres: far below the half-pixel (1 cm) simplification
+_CHAIN_TOL: Final = 1e-9  # m: segments whose ends are this close are joined into one line string
+_OPENTRAJ_NS: Final = "https://github.com/amiryanj/OpenTraj"
+
+
+# ------------------------------------------------------------------------------------------- assets
+def scene_dir(scene: str, root: str | Path | None = None) -> Path:
+    """``<root>/<scene>`` (root defaults to ``data/scenes`` in this repository); ValueError if missing."""
+    base = Path(root) if root is not None else SCENES_ROOT
+    folder = base / scene
+    if not folder.is_dir():
+        known = sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
+        raise ValueError(f"no scene folder {folder} (scenes under {base}: {known})")
+    return folder
+
+
+def read_homography(scene: str, root: str | Path | None = None) -> np.ndarray:
+    """``H_sgan`` ``[3, 3]``: ``[x, y, 1]^T ~ H [col, row, 1]^T``, reference.png pixels -> world metres."""
+    path = scene_dir(scene, root) / "H_sgan.txt"
+    try:
+        H = np.loadtxt(path, dtype=np.float64)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read homography {path}: {exc}") from exc
+    if H.shape != (3, 3) or not np.all(np.isfinite(H)):
+        raise ValueError(f"{path}: expected a finite 3x3 matrix, got shape {H.shape}")
+    return H
+
+
+def image_size(scene: str, root: str | Path | None = None) -> tuple[int, int]:
+    """``(width, height)`` of the scene's ``reference.png`` in pixels: the frame ``H_sgan`` is defined on."""
+    from PIL import Image
+
+    with Image.open(scene_dir(scene, root) / "reference.png") as img:
+        return img.size
+
+
+def read_walkable(scene: str, root: str | Path | None = None) -> np.ndarray:
+    """The walkable mask ``[rows, cols]`` bool (True = walkable), cropped to the reference image.
+
+    ZARA2's ``oracle.png`` is 736 x 640: the 720 x 576 mask sits at the top-left and the rest is padding.
+    Cropping keeps the padding from becoming a false obstacle below and right of the image (its row 576
+    is even partly marked walkable, a padding artefact; shifting the mask by a row or a column makes it
+    agree less with ZARA1's, which the same camera filmed).
+
+    Raises:
+        ValueError: the mask is not binary, or smaller than the reference image.
+    """
+    from PIL import Image
+
+    path = scene_dir(scene, root) / "oracle.png"
+    with Image.open(path) as img:
+        mask = np.asarray(img.convert("L"))
+    values = np.unique(mask)
+    if not np.all(np.isin(values, (0, 1))):
+        raise ValueError(f"{path}: expected a 0/1 mask, found values {values[:10].tolist()}")
+    width, height = image_size(scene, root)
+    if mask.shape[0] < height or mask.shape[1] < width:
+        raise ValueError(f"{path}: mask {mask.shape[1]}x{mask.shape[0]} is smaller than reference.png {width}x{height}")
+    return mask[:height, :width] == 1
+
+
+def read_map_xml(path: str | Path) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, float, float]]]:
+    """Segments ``(x1, y1, x2, y2)`` and circles ``(x, y, radius)`` of an OpenTraj ``map.xml``, in metres.
+
+    Raises:
+        ValueError: unreadable XML, a missing or non-numeric attribute, a non-positive radius, or an obstacle
+            element this reader does not know (so that nothing is silently left out).
+    """
+    path = Path(path)
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ValueError(f"cannot read map {path}: {exc}") from exc
+    segments: list[tuple[float, float, float, float]] = []
+    circles: list[tuple[float, float, float]] = []
+    ns = f"{{{_OPENTRAJ_NS}}}"
+    obstacles = list(root.iter(f"{ns}TrialObstacle"))
+    if not obstacles:
+        raise ValueError(f"{path}: no TrialObstacle element (namespace {_OPENTRAJ_NS})")
+    for trial in obstacles:
+        for group in trial:
+            tag = group.tag.removeprefix(ns)
+            if tag == "Lines":
+                segments.extend(_floats(e, ("x1", "y1", "x2", "y2"), path) for e in group)
+            elif tag == "Circles":
+                for e in group:
+                    x, y, r = _floats(e, ("x", "y", "radius"), path)
+                    if r <= 0:
+                        raise ValueError(f"{path}: circle at ({x}, {y}) has radius {r}")
+                    circles.append((x, y, r))
+            elif tag == "Points" and len(group) == 0:
+                continue
+            else:
+                raise ValueError(f"{path}: unsupported obstacle element <{tag}> with {len(group)} children")
+    return segments, circles
+
+
+def _floats(element: ET.Element, names: Sequence[str], path: Path) -> tuple[float, ...]:
+    try:
+        values = tuple(float(element.attrib[n]) for n in names)
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{path}: <{element.tag.split('}')[-1]}> needs numeric {', '.join(names)}: {exc}") from None
+    if not all(np.isfinite(values)):
+        raise ValueError(f"{path}: non-finite value in <{element.tag.split('}')[-1]}> {element.attrib}")
+    return values
+
+
+# ------------------------------------------------------------------------------------------ geometry
+def chain_segments(segments: Sequence[tuple[float, float, float, float]]) -> list[LineString]:
+    """Join segments, in order, into line strings wherever one ends where the next begins.
+
+    A chain matters to the force: at a vertex shared by one line string the local-minimum rule of SPEC 2.2
+    counts the corner once, while two separate segments would each push from their end point.
+    """
+    chains: list[list[tuple[float, float]]] = []
+    for x1, y1, x2, y2 in segments:
+        if chains and np.hypot(chains[-1][-1][0] - x1, chains[-1][-1][1] - y1) <= _CHAIN_TOL:
+            chains[-1].append((x2, y2))
+        else:
+            chains.append([(x1, y1), (x2, y2)])
+    return [LineString(c) for c in chains]
+
+
+def map_geometries(scene: str, root: str | Path | None = None) -> list:
+    """ETH/HOTEL ``map.xml`` obstacles in metres: wall line strings, then circle polygons."""
+    if scene not in MAP_SCENES:
+        raise ValueError(f"scene {scene!r} has no map.xml; the map source exists for {MAP_SCENES}")
+    segments, circles = read_map_xml(scene_dir(scene, root) / "map.xml")
+    walls = chain_segments(segments)
+    discs = [Point(x, y).buffer(r, quad_segs=CIRCLE_QUAD_SEGS) for x, y, r in circles]
+    return [*walls, *discs]
+
+
+def mask_geometries(scene: str, root: str | Path | None = None, min_area: float = MIN_AREA) -> tuple[list, int]:
+    """Mask obstacles in metres: the non-walkable regions of ``oracle.png`` through ``H_sgan``.
+
+    Returns:
+        The polygons (largest first) and how many smaller than ``min_area`` (m²) were dropped.
+    """
+    if min_area < 0:
+        raise ValueError(f"min_area must be >= 0, got {min_area}")
+    obstacles = sfm.Obstacles.from_mask(read_walkable(scene, root), read_homography(scene, root))
+    polygons = sorted(obstacles.to_geometries(), key=lambda p: -p.area)
+    kept = [p for p in polygons if p.area >= min_area]
+    return kept, len(polygons) - len(kept)
+
+
+# ------------------------------------------------------------------------------------------- WKT files
+def obstacle_file(scene: str, source: ObstacleSource = "mask", root: str | Path | None = None) -> Path:
+    """Path of the shipped WKT file of ``scene`` and ``source``."""
+    _check_source(scene, source)
+    return scene_dir(scene, root) / f"obstacles_{source}.wkt"
+
+
+def write_wkt(path: str | Path, geometries: Sequence, header: Sequence[str] = ()) -> None:
+    """One WKT geometry per line after ``# `` header lines; coordinates rounded to `WKT_DECIMALS`.
+
+    Raises:
+        ValueError: a geometry that is invalid once rounded (so a broken file is never written).
+    """
+    lines = [f"# {h}" for h in header]
+    for i, geom in enumerate(geometries):
+        text = shapely.to_wkt(geom, rounding_precision=WKT_DECIMALS, trim=True)
+        back = shapely.from_wkt(text)
+        if not back.is_valid or back.is_empty:
+            raise ValueError(f"{path}: geometry {i} is invalid after rounding to {WKT_DECIMALS} decimals")
+        lines.append(text)
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def read_wkt(path: str | Path) -> list:
+    """The geometries of a WKT file written by `write_wkt` (``#`` lines and blank lines skipped).
+
+    Raises:
+        ValueError: naming the file and 1-based line of text that is not WKT.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"cannot read obstacle file {path}: {exc}") from exc
+    geometries = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        try:
+            geometries.append(shapely.from_wkt(line))
+        except shapely.errors.GEOSException as exc:
+            raise ValueError(f"{path}: line {lineno} is not WKT: {exc}") from None
+    return geometries
+
+
+def scene_obstacles(scene: str, source: ObstacleSource = "mask", root: str | Path | None = None) -> sfm.Obstacles:
+    """The shipped obstacles of a scene as `sfm.Obstacles` (world metres, SGAN frame).
+
+    Args:
+        scene: ``eth``, ``hotel``, ``univ``, ``zara1`` or ``zara2``.
+        source: ``"mask"`` (all scenes) or ``"map"`` (ETH and HOTEL).
+        root: folder holding ``<scene>/obstacles_<source>.wkt``; defaults to ``data/scenes``.
+
+    Raises:
+        ValueError: unknown scene or source, a scene without that source, or a missing/unreadable file.
+    """
+    path = obstacle_file(scene, source, root)
+    if not path.is_file():
+        raise ValueError(f"no obstacle file {path}; build it with `python -m learned.scenes build`")
+    return sfm.Obstacles.from_geometries(read_wkt(path))
+
+
+def _check_source(scene: str, source: str) -> None:
+    if source not in OBSTACLE_SOURCES:
+        raise ValueError(f"obstacle source must be one of {OBSTACLE_SOURCES}, got {source!r}")
+    if source == "map" and scene not in MAP_SCENES:
+        raise ValueError(f"scene {scene!r} has no map.xml; the map source exists for {MAP_SCENES}")
+
+
+def sources_of(scene: str) -> tuple[str, ...]:
+    """The obstacle sources available for ``scene``."""
+    return OBSTACLE_SOURCES if scene in MAP_SCENES else ("mask",)
+
+
+# ------------------------------------------------------------------------------------------- building
+@dataclass(frozen=True)
+class BuiltFile:
+    """What `build` wrote: the file, its shape count and (mask only) how many specks were dropped."""
+
+    path: Path
+    shapes: int
+    dropped: int = 0
+
+
+def build(
+    scenes: Sequence[str] = SCENES, root: str | Path | None = None, min_area: float = MIN_AREA
+) -> list[BuiltFile]:
+    """Rebuild ``obstacles_mask.wkt`` (all scenes) and ``obstacles_map.wkt`` (ETH, HOTEL) under ``root``."""
+    built = []
+    for scene in scenes:
+        polygons, dropped = mask_geometries(scene, root, min_area)
+        path = obstacle_file(scene, "mask", root)
+        write_wkt(path, polygons, [
+            f"{scene} obstacles from oracle.png (1 = walkable) + H_sgan.txt via sfm.Obstacles.from_mask;",
+            f"world metres, Social-GAN frame; {len(polygons)} polygons, {dropped} smaller than {min_area} m2 dropped.",
+            "Built by `python -m learned.scenes build`; do not edit by hand.",
+        ])
+        built.append(BuiltFile(path, len(polygons), dropped))
+        if scene in MAP_SCENES:
+            geoms = map_geometries(scene, root)
+            path = obstacle_file(scene, "map", root)
+            write_wkt(path, geoms, [
+                f"{scene} obstacles from OpenTraj map.xml: chained segments as LINESTRING walls, circles as "
+                f"{4 * CIRCLE_QUAD_SEGS}-gon POLYGONs;",
+                "world metres, Social-GAN frame. Built by `python -m learned.scenes build`; do not edit by hand.",
+            ])
+            built.append(BuiltFile(path, len(geoms)))
+    return built
+
+
+def inside_any(geometries: Sequence, points: np.ndarray) -> np.ndarray:
+    """``[K]`` bool: the points ``[K, 2]`` (m) that lie inside (or on) an obstacle.
+
+    A polygon holds its interior; a wall (line string) holds only its own points, except a closed one,
+    which outlines an object (HOTEL's bench) and so holds the area it encloses.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    hit = np.zeros(len(points), dtype=bool)
+    for geom in geometries:
+        if isinstance(geom, LineString) and geom.is_closed and len(geom.coords) >= 4:
+            geom = Polygon(geom.coords)
+        hit |= shapely.intersects_xy(geom, points[:, 0], points[:, 1])
+    return hit
+
+
+if __name__ == "__main__":
+    from learned.cli import main
+
+    sys.exit(main(["scenes", *sys.argv[1:]]))
