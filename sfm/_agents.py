@@ -51,6 +51,7 @@ def agent_forces(
     n = pos_s.shape[0]
     m_bins = thresholds.shape[0]
     cos2 = cos_cone * cos_cone
+    wide_cone = cos_cone < 0.0  # a cone wider than pi/2: r.w may be negative inside it
     table_A = np.ascontiguousarray(pair_table[:, :, 0])
     table_inv_B = 1.0 / pair_table[:, :, 1]
     table_d = np.ascontiguousarray(pair_table[:, :, 2])
@@ -75,9 +76,6 @@ def agent_forces(
             kp = kind_s[i]
             c = cell_of[i]
             m = 0
-            # min_q t_qp kept as a fraction num / den, so that no candidate pays for a division.
-            t_num = math.inf
-            t_den = 1.0
             for dy in range(-reach, reach + 1):
                 start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
                 for j in range(start, end):
@@ -89,21 +87,24 @@ def agent_forces(
                     d2 = ex * ex + ey * ey
                     nbr[m] = j
                     dd[m] = d2
-                    near = (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
-                    if zanlungo:
-                        ux = vel_s[j, 0] - vx
-                        uy = vel_s[j, 1] - vy
-                        rw = ex * ux + ey * uy
-                        w2 = ux * ux + uy * uy
-                        if cos_cone >= 0.0:
-                            cone = (rw >= 0.0) & (rw * rw >= cos2 * d2 * w2)
-                        else:
-                            cone = rw >= cos_cone * math.sqrt(d2 * w2)
-                        better = near & cone & (w2 > 0.0) & (rw * t_den < t_num * w2)
-                        t_num = rw if better else t_num
-                        t_den = w2 if better else t_den
-                    m += near
-            t_first = t_num / t_den
+                    m += (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
+            t_first = math.inf
+            if zanlungo:
+                # min_q t_qp over the neighbours approaching inside the cone (SPEC 2.3).
+                for k in range(m):
+                    j = nbr[k]
+                    ex = px - pos_s[j, 0]
+                    ey = py - pos_s[j, 1]
+                    ux = vel_s[j, 0] - vx
+                    uy = vel_s[j, 1] - vy
+                    rw = ex * ux + ey * uy
+                    w2 = ux * ux + uy * uy
+                    if wide_cone:
+                        cone = (rw >= 0.0) | (rw * rw <= cos2 * dd[k] * w2)
+                    else:
+                        cone = (rw >= 0.0) & (rw * rw >= cos2 * dd[k] * w2)
+                    t = rw / w2
+                    t_first = t if (cone & (w2 > 0.0) & (t < t_first)) else t_first
             out_ttc[p] = t_first
             tx = 0.0
             ty = 0.0

@@ -28,6 +28,7 @@ VARIANTS = [
     dict(delta="predicted"),
     dict(agent_model="helbing"),
     dict(t_min=0.3, cone_angle=1.2),
+    dict(cone_angle=2.0, delta="predicted"),  # a cone wider than pi/2
 ]
 
 
