@@ -47,6 +47,11 @@ def _steps_for(n: int) -> tuple[int, int]:
 
 
 def _rss_mb() -> float:
+    """Peak resident set of this process, MB. VmHWM, not ru_maxrss: Linux carries ru_maxrss over from
+    the parent across fork and exec, so a worker would report the benchmark driver's peak."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -131,7 +136,8 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
         f"Machine: {meta['machine']}; sofgan engine on {meta['threads']} threads ({meta['threading_layer']}).",
         f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
         "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
-        "both bin sets and the integration for us). Command: `python bench/engine.py`.",
+        "both bin sets and the integration for us); ours is the median of 3 fresh processes (range in brackets),",
+        "each peer ran once in the same invocation. Command: `python bench/engine.py`.",
         "",
         "| N | obstacles | sofgan ms/step | peak RSS MB | " + " | ".join(f"{n} ms/step (× ours)" for n in names) + " |",
         "|---:|:---:|---:|---:|" + "---:|" * len(names),
@@ -147,7 +153,8 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
             else:
                 cells.append(f"{p['ms_per_step']:.3g} ({p['ms_per_step'] / r['ms_per_step']:.1f}×)")
         lines.append(
-            f"| {r['n']:,} | {'yes' if r['obstacles'] else 'no'} | {r['ms_per_step']:.3g} | {r['peak_mb']:.0f} | "
+            f"| {r['n']:,} | {'yes' if r['obstacles'] else 'no'} | {r['ms_per_step']:.3g} "
+            f"({r['ms_min']:.3g}–{r['ms_max']:.3g}) | {r['peak_mb']:.0f} | "
             + " | ".join(cells) + " |"
         )
     lines += [
@@ -196,6 +203,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     parser.add_argument("--no-peers", action="store_true", help="time only our engine")
     parser.add_argument("--peer-steps", type=int, default=20, help="timed steps per peer (default 20)")
+    parser.add_argument("--repeats", type=int, default=3, help="fresh worker processes per configuration")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--worker", nargs=2, metavar=("N", "OBSTACLES"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -208,7 +216,13 @@ def main(argv: list[str] | None = None) -> None:
     configs = [(n, obst) for n in args.sizes for obst in (False, True)]
     rows, peers = [], []
     for n, obst in tqdm(configs, desc="engine benchmark", unit="config"):
-        rows.append(_run_worker(n, obst))
+        # Shared machines drift: three fresh workers per configuration, the median of their medians.
+        runs = [_run_worker(n, obst) for _ in range(args.repeats)]
+        row = dict(runs[len(runs) // 2])
+        times = sorted(r["ms_per_step"] for r in runs)
+        row.update(ms_per_step=float(np.median(times)), ms_min=times[0], ms_max=times[-1], repeats=len(runs),
+                   peak_mb=max(r["peak_mb"] for r in runs))
+        rows.append(row)
         if not args.no_peers:
             from peers import run_all
 
