@@ -21,6 +21,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from learned.evaluate import evaluate, format_tables
 
     t0 = time.perf_counter()
+    if args.model in ("sofgan", "fsofgan"):
+        try:
+            from learned.sampling import register_predictors
+        except ImportError as exc:
+            print(f"sofgan evaluate: error: the SoFGAN predictors need torch ({exc}); "
+                  "install the 'learned' extra: pip install -e '.[learned]'", file=sys.stderr)
+            return 2
+        register_predictors(weights=args.weights, method=args.sampling, n_candidates=args.candidates,
+                            threads=args.threads, bf16_candidates=args.bf16_candidates)
     try:
         result = evaluate(
             model=args.model,
@@ -41,6 +50,45 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=2)
             fh.write("\n")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    try:
+        from learned.train import config_from_json, default_out_dir, saved_config, train
+    except ImportError as exc:
+        print(f"sofgan train: error: training needs torch ({exc}); install the 'learned' extra: "
+              "pip install -e '.[learned]'", file=sys.stderr)
+        return 2
+    variant = args.variant or "sofgan"
+    out = args.out or default_out_dir(args.scene, variant)
+    try:
+        if args.resume and args.config is None and args.variant is None:
+            config = saved_config(out)
+        else:
+            config = config_from_json(args.config, variant)
+        if args.epochs is not None:
+            config = dataclasses.replace(config, epochs=args.epochs)
+        if args.profile:
+            from learned.train import profile_steps
+
+            r = profile_steps(args.scene, config, steps=args.profile, threads=args.threads, seed=args.seed)
+            print(f"{args.scene} ({variant}): {r['steps']} steps of ~{r['mean_peds']:.0f} pedestrians, "
+                  f"k = {config.samples}, {r['threads']} threads: step median {r['step_s_median']:.3f} s, "
+                  f"mean {r['step_s_mean']:.3f} s, min {r['step_s_min']:.3f} s; {r['steps_per_epoch']} steps "
+                  f"per epoch -> ~{r['epoch_s_estimate']:.0f} s + validation {r['validation_s']:.1f} s")
+            return 0
+        result = train(args.scene, config, out, resume=args.resume, seed=args.seed, threads=args.threads,
+                       progress=not args.no_progress, max_steps=args.max_steps, overwrite=args.overwrite)
+    except ValueError as exc:
+        print(f"sofgan train: error: {exc}", file=sys.stderr)
+        return 2
+    state = "stopped early (resume with --resume)" if result.interrupted else "done"
+    best = (f"best epoch {result.best_epoch}: val mADE {result.best_val_ade:.3f} m"
+            if result.best_epoch > 0 else "no epoch finished yet")
+    print(f"{args.scene}: {state}; {result.epochs_done} epochs, {best}; {result.seconds:.0f} s; {result.out_dir}")
     return 0
 
 
@@ -97,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="leave-one-out ETH/UCY evaluation: mADE/mFDE (both modes) and %%c")
     ev.add_argument("--model", default="cvm-s",
-                    help="registered predictor: cvm-s, cvm or gt (default: cvm-s)")
+                    help="registered predictor: cvm-s, cvm, gt, sofgan or fsofgan (default: cvm-s)")
     ev.add_argument("--samples", type=int, default=20, help="k, samples per pedestrian (default: 20)")
     ev.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
                     help=f"test scenes (default: {' '.join(SCENES)})")
@@ -106,7 +154,39 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     ev.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ev.add_argument("--sampling", choices=("kmeans", "direct"), default="kmeans",
+                    help="sofgan/fsofgan: kmeans (1000 candidates clustered into k) or direct (default: kmeans)")
+    ev.add_argument("--candidates", type=int, default=1000,
+                    help="sofgan/fsofgan: candidates clustered by --sampling kmeans (default: 1000)")
+    ev.add_argument("--weights", metavar="DIR",
+                    help="sofgan/fsofgan: folder of <scene>/generator.safetensors, or one generator file "
+                         "(default: learned/weights)")
+    ev.add_argument("--threads", type=int, default=2, help="sofgan/fsofgan: torch threads (default: 2)")
+    ev.add_argument("--bf16-candidates", action="store_true",
+                    help="sofgan/fsofgan with kmeans: CVAE goal candidates in bfloat16 (~2.5x faster on AMX CPUs)")
     ev.set_defaults(func=_cmd_evaluate)
+
+    tr = sub.add_parser("train", help="train SoFGAN on one leave-one-out split (needs the 'learned' extra)")
+    tr.add_argument("--scene", required=True, help=f"test scene of the split: {', '.join(SCENES)}")
+    tr.add_argument("--variant", choices=("sofgan", "wo1", "wo2", "noforce"),
+                    help="model variant: sofgan (default), wo1 (no CVAE), wo2 (no CVAE, no augmentation), "
+                         "noforce (no CVAE, no force inputs)")
+    tr.add_argument("--config", metavar="JSON",
+                    help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
+                         "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")
+    tr.add_argument("--epochs", type=int, help="number of epochs (overrides the config)")
+    tr.add_argument("--out", help="output folder (default: learned/weights/<scene>, "
+                                  "learned/weights/<variant>/<scene> for other variants)")
+    tr.add_argument("--resume", action="store_true", help="continue the run saved in the output folder")
+    tr.add_argument("--overwrite", action="store_true",
+                    help="start afresh even if the output folder holds a training state")
+    tr.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    tr.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    tr.add_argument("--max-steps", type=int, help="stop after this many steps in total (saving the state)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.add_argument("--profile", type=int, metavar="STEPS",
+                    help="only time STEPS training steps (after 3 warm-up steps) and one validation; write nothing")
+    tr.set_defaults(func=_cmd_train)
 
     sc = sub.add_parser("scenes", help="build the scene obstacle files (data/scenes) or draw their pictures")
     sc.add_argument("action", choices=("build", "draw"),

@@ -1,0 +1,290 @@
+"""Test-time sampling of a trained generator (SPEC 6) and the ``sofgan`` / ``fsofgan`` predictors.
+
+* ``direct``: k generator samples per pedestrian (CVAE goals from the prior z ~ N(0, α I)).
+* ``kmeans`` (Y-Net's test-time sampling, which the paper uses): with a CVAE, draw ``n_candidates`` = 1000
+  goals per pedestrian, cluster them into k = 20 with k-means and run the generator once per cluster centre;
+  without a CVAE, draw 1000 full trajectories and return the 20 cluster centres (the SoFGAN and fSoFGAN
+  trajectories are clustered separately, each in its own 24-d space).
+
+The generator treats pedestrians independently (the social context is in its inputs), so pedestrians are
+processed in chunks of a few thousand generator rows whatever their windows; `kmeans` is a batched Lloyd's
+algorithm with k-means++ seeding over all pedestrians of a chunk at once (NumPy, seeded by the caller's
+generator).
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from learned.batching import WindowSet
+from learned.model import Generator
+
+SAMPLING_METHODS = ("kmeans", "direct")
+N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
+WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
+Method = Literal["kmeans", "direct"]
+
+
+# ----------------------------------------------------------------------------------------------- k-means
+def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 30) -> np.ndarray:
+    """k-means of B independent point sets at once.
+
+    k-means++ seeding, then Lloyd iterations until no assignment changes (or ``iters``). An emptied
+    cluster is re-seeded with the point farthest from its centre, so every centre is the mean of a
+    non-empty cluster. Distances are computed in float32 (the candidates are float32 anyway); the centres
+    are accumulated in float64.
+
+    Args:
+        points: ``[B, N, d]`` (N >= k).
+        k: clusters per set.
+        rng: the source of the seeding draws.
+        iters: maximum Lloyd iterations.
+
+    Returns:
+        ``[B, k, d]`` float64 centres.
+    """
+    x = np.ascontiguousarray(points, dtype=np.float32)
+    if x.ndim != 3 or x.shape[1] < k or k < 1:
+        raise ValueError(f"points must have shape (B, N >= k, d) with k >= 1; got {x.shape}, k = {k}")
+    B, N, d = x.shape
+    bi = np.arange(B)
+    # k-means++ seeding: each next centre drawn with probability proportional to D(x)².
+    centres = np.empty((B, k, d), dtype=np.float32)
+    centres[:, 0] = x[bi, rng.integers(0, N, size=B)]
+    d2 = ((x - centres[:, :1]) ** 2).sum(-1, dtype=np.float64)  # [B, N]
+    for j in range(1, k):
+        cum = np.cumsum(d2, axis=1)
+        u = rng.random(B) * cum[:, -1]
+        idx = np.minimum((cum < u[:, None]).sum(1), N - 1)
+        centres[:, j] = x[bi, idx]
+        d2 = np.minimum(d2, ((x - centres[:, j: j + 1]) ** 2).sum(-1, dtype=np.float64))
+    assign = np.full((B, N), -1)
+    active = bi  # sets whose assignment still changes: converged ones drop out
+    for _ in range(iters):
+        xa, ca = x[active], centres[active]
+        dist = (ca * ca).sum(-1)[:, None, :] - 2.0 * (xa @ ca.transpose(0, 2, 1))  # [b, N, k] (+ |x|²)
+        new = dist.argmin(-1)
+        changed = (new != assign[active]).any(1)
+        active, new = active[changed], new[changed]
+        if len(active) == 0:
+            break
+        assign[active] = new
+        means, counts = _cluster_means(x[active], new, k)
+        full = counts > 0
+        centres[active] = np.where(full[:, :, None], means, centres[active]).astype(np.float32)
+        for a, j in zip(*np.nonzero(~full)):
+            # Empty cluster: take the point farthest from its current centre.
+            b = active[a]
+            own = ((x[b] - centres[b, assign[b]]) ** 2).sum(-1)
+            far = int(own.argmax())
+            centres[b, j] = x[b, far]
+            assign[b, far] = j
+    # Final centres in float64: the means of the final clusters.
+    means, counts = _cluster_means(x, assign, k)
+    return np.where((counts > 0)[:, :, None], means, centres.astype(np.float64))
+
+
+def _cluster_means(x: np.ndarray, assign: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means ``[B, k, d]`` (float64, 0 for empty clusters) and sizes ``[B, k]`` of the clusters."""
+    B, N, d = x.shape
+    lab = (assign + (np.arange(B) * k)[:, None]).ravel()
+    counts = np.bincount(lab, minlength=B * k).reshape(B, k)
+    flat = x.reshape(B * N, d)
+    sums = np.stack([np.bincount(lab, weights=flat[:, c], minlength=B * k) for c in range(d)], -1)
+    return sums.reshape(B, k, d) / np.maximum(counts, 1)[:, :, None], counts
+
+
+# ---------------------------------------------------------------------------------------------- sampling
+@dataclass(frozen=True)
+class Samples:
+    """k trajectories per pedestrian, relative to its last observed position (m, float64).
+
+    Attributes:
+        traj: ``[k, P, L, 2]`` SoFGAN (summed displacements).
+        ftraj: ``[k, P, L, 2]`` fSoFGAN (integrated forces).
+    """
+
+    traj: np.ndarray
+    ftraj: np.ndarray
+
+
+def sample(
+    model: Generator,
+    data: WindowSet,
+    k: int = 20,
+    method: Method = "direct",
+    *,
+    generator: torch.Generator | None = None,
+    rng: np.random.Generator | None = None,
+    n_candidates: int = N_CANDIDATES,
+    rows_per_chunk: int = 4096,
+    kmeans_chunk: int = 128,
+    candidate_dtype: torch.dtype | None = None,
+    device: torch.device | str = "cpu",
+) -> Samples:
+    """k samples for every pedestrian of ``data``.
+
+    Args:
+        model: a generator (put in eval mode here; restored afterwards).
+        data: the pedestrians.
+        k: samples (or clusters) per pedestrian.
+        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
+        generator: torch source of latents and noise.
+        rng: NumPy source of the k-means seeding (default: seeded from ``generator``).
+        n_candidates: candidates clustered by ``kmeans``.
+        rows_per_chunk: generator rows per forward pass (direct sampling, and trajectory candidates);
+            bounds the memory.
+        kmeans_chunk: pedestrians whose CVAE goal candidates are clustered together (``kmeans`` with a CVAE).
+        candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
+            ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
+        device: where the model runs.
+    """
+    if method not in SAMPLING_METHODS:
+        raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if method == "kmeans" and n_candidates < k:
+        raise ValueError(f"n_candidates ({n_candidates}) must be >= k ({k})")
+    if rng is None:
+        rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,), generator=generator)))
+    P = data.num_peds
+    L = model.config.pred_len
+    traj = np.empty((k, P, L, 2))
+    ftraj = np.empty((k, P, L, 2))
+    if method == "direct":
+        chunk = max(1, rows_per_chunk // k)
+    elif model.cvae is not None:
+        chunk = kmeans_chunk
+    else:
+        chunk = max(1, rows_per_chunk // n_candidates)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for start in range(0, P, chunk):
+                stop = min(P, start + chunk)
+                batch = data.peds(start, stop).to(device)
+                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype)
+                traj[:, start:stop] = t
+                ftraj[:, start:stop] = f
+    finally:
+        model.train(was_training)
+    return Samples(traj=traj, ftraj=ftraj)
+
+
+def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
+                  candidate_dtype: torch.dtype | None):
+    n = batch.num_peds
+    if method == "direct":
+        out = model(batch, k, generator, posterior=False)
+        return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+    if model.cvae is not None:
+        cand = model.cvae.sample_prior(batch.X_r, n_candidates, generator, dtype=candidate_dtype)  # [N_c, n, 2]
+        centres = kmeans(cand.transpose(0, 1).double().cpu().numpy(), k, rng)  # [n, k, 2]
+        goals = torch.from_numpy(centres.transpose(1, 0, 2)).to(batch.X_r)
+        out = model.run(batch, goals, model.noise(k, n, generator, batch.X_rel))
+        return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+    out = model(batch, n_candidates, generator, posterior=False)
+    res = []
+    for tr in (out.traj, out.ftraj):
+        pts = tr.permute(1, 0, 2, 3).reshape(n, n_candidates, -1).double().cpu().numpy()
+        c = kmeans(pts, k, rng)  # [n, k, L*2]
+        res.append(c.reshape(n, k, -1, 2).transpose(1, 0, 2, 3))
+    return res[0], res[1]
+
+
+# -------------------------------------------------------------------------------------------- predictors
+def scene_of(windows) -> str:
+    """The leave-one-out scene of windows read by `learned.data.load_split` (``<root>/<scene>/<split>/``)."""
+    scenes = {Path(f).parent.parent.name for f in windows.files}
+    if len(scenes) != 1:
+        raise ValueError(f"windows come from several scene folders {sorted(scenes)}; pass weights explicitly")
+    return scenes.pop()
+
+
+def features_for(windows, obstacles: str = "mask"):
+    """`learned.features.Features` of ``windows``: the cached split when it is exactly these windows, else
+    computed (seconds)."""
+    import sfm
+    from learned.features import compute_features, obstacle_paths, split_features
+    from learned.scenes import read_wkt
+
+    split = {Path(f).parent.name for f in windows.files}
+    try:
+        if len(split) == 1:
+            f = split_features(scene_of(windows), split.pop(), obstacles=obstacles)
+            if np.array_equal(f.ped_ids, windows.ped_ids) and np.array_equal(f.frames, windows.frames):
+                return f
+    except ValueError:
+        pass  # not a split under the data root: compute from the windows themselves
+    paths = obstacle_paths(windows.files, obstacles)
+    loaded: dict[Path, sfm.Obstacles] = {}
+    obst = []
+    for p in paths:
+        if p is not None and p not in loaded:
+            loaded[p] = sfm.Obstacles.from_geometries(read_wkt(p))
+        obst.append(None if p is None else loaded[p])
+    return compute_features(windows, obst)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_generator(path: str) -> Generator:
+    from learned.checkpoint import load_generator
+
+    return load_generator(path)
+
+
+def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
+                   method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
+                   bf16_candidates: bool = False):
+    """A `learned.evaluate.Predictor` for a trained generator.
+
+    Args:
+        output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
+        weights: a generator file, or a folder holding ``<scene>/generator.safetensors`` (the test scene is
+            read from the windows' file paths); default `WEIGHTS_ROOT` (``learned/weights``).
+        method: ``"kmeans"`` or ``"direct"``.
+        n_candidates: for ``kmeans``.
+        threads: ``torch.set_num_threads`` before predicting (None: leave it).
+        bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
+    """
+    from learned.checkpoint import GENERATOR_FILE
+
+    if output not in ("traj", "ftraj"):
+        raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
+    root = Path(weights) if weights is not None else WEIGHTS_ROOT
+
+    def predict(windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+        path = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
+        if not path.is_file():
+            raise ValueError(f"no SoFGAN weights at {path}; train them with `sofgan train --scene "
+                             f"{scene_of(windows)}` or pass --weights")
+        if threads is not None:
+            torch.set_num_threads(threads)
+        model = _cached_generator(str(path))
+        obstacles = model.metadata.get("obstacles", "mask")
+        data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
+        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+        s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
+                   candidate_dtype=torch.bfloat16 if bf16_candidates else None)
+        rel = s.traj if output == "traj" else s.ftraj
+        return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
+
+    return predict
+
+
+def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
+                        n_candidates: int = N_CANDIDATES, threads: int | None = None,
+                        bf16_candidates: bool = False) -> None:
+    """Register ``sofgan`` and ``fsofgan`` with `learned.evaluate` (replacing earlier registrations);
+    the arguments are `make_predictor`'s."""
+    from learned.evaluate import register_predictor
+
+    for name, output in (("sofgan", "traj"), ("fsofgan", "ftraj")):
+        register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,
+                                                threads=threads, bf16_candidates=bf16_candidates), replace=True)
