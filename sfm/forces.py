@@ -108,6 +108,8 @@ def compute_forces(
     thresholds = bin_thresholds(n_bins)
     if bin_frame not in ("world", "heading"):
         raise ValueError(f"bin_frame must be 'world' or 'heading', got {bin_frame!r}")
+    if neighbor_search not in ("grid", "all_pairs"):
+        raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
     if obstacles is not None and not isinstance(obstacles, Obstacles):
         raise ValueError(
             f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}"
@@ -119,8 +121,6 @@ def compute_forces(
     agent = np.zeros((n, 2))
     agent_bins = np.zeros((n, n_bins, 2))
     ttc = np.full(n, math.inf)
-    if neighbor_search not in ("grid", "all_pairs"):
-        raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
     if n > 1:
         # Below a few dozen agents scanning everybody is cheaper than building a grid, and equal to it.
         if neighbor_search == "grid" and n > _SMALL_SCENE:
