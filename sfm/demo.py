@@ -75,8 +75,8 @@ def run_demo(out_dir: str | Path = "demo_output", n_agents: int = 60, seconds: f
         f"sfm demo: {summary['agents']} people and {summary['robots']} robot crossed a 24 x 12 m hall with "
         f"4 pillars for {summary['simulated_s']:.0f} s ({steps} steps of {dt} s) in {elapsed:.2f} s wall "
         f"({summary['ms_per_step']:.2f} ms/step; a first run also compiles the kernels).\n"
-        f"  {arrived}/{summary['agents']} people are within 1 m of their goal; the closest two walking people "
-        f"came was {closest:.2f} m (centres); final mean speed {summary['mean_speed']:.2f} m/s.\n"
+        f"  {arrived}/{summary['agents']} people are within 1 m of their goal; two walking people came "
+        f"as close as {closest:.2f} m (centres); final mean speed {summary['mean_speed']:.2f} m/s.\n"
         f"  trajectories: {png}"
     )
     return summary
