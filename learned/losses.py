@@ -12,7 +12,8 @@ Details"); `learned.train.TrainConfig` holds the weights.
   the batch's windows (so λ1 weighs it as in the code the paper builds on); ``"mean"`` averages over
   pedestrians instead.
 * `kl_loss`: KL(N(μ, σ²) ‖ N(0, I)) summed over the latent dimensions, averaged over pedestrians.
-* `goal_loss`: best of k goal error ``min_k ‖g_k - g_r_GT‖`` (m), averaged over pedestrians.
+* `goal_loss`: best of k goal error ``min_k ‖g_k - g_r_GT‖`` (m), averaged over pedestrians (per window,
+  as the variety loss, when the latents are shared per window).
 """
 from __future__ import annotations
 
@@ -96,7 +97,13 @@ def kl_loss(mu: Tensor, logvar: Tensor) -> Tensor:
     return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
 
 
-def goal_loss(goals: Tensor, g_r_GT: Tensor) -> Tensor:
-    """``mean_p min_k ‖goals[k, p] - g_r_GT[p]‖`` (m) for ``goals [k, P, 2]``, ``g_r_GT [P, 2]``."""
+def goal_loss(goals: Tensor, g_r_GT: Tensor, window_of: Tensor | None = None, num_windows: int = 0) -> Tensor:
+    """``mean_p min_k ‖goals[k, p] - g_r_GT[p]‖`` (m) for ``goals [k, P, 2]``, ``g_r_GT [P, 2]``.
+
+    With ``window_of [P]`` (latents shared per window) the minimum is taken per window, of the error summed
+    over its pedestrians (scene mode), and the picked errors are averaged over the pedestrians."""
     d = torch.sqrt(((goals - g_r_GT.unsqueeze(0)) ** 2).sum(-1) + _EPS)  # [k, P]
-    return d.min(dim=0).values.mean()
+    if window_of is None:
+        return d.min(dim=0).values.mean()
+    idx = best_of_k(d.detach(), window_of, num_windows, "scene")
+    return d[idx, torch.arange(d.shape[1], device=d.device)].mean()

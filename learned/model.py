@@ -22,6 +22,15 @@ Generator (`Generator`)
       ``v_0 = X_rel[T-1]`` with semi-implicit Euler, Δt = 1 step, unit mass: ``v_t = v_{t-1} + F_t``,
       ``x_t = x_{t-1} + v_t`` (fSoFGAN; the same rule that turns ``F_total_obs`` back into the observed track).
 
+Latent sharing (``latent_sharing``)
+    ``"pedestrian"``: every pedestrian draws its own noise (and CVAE latent) per sample. ``"window"``: one
+    draw per window and sample, shared by the window's pedestrians (Social GAN's ``noise_mix_type="global"``;
+    the generator still maps it through each pedestrian's own inputs). The benchmark's scene mode (SPEC 5)
+    scores sample j of a window by the error summed over all its pedestrians; with independent draws, sample j
+    of two neighbours is two unrelated guesses and a window of n people almost never has a sample that suits
+    all of them. Shared draws give sample j one meaning for the whole window, which the scene-mode variety
+    loss of training can then shape.
+
 Goal input φ2 (``goal_input``)
     * ``"force"``: the goal force ``f_goal`` of the features (goal = last observed position), M(w/o1).
     * ``"cvae"``: the CVAE goal ``g`` (m, relative to the first observed position, like ``X_r`` and
@@ -72,6 +81,7 @@ N_BINS: int = 4  # M, as learned.features.N_BINS (not imported: that module load
 GOAL_INPUTS = ("cvae", "force", "none")
 GOAL_ENCODINGS = ("offset", "force")
 FORCE_TRANSFORMS = ("vlog", "symlog", "clip", "none")
+LATENT_SHARINGS = ("pedestrian", "window")
 K_PERSON: float = 1.52  # 1/s, sfm.Params().k_person (SPEC 2.4), for goal_encoding="force"
 
 
@@ -122,6 +132,7 @@ class GeneratorConfig:
     use_bins: bool = True  # φ3(R_p); off (with goal_input='none', use_total_force=False): no forces at all
     use_total_force: bool = True  # φ4(F_total_obs)
     rel_residual: bool = True  # rel = last observed displacement + head output (starts at constant velocity)
+    latent_sharing: Literal["pedestrian", "window"] = "pedestrian"  # one noise/latent draw per ... and sample
     force_transform: Literal["vlog", "symlog", "clip", "none"] = "vlog"
     force_scale: float = 1.0  # m/s², c of the vlog/symlog transforms
     force_clip: float = 100.0  # m/s², for force_transform="clip"
@@ -134,6 +145,8 @@ class GeneratorConfig:
             raise ValueError(f"goal_input must be one of {GOAL_INPUTS}, got {self.goal_input!r}")
         if self.goal_encoding not in GOAL_ENCODINGS:
             raise ValueError(f"goal_encoding must be one of {GOAL_ENCODINGS}, got {self.goal_encoding!r}")
+        if self.latent_sharing not in LATENT_SHARINGS:
+            raise ValueError(f"latent_sharing must be one of {LATENT_SHARINGS}, got {self.latent_sharing!r}")
         if self.force_transform not in FORCE_TRANSFORMS:
             raise ValueError(f"force_transform must be one of {FORCE_TRANSFORMS}, got {self.force_transform!r}")
         _positive("force_scale", self.force_scale)
@@ -167,6 +180,18 @@ class DiscriminatorConfig:
 def config_dict(config) -> dict:
     """A config as plain JSON-able data (nested configs become dicts, tuples lists)."""
     return asdict(config)
+
+
+def shared_randn(k: int, P: int, d: int, generator: torch.Generator | None, like: Tensor,
+                 window_of: Tensor | None = None) -> Tensor:
+    """``[k, P, d]`` standard normal draws: independent per pedestrian, or, given ``window_of [P]``, one draw
+    per window and sample shared by the window's pedestrians (rows ``window_of`` of a ``[k, W, d]`` draw)."""
+    if window_of is None:
+        return torch.randn(k, P, d, generator=generator, device=like.device, dtype=like.dtype)
+    if window_of.shape != (P,):
+        raise ValueError(f"window_of has shape {tuple(window_of.shape)}, expected ({P},)")
+    W = int(window_of.max()) + 1 if P else 0
+    return torch.randn(k, W, d, generator=generator, device=like.device, dtype=like.dtype)[:, window_of]
 
 
 def _check_kwargs(cls, kwargs: dict) -> None:
@@ -304,8 +329,9 @@ class GoalCVAE(nn.Module):
         return _flat_mlp(self.theta_d, torch.cat([obs, z], dim=2))
 
     def sample_prior(self, X_r: Tensor, k: int, generator: torch.Generator | None, *,
-                     dtype: torch.dtype | None = None, rows_per_chunk: int = 4096) -> Tensor:
-        """Test-time goals ``[k, P, 2]``: z ~ N(0, α I).
+                     dtype: torch.dtype | None = None, rows_per_chunk: int = 4096,
+                     window_of: Tensor | None = None) -> Tensor:
+        """Test-time goals ``[k, P, 2]``: z ~ N(0, α I) (one z per window and sample given ``window_of``).
 
         In eval mode θ_d runs with its batch norms folded into the linear layers (same function, less
         memory traffic), ``rows_per_chunk`` rows at a time (about 16 MB of activations: cache-friendly), and
@@ -313,8 +339,8 @@ class GoalCVAE(nn.Module):
         then carry ~0.4 % relative rounding). The latents are drawn at once, so the result does not depend
         on the chunking.
         """
-        z = torch.randn(k, X_r.shape[0], self.config.latent_dim, generator=generator, device=X_r.device,
-                        dtype=X_r.dtype) * math.sqrt(self.config.test_variance)
+        z = shared_randn(k, X_r.shape[0], self.config.latent_dim, generator, X_r, window_of) \
+            * math.sqrt(self.config.test_variance)
         if self.training:
             return self.decode(X_r, z)
         layers = self._folded_decoder(dtype or X_r.dtype)
@@ -349,11 +375,12 @@ class GoalCVAE(nn.Module):
             layers.append((w.T.contiguous().to(dtype), b.to(dtype), relu))
         return layers
 
-    def sample_posterior(self, X_r: Tensor, g_r_GT: Tensor, k: int, generator: torch.Generator | None
-                         ) -> tuple[Tensor, Tensor, Tensor]:
-        """Training goals ``[k, P, 2]`` with z = μ + σ ε, and ``mu, logvar [P, latent]``."""
+    def sample_posterior(self, X_r: Tensor, g_r_GT: Tensor, k: int, generator: torch.Generator | None,
+                         window_of: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """Training goals ``[k, P, 2]`` with z = μ + σ ε (ε shared per window given ``window_of``), and
+        ``mu, logvar [P, latent]``."""
         mu, logvar = self.encode(X_r, g_r_GT)
-        eps = torch.randn(k, *mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
+        eps = shared_randn(k, mu.shape[0], mu.shape[1], generator, mu, window_of)
         z = mu.unsqueeze(0) + torch.exp(0.5 * logvar).unsqueeze(0) * eps
         return self.decode(X_r, z), mu, logvar
 
@@ -557,18 +584,26 @@ class Generator(nn.Module):
         ftraj = integrate_forces(force, batch.X_rel[:, -1].unsqueeze(0).expand(k, -1, -1))
         return GeneratorOutput(rel=rel, force=force, traj=traj, ftraj=ftraj)
 
-    def noise(self, k: int, P: int, generator: torch.Generator | None, like: Tensor) -> Tensor:
-        """``[k, P, noise_dim]`` standard normal noise, one draw per pedestrian and sample."""
-        return torch.randn(k, P, self.config.noise_dim, generator=generator, device=like.device, dtype=like.dtype)
+    def noise(self, k: int, P: int, generator: torch.Generator | None, like: Tensor,
+              window_of: Tensor | None = None) -> Tensor:
+        """``[k, P, noise_dim]`` standard normal noise, one draw per pedestrian and sample, or per window and
+        sample with ``latent_sharing="window"`` when ``window_of [P]`` is given."""
+        share = window_of if self.config.latent_sharing == "window" else None
+        return shared_randn(k, P, self.config.noise_dim, generator, like, share)
+
+    def shared_windows(self, batch) -> Tensor | None:
+        """``batch.window_of`` when latents are shared per window (``latent_sharing="window"``), else None."""
+        return batch.window_of if self.config.latent_sharing == "window" else None
 
     def sample_goals(self, batch, k: int, generator: torch.Generator | None, *, posterior: bool
                      ) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
         """CVAE goals ``[k, P, 2]`` (None without a CVAE) and, from the posterior, ``mu, logvar [P, latent]``."""
         if self.cvae is None:
             return None, None, None
+        share = self.shared_windows(batch)
         if posterior:
-            return self.cvae.sample_posterior(batch.X_r, batch.g_r_GT, k, generator)
-        return self.cvae.sample_prior(batch.X_r, k, generator), None, None
+            return self.cvae.sample_posterior(batch.X_r, batch.g_r_GT, k, generator, share)
+        return self.cvae.sample_prior(batch.X_r, k, generator, window_of=share), None, None
 
     def run(self, batch, goals: Tensor | None, noise: Tensor) -> GeneratorOutput:
         """The deterministic part: trajectories for given goals ``[k, P, 2]`` (None without a CVAE) and
@@ -605,7 +640,7 @@ class Generator(nn.Module):
         if goals is None and self.cvae is not None:
             goals, mu, logvar = self.sample_goals(batch, k, generator,
                                                   posterior=self.training if posterior is None else posterior)
-        out = self.run(batch, goals, self.noise(k, P, generator, batch.X_rel))
+        out = self.run(batch, goals, self.noise(k, P, generator, batch.X_rel, batch.window_of))
         out.mu, out.logvar = mu, logvar
         return out
 

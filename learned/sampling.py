@@ -6,10 +6,11 @@
   without a CVAE, draw 1000 full trajectories and return the 20 cluster centres (the SoFGAN and fSoFGAN
   trajectories are clustered separately, each in its own 24-d space).
 
-The generator treats pedestrians independently (the social context is in its inputs), so pedestrians are
-processed in chunks of a few thousand generator rows whatever their windows; `kmeans` is a batched Lloyd's
-algorithm with k-means++ seeding over all pedestrians of a chunk at once (NumPy, seeded by the caller's
-generator).
+Pedestrians are processed in chunks of whole windows (a few thousand generator rows each), so latents shared
+per window (``latent_sharing="window"``) stay shared. `kmeans` is a batched Lloyd's algorithm with k-means++
+seeding over all point sets of a chunk at once (NumPy, seeded by the caller's generator); with shared
+latents `cluster` clusters a window's pedestrians jointly, so that centre j is one configuration of the whole
+window, as a direct sample is.
 """
 from __future__ import annotations
 
@@ -166,8 +167,7 @@ def sample(
     model.eval()
     try:
         with torch.no_grad():
-            for start in range(0, P, chunk):
-                stop = min(P, start + chunk)
+            for start, stop in window_chunks(data.seq_start_end, chunk):
                 batch = data.peds(start, stop).to(device)
                 t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype)
                 traj[:, start:stop] = t
@@ -177,24 +177,68 @@ def sample(
     return Samples(traj=traj, ftraj=ftraj)
 
 
+def window_chunks(seq_start_end: np.ndarray, max_peds: int) -> list[tuple[int, int]]:
+    """Pedestrian ranges ``(start, stop)`` of whole consecutive windows, each at most ``max_peds`` pedestrians
+    (a larger window is a range of its own): chunks never split a window, so latents shared per window stay
+    shared, and the result does not depend on the chunk size but through the random stream."""
+    sse = np.asarray(seq_start_end)
+    out: list[tuple[int, int]] = []
+    start = stop = int(sse[0, 0]) if len(sse) else 0
+    for a, b in sse.tolist():
+        if stop > start and b - start > max_peds:
+            out.append((start, stop))
+            start = a
+        stop = b
+    if stop > start:
+        out.append((start, stop))
+    return out
+
+
+def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray | None = None
+            ) -> np.ndarray:
+    """k-means centres ``[k, n, d]`` of ``candidates [N, n, d]`` (N draws for each of n pedestrians).
+
+    Without ``window_of``, each pedestrian's N points are clustered alone. With ``window_of [n]`` (draws
+    shared per window), a window's pedestrians are clustered jointly: draw j of a window is one point of
+    dimension ``d · size``, so centre j is a joint configuration of the whole window, as its samples are
+    (windows are zero-padded to the largest one: padding adds the same zeros to every point and centre and
+    changes no distance).
+    """
+    N, n, d = candidates.shape
+    if window_of is None:
+        return kmeans(candidates.transpose(1, 0, 2), k, rng).transpose(1, 0, 2)
+    window_of = np.asarray(window_of, dtype=np.int64)
+    W = int(window_of.max()) + 1
+    first = np.full(W, n, dtype=np.int64)
+    np.minimum.at(first, window_of, np.arange(n))
+    pos = np.arange(n) - first[window_of]  # index of each pedestrian inside its window
+    size = int(pos.max()) + 1
+    joint = np.zeros((W, size, N, d), dtype=candidates.dtype)
+    joint[window_of, pos] = candidates.transpose(1, 0, 2)
+    centres = kmeans(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng)  # [W, k, size*d]
+    centres = centres.reshape(W, k, size, d)[window_of, :, pos]  # [n, k, d]
+    return centres.transpose(1, 0, 2)
+
+
 def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
                   candidate_dtype: torch.dtype | None):
     n = batch.num_peds
     if method == "direct":
         out = model(batch, k, generator, posterior=False)
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+    share = model.shared_windows(batch)
+    share_np = None if share is None else share.cpu().numpy()
     if model.cvae is not None:
-        cand = model.cvae.sample_prior(batch.X_r, n_candidates, generator, dtype=candidate_dtype)  # [N_c, n, 2]
-        centres = kmeans(cand.transpose(0, 1).double().cpu().numpy(), k, rng)  # [n, k, 2]
-        goals = torch.from_numpy(centres.transpose(1, 0, 2)).to(batch.X_r)
-        out = model.run(batch, goals, model.noise(k, n, generator, batch.X_rel))
+        cand = model.cvae.sample_prior(batch.X_r, n_candidates, generator, dtype=candidate_dtype,
+                                       window_of=share)  # [N_c, n, 2]
+        goals = torch.from_numpy(cluster(cand.double().cpu().numpy(), k, rng, share_np)).to(batch.X_r)
+        out = model.run(batch, goals, model.noise(k, n, generator, batch.X_rel, batch.window_of))
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
     out = model(batch, n_candidates, generator, posterior=False)
     res = []
     for tr in (out.traj, out.ftraj):
-        pts = tr.permute(1, 0, 2, 3).reshape(n, n_candidates, -1).double().cpu().numpy()
-        c = kmeans(pts, k, rng)  # [n, k, L*2]
-        res.append(c.reshape(n, k, -1, 2).transpose(1, 0, 2, 3))
+        pts = tr.reshape(n_candidates, n, -1).double().cpu().numpy()
+        res.append(cluster(pts, k, rng, share_np).reshape(k, n, -1, 2))  # [k, n, L, 2]
     return res[0], res[1]
 
 

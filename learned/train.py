@@ -19,6 +19,17 @@ One optimisation step (`train_step`), for a batch of P pedestrians and k = 20 sa
    so this gives exactly the gradient of the best-of-k loss over all k samples at a tenth of the backward
    cost (`tests/test_train_smoke.py` compares the two);
 6. ``L_G = L_adv(sample 0) + λ1 L_var + λ2 KL + λ3 L_goal`` and the generator step.
+
+Which goals the generator reads in training (``generator_goals``):
+
+* ``"cvae"``: the k posterior goals of step 2, gradients flowing back into the CVAE (the paper's wording);
+* ``"truth"``: the ground-truth goal ``g_r_GT`` for every sample (teacher forcing of the goal), the CVAE then
+  learning from its own KL and best-of-k goal terms only. With ``"cvae"`` the paper's loss weights drive the
+  KL to ~0 (posterior collapse: a goal that is 0.3 m more precise is worth 0.15 of λ3's term but several
+  nats of KL), so the training goals carry nothing about the future and the generator learns to ignore its
+  goal input: on zara1 the first trained model moved its end points by -0.14 m when its goals moved by
+  +3 m, and ground-truth goals did not improve it. Reading the true goal makes it follow goals; the
+  test-time diversity then comes from the CVAE prior samples (k-means of 1000, SPEC 6).
 """
 from __future__ import annotations
 
@@ -66,11 +77,13 @@ class TrainConfig:
     variety_mode: Literal["scene", "agent"] = "scene"  # best sample per window, as the evaluation
     variety_reduction: Literal["window_sum", "mean"] = "window_sum"  # Social GAN's: sum of window means
     detach_goals: bool = False  # True: the variety loss does not train the CVAE through its goals
+    generator_goals: Literal["cvae", "truth"] = "cvae"  # goals the generator reads in training (see train_step)
     rotate: bool = True  # augmentation (off in M(w/o2))
     mirror: bool = True
     clip_grad: float = 0.0  # max gradient norm per network; 0 = no clipping
     val_samples: int = 20
     val_seed: int = 0
+    patience: int = 0  # stop after this many epochs without a better validation mADE; 0 = run all epochs
     checkpoint_every_s: float = 180.0  # plus at every epoch end
     min_peds: int = 1  # windows of the training data (SPEC 4)
     obstacles: Literal["mask", "map", "none"] = "mask"  # scene obstacles of the features
@@ -87,6 +100,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.variety_reduction not in ("window_sum", "mean"):
             raise ValueError(f"variety_reduction must be 'window_sum' or 'mean', got {self.variety_reduction!r}")
+        if self.generator_goals not in ("cvae", "truth"):
+            raise ValueError(f"generator_goals must be 'cvae' or 'truth', got {self.generator_goals!r}")
+        if self.patience < 0:
+            raise ValueError(f"patience must be >= 0, got {self.patience}")
         if self.variety_mode not in ("scene", "agent"):
             raise ValueError(f"variety_mode must be 'scene' or 'agent', got {self.variety_mode!r}")
 
@@ -184,9 +201,12 @@ def train_step(nets: Nets, batch: Batch, config: TrainConfig, generator: torch.G
         batch = augment(batch, generator, rotate=config.rotate, mirror=config.mirror)
     k, P = config.samples, batch.num_peds
     goals, mu, logvar = G.sample_goals(batch, k, generator, posterior=True)
-    noise = G.noise(k, P, generator, batch.X_rel)
+    noise = G.noise(k, P, generator, batch.X_rel, batch.window_of)
+    g_goals = goals  # what the generator reads
+    if goals is not None and config.generator_goals == "truth":
+        g_goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1)
     with torch.no_grad():
-        full = G.run(batch, None if goals is None else goals.detach(), noise)
+        full = G.run(batch, None if g_goals is None else g_goals.detach(), noise)
         idx = losses.best_of_k(_errors(full, batch.future, config.ftraj_weight), batch.window_of,
                                batch.num_windows, config.variety_mode)
     real_rel = batch.future_rel
@@ -202,8 +222,8 @@ def train_step(nets: Nets, batch: Batch, config: TrainConfig, generator: torch.G
     # Generator: winners and sample 0 again, with autograd.
     zero = torch.zeros_like(idx)
     pair_goals = None
-    if goals is not None:
-        g = goals.detach() if config.detach_goals else goals
+    if g_goals is not None:
+        g = g_goals.detach() if config.detach_goals else g_goals
         pair_goals = torch.stack([_pick(g, idx), g[0]])
     pair = G.run(batch, pair_goals, torch.stack([_pick(noise, idx), _pick(noise, zero)]))
     ade_traj = losses.displacement_error(pair.traj[:1], batch.future)[0]  # [P], the winners
@@ -222,7 +242,8 @@ def train_step(nets: Nets, batch: Batch, config: TrainConfig, generator: torch.G
              "best_ade": ade_traj.mean().item(), "best_fade": ade_ftraj.mean().item()}
     if goals is not None:
         kl = losses.kl_loss(mu, logvar)
-        goal = losses.goal_loss(goals, batch.g_r_GT)
+        share = G.shared_windows(batch)
+        goal = losses.goal_loss(goals, batch.g_r_GT, share, batch.num_windows)
         total = total + config.lambda_kl * kl + config.lambda_goal * goal
         terms.update(kl=kl.item(), goal=goal.item())
     nets.opt_G.zero_grad(set_to_none=True)
@@ -376,7 +397,7 @@ def train(
     last_ckpt = time.perf_counter()
     interrupted = False
     try:
-        while st.epoch < config.epochs:
+        while st.epoch < config.epochs and not _out_of_patience(st, config):
             if st.order is None:
                 st.order = train_set.epoch_order(gen)
                 st.step_in_epoch, st.sums, st.epoch_seconds = 0, {}, 0.0
@@ -410,6 +431,11 @@ def train(
         _save_state(state_path, nets, gen, st, config, scene, seed)
     return TrainResult(out_dir=out, epochs_done=st.epoch, best_epoch=st.best_epoch, best_val_ade=st.best_val_ade,
                        history=list(st.history), interrupted=interrupted, seconds=time.perf_counter() - t_start)
+
+
+def _out_of_patience(st: _State, config: TrainConfig) -> bool:
+    """Early stopping: ``config.patience`` finished epochs since the best validation mADE."""
+    return config.patience > 0 and st.best_epoch > 0 and st.epoch - st.best_epoch >= config.patience
 
 
 def _postfix(st: _State, terms: Mapping[str, float]) -> str:

@@ -88,3 +88,15 @@ def test_goal_loss_by_hand() -> None:
                           [[0.0, 2.0], [4.0, 5.0]]])  # distances 2, 5
     # min per pedestrian: 2 and 1 -> 1.5
     assert float(losses.goal_loss(goals, gt)) == pytest.approx(1.5, rel=1e-6)
+
+
+def test_goal_loss_per_window_by_hand() -> None:
+    # two windows: pedestrians 0, 1 in window 0, pedestrian 2 in window 1
+    gt = torch.tensor([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0]])
+    goals = torch.tensor([[[3.0, 4.0], [1.0, 2.0], [0.0, 1.0]],  # distances 5, 1, 1
+                          [[0.0, 2.0], [4.0, 5.0], [0.0, 3.0]]])  # distances 2, 5, 3
+    # window 0 sums: sample 0 -> 6, sample 1 -> 7: sample 0 (5, 1); window 1: sample 0 (1)
+    window_of = torch.tensor([0, 0, 1])
+    assert float(losses.goal_loss(goals, gt, window_of, 2)) == pytest.approx((5 + 1 + 1) / 3, rel=1e-6)
+    # per pedestrian the minimum would be 2, 1, 1
+    assert float(losses.goal_loss(goals, gt)) == pytest.approx(4 / 3, rel=1e-6)

@@ -128,3 +128,78 @@ def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
     assert r["num_pedestrians"] == 364 and np.isfinite(r["scene_mode"]["ade"])
     with pytest.raises(ValueError, match="no SoFGAN weights"):
         make_predictor(weights=tmp_path / "nowhere")(w, 20, np.random.default_rng(0))
+
+
+def test_window_chunks_cover_every_pedestrian_and_never_split_a_window() -> None:
+    from learned.sampling import window_chunks
+
+    sizes = np.array([3, 1, 7, 2, 2, 5, 1])
+    ends = np.cumsum(sizes)
+    sse = np.column_stack([ends - sizes, ends])
+    for max_peds in (1, 4, 7, 9, 100):
+        chunks = window_chunks(sse, max_peds)
+        assert chunks[0][0] == 0 and chunks[-1][1] == ends[-1]
+        assert all(a[1] == b[0] for a, b in zip(chunks[:-1], chunks[1:]))  # contiguous
+        bounds = set(sse[:, 0].tolist()) | {int(ends[-1])}
+        for start, stop in chunks:
+            assert start in bounds and stop in bounds  # whole windows
+            # at most max_peds unless it is a single larger window
+            assert stop - start <= max_peds or (stop - start) in sizes.tolist() and [start, stop] in sse.tolist()
+
+
+def test_window_shared_latents_are_shared_inside_windows_only() -> None:
+    G = _model(GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)), latent_sharing="window"))
+    data = synthetic_set([3, 1, 2], seed=8)
+    batch = data.peds(0, 6)
+    noise = G.noise(20, 6, torch.Generator().manual_seed(0), batch.X_rel, batch.window_of)
+    for a, b, same in ((0, 1, True), (0, 2, True), (4, 5, True), (0, 3, False), (3, 4, False)):
+        assert torch.equal(noise[:, a], noise[:, b]) == same
+    assert len(torch.unique(noise[:, 0, 0])) == 20  # a fresh draw per sample
+    # per-pedestrian sharing (the default) ignores window_of
+    P = _model()
+    n2 = P.noise(20, 6, torch.Generator().manual_seed(0), batch.X_rel, batch.window_of)
+    assert not torch.equal(n2[:, 0], n2[:, 1])
+
+
+def test_joint_clustering_of_window_shared_candidates() -> None:
+    from learned.sampling import cluster
+
+    rng = np.random.default_rng(9)
+    # window 0: pedestrians 0, 1 whose candidate j moves together (shared latent); window 1: pedestrian 2
+    z = rng.normal(0, 1, (400, 2, 2))  # [N, window, d]
+    cand = np.stack([z[:, 0], 3.0 * z[:, 0] + 1.0, z[:, 1]], axis=1)  # [N, 3, 2]
+    window_of = np.array([0, 0, 1])
+    c = cluster(cand, 5, np.random.default_rng(1), window_of)
+    assert c.shape == (5, 3, 2)
+    # pedestrian 1's centres are the same affine map of pedestrian 0's: the centres are joint
+    np.testing.assert_allclose(c[:, 1], 3.0 * c[:, 0] + 1.0, atol=1e-9)
+    # every joint centre is the mean of the joint candidates nearest to it
+    joint = cand[:, :2].reshape(400, 4)
+    cj = c[:, :2].reshape(5, 4)
+    lab = ((joint[:, None] - cj[None]) ** 2).sum(-1).argmin(1)
+    for j in range(5):
+        np.testing.assert_allclose(cj[j], joint[lab == j].mean(0), atol=1e-5)
+    # a window of one pedestrian is clustered exactly as alone
+    alone = cluster(cand[:, 2:], 5, np.random.default_rng(1))
+    assert alone.shape == (5, 1, 2)
+    with_w = cluster(cand[:, 2:], 5, np.random.default_rng(1), np.array([0]))
+    np.testing.assert_allclose(with_w, alone, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["direct", "kmeans"])
+def test_window_shared_sampling_gives_twins_in_a_window_the_same_samples(method: str) -> None:
+    G = _model(GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)), latent_sharing="window"))
+    data = synthetic_set([2, 1, 2], seed=10)
+    tensors = {name: t.clone() for name, t in data.tensors.items()}
+    for name, t in tensors.items():  # pedestrian 1 := pedestrian 0 (same window), 4 := 0 (another window)
+        t[1] = t[0]
+        t[4] = t[0]
+    twins = type(data)(tensors=tensors, seq_start_end=data.seq_start_end)
+    s = sample(G, twins, 20, method, generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0),
+               n_candidates=60)
+    assert np.isfinite(s.traj).all() and s.traj.shape == (20, 5, 12, 2)
+    np.testing.assert_allclose(s.traj[:, 1], s.traj[:, 0], atol=1e-6)  # same inputs, same draws
+    assert np.abs(s.traj[:, 4] - s.traj[:, 0]).max() > 1e-3  # same inputs, other window's draws
+    again = sample(G, twins, 20, method, generator=torch.Generator().manual_seed(0),
+                   rng=np.random.default_rng(0), n_candidates=60)
+    np.testing.assert_array_equal(s.traj, again.traj)

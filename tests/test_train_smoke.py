@@ -136,3 +136,39 @@ def test_cli_errors_are_exit_code_2(tmp_path: Path, capsys) -> None:
     assert main(["evaluate", "--model", "sofgan", "--weights", str(tmp_path / "none"), "--scenes", "eth",
                  "--no-progress"]) == 2
     assert "no SoFGAN weights" in capsys.readouterr().err
+
+
+def test_truth_goals_reach_the_generator_and_not_through_the_cvae() -> None:
+    # generator_goals="truth": the generator reads g_r_GT, so moving the true goal moves its gradient; the
+    # variety loss then sends no gradient into θ_d (only the KL and goal terms train the CVAE).
+    data = synthetic_set([3, 2], seed=3)
+    batch = data.select_windows(np.arange(2))
+    grads = {}
+    for mode in ("cvae", "truth"):
+        config = replace(SMALL, samples=4, rotate=False, mirror=False, generator_goals=mode,
+                         lambda_adv=0.0, lambda_kl=0.0, lambda_goal=0.0)
+        nets = build_nets(config, seed=0)
+        train_step(nets, batch, config, torch.Generator().manual_seed(0))
+        grads[mode] = nets.G.cvae.theta_d[0].weight.grad
+    assert grads["cvae"] is not None and float(grads["cvae"].abs().sum()) > 0
+    assert grads["truth"] is None or float(grads["truth"].abs().sum()) == 0.0
+    with pytest.raises(ValueError, match="generator_goals"):
+        replace(SMALL, generator_goals="oracle")
+
+
+def test_patience_stops_training_after_epochs_without_improvement(tmp_path: Path) -> None:
+    from learned.train import _out_of_patience, _State
+
+    config = replace(SMALL, patience=2)
+    assert not _out_of_patience(_State(epoch=0, best_epoch=-1), config)
+    assert not _out_of_patience(_State(epoch=4, best_epoch=3), config)
+    assert _out_of_patience(_State(epoch=5, best_epoch=3), config)
+    assert not _out_of_patience(_State(epoch=50, best_epoch=3), replace(config, patience=0))
+    # a run with lr 0 and no batch norm (no CVAE) validates the same every epoch: it never improves after
+    # its first epoch and stops after 1 + patience epochs
+    train_set = synthetic_set([2, 3, 1, 2], seed=4)
+    frozen = replace(config, epochs=10, lr_g=0.0, lr_d=0.0, generator=replace(SMALL_G, goal_input="force"))
+    r = train("syn", frozen, tmp_path / "p", data=(train_set, train_set), progress=False)
+    assert r.best_epoch == 1 and r.epochs_done == 3
+    with pytest.raises(ValueError, match="patience"):
+        replace(SMALL, patience=-1)
