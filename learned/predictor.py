@@ -1,0 +1,491 @@
+"""The combined predictor as a library (issue 5): social forces from `sfm`, then the SoFGAN head.
+
+>>> from learned import Predictor
+>>> predictor = Predictor.from_pretrained("zara1")               # the shipped weights, 2 threads
+>>> result = predictor.predict({7: [[1.0, 2.0], [1.4, 2.0], [1.8, 2.1]], 9: [[5.0, 1.0], [4.6, 1.0]]},
+...                            samples=20, seed=0)
+>>> result[7].shape                                               # 20 samples of 12 steps of 0.4 s
+(20, 12, 2)
+
+`Predictor.predict` takes the recent positions of everybody in the scene on the dataset's 0.4 s grid (an
+array with a validity mask, or a mapping of track id to positions), optional robots (agents that exert
+forces but are not predicted) and static obstacles, and returns a `PredictionResult`: k samples of the next
+12 positions of every track, their time stamps, and the force-integrated (fSoFGAN) samples. How the inputs
+become features: `learned.tracks`; how the network runs fast on a CPU: `learned.inference`; the choices and
+the measured latency: docs/predictor.md. For a tracker that delivers one frame at a time at any rate, see
+`learned.online.OnlinePredictor`.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from time import perf_counter
+from typing import Any
+
+import numpy as np
+import torch
+
+import sfm
+from learned.batching import Batch, WindowSet
+from learned.checkpoint import GENERATOR_FILE, load_generator
+from learned.data import DT, OBS_LEN
+from learned.inference import FastGenerator, Precision, resolve_precision, sample_fast
+from learned.model import Generator
+from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sample
+from learned.tracks import PADDINGS, Padding, scene_features
+
+TrackId = int | str
+ObstaclesLike = Any  # sfm.Obstacles, shapely geometries, a ROS map .yaml or a .wkt file, or None
+
+
+# ------------------------------------------------------------------------------------------------ inputs
+def check_track_id(value, what: str = "track id") -> TrackId:
+    """``value`` as a track id (int or str; numpy integers become int), else TypeError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, str)):
+        raise TypeError(f"{what} {value!r} has type {type(value).__name__}; track ids must be int or str")
+    return int(value) if isinstance(value, np.integer) else value
+
+
+def as_obstacles(obstacles: ObstaclesLike) -> sfm.Obstacles | None:
+    """Obstacles from what a user has at hand.
+
+    Args:
+        obstacles: None; an `sfm.Obstacles`; a shapely geometry or an iterable of them (Polygon,
+            MultiPolygon, LineString: world metres); or a path to a ROS ``map_server`` YAML (occupancy grid,
+            `sfm.Obstacles.from_occupancy_grid`) or to a ``.wkt`` file (one geometry per line, as
+            ``data/scenes/*/obstacles_*.wkt``).
+    """
+    if obstacles is None or isinstance(obstacles, sfm.Obstacles):
+        return obstacles
+    if isinstance(obstacles, (str, os.PathLike)):
+        path = Path(obstacles)
+        if path.suffix.lower() in (".yaml", ".yml"):
+            return sfm.Obstacles.from_occupancy_grid(path)
+        if path.suffix.lower() == ".wkt":
+            from learned.scenes import read_wkt
+
+            return sfm.Obstacles.from_geometries(read_wkt(path))
+        raise ValueError(f"obstacle file {path} must be a ROS map .yaml or a .wkt file")
+    if hasattr(obstacles, "geom_type"):  # one shapely geometry
+        return sfm.Obstacles.from_geometries([obstacles])
+    if isinstance(obstacles, Iterable):
+        return sfm.Obstacles.from_geometries(list(obstacles))
+    raise ValueError(f"cannot make obstacles from a {type(obstacles).__name__}: pass sfm.Obstacles, shapely "
+                     "geometries, a ROS map .yaml or a .wkt file")
+
+
+def _track_array(name: str, values, track) -> np.ndarray:
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} {track!r}: positions must be numbers of shape (T, 2): {exc}") from exc
+    if a.ndim == 1 and a.shape == (2,):
+        a = a[None]
+    if a.ndim != 2 or a.shape[1] != 2 or len(a) == 0:
+        raise ValueError(f"{name} {track!r}: positions must have shape (T, 2) with T >= 1, got {a.shape}")
+    if not np.isfinite(a).all():
+        step = int(np.flatnonzero(~np.isfinite(a).all(1))[0])
+        raise ValueError(f"{name} {track!r} has NaN or inf at step {step} of {len(a)} (the mapping form takes "
+                         "only observations; use the array form with a mask for missed detections)")
+    return a
+
+
+def _from_mapping(name: str, tracks: Mapping, steps: int | None = None
+                  ) -> tuple[list[TrackId], np.ndarray, np.ndarray]:
+    """Right-aligned ``[N, S, 2]`` positions and ``[N, S]`` mask from ``{id: (T_i, 2)}`` (last row = now)."""
+    ids = [check_track_id(i, name) for i in tracks]
+    arrays = [_track_array(name, v, i) for i, v in zip(ids, tracks.values())]
+    lengths = np.array([len(a) for a in arrays], dtype=np.int64)
+    S = steps if steps is not None else (int(lengths.max()) if len(arrays) else 1)
+    lengths_c = np.minimum(lengths, S)
+    pos = np.zeros((len(arrays), S, 2))
+    mask = np.zeros((len(arrays), S), dtype=bool)
+    if arrays:
+        flat = np.concatenate([a[len(a) - n:] for a, n in zip(arrays, lengths_c)])
+        row = np.repeat(np.arange(len(arrays)), lengths_c)
+        col = S - lengths_c[row] + (np.arange(len(flat)) - np.repeat(np.cumsum(lengths_c) - lengths_c, lengths_c))
+        pos[row, col] = flat
+        mask[row, col] = True
+    return ids, pos, mask
+
+
+def _robots(robots, robot_mask, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robot positions ``[R, S, 2]`` and mask ``[R, S]`` on the history's grid (see `Predictor.predict`)."""
+    if robots is None:
+        return np.zeros((0, S, 2)), np.zeros((0, S), bool)
+    if isinstance(robots, Mapping):
+        _, pos, mask = _from_mapping("robot", robots, S)
+        return pos, mask
+    try:
+        a = np.asarray(robots, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"robots must be numbers: {exc}") from exc
+    if a.ndim == 1 and a.shape == (2,):
+        a = a[None]
+    if a.ndim == 2 and a.shape[1] == 2:  # current positions only: present at the last step
+        if not np.isfinite(a).all():
+            raise ValueError(f"robots has NaN or inf at row {int(np.flatnonzero(~np.isfinite(a).all(1))[0])}")
+        pos = np.zeros((len(a), S, 2))
+        pos[:, -1] = a
+        mask = np.zeros((len(a), S), bool)
+        mask[:, -1] = True
+        return pos, mask
+    if a.ndim == 3 and a.shape[2] == 2:
+        if a.shape[1] != S:
+            raise ValueError(f"robots has {a.shape[1]} steps but the history has {S}")
+        mask = np.ones(a.shape[:2], bool) if robot_mask is None else np.asarray(robot_mask)
+        return a, mask
+    raise ValueError(f"robots must have shape (R, 2), (R, S, 2) or be a mapping of robot id to (T, 2); "
+                     f"got {a.shape}")
+
+
+# ------------------------------------------------------------------------------------------------ result
+@dataclass(frozen=True, eq=False)
+class PredictionResult:
+    """Predictions of N tracks at one instant.
+
+    Attributes:
+        ids: the N predicted track ids (mapping keys, or row indices of an array history), in input order.
+        samples: ``[k, N, L, 2]`` m, SoFGAN samples of the next L = 12 positions (world frame).
+        force_samples: ``[k, N, L, 2]`` m, the fSoFGAN samples: the predicted forces integrated twice from
+            the last observed position and velocity.
+        times: ``[L]`` s, the time of each predicted position: ``time + 0.4 * (1 .. L)``.
+        time: s, the time of the last observation.
+        last_positions: ``[N, 2]`` m, where each track is now.
+        observed: ``[N]`` observed steps each prediction read (out of 8; fewer were padded).
+        skipped: ids observed now but not predicted: fewer than 2 observations (or not a target).
+        sampling: ``"direct"`` or ``"kmeans"``.
+        seed: the seed the samples were drawn with (pass it back to `Predictor.predict` to repeat them).
+        precision: ``"bf16"``, ``"fp32"`` or ``"exact"``.
+        timings: seconds spent in ``features``, ``network``, ``kmeans``, ``other`` and ``total``.
+    """
+
+    ids: tuple
+    samples: np.ndarray
+    force_samples: np.ndarray
+    times: np.ndarray
+    time: float
+    last_positions: np.ndarray
+    observed: np.ndarray
+    skipped: tuple = ()
+    sampling: str = "direct"
+    seed: int = 0
+    precision: str = "fp32"
+    timings: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_index", {i: n for n, i in enumerate(self.ids)})
+        for a in (self.samples, self.force_samples, self.times, self.last_positions, self.observed):
+            a.flags.writeable = False
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __contains__(self, track_id) -> bool:
+        return track_id in self._index
+
+    def index(self, track_id) -> int:
+        """The position of ``track_id`` in ``ids``; KeyError if it was not predicted."""
+        try:
+            return self._index[track_id]
+        except KeyError:
+            raise KeyError(f"track {track_id!r} was not predicted (predicted: {len(self.ids)} tracks"
+                           + (f"; skipped: {list(self.skipped)[:10]}" if self.skipped else "") + ")") from None
+
+    def __getitem__(self, track_id) -> np.ndarray:
+        """``[k, L, 2]`` samples of one track."""
+        return self.samples[:, self.index(track_id)]
+
+    @property
+    def k(self) -> int:
+        return self.samples.shape[0]
+
+    def best(self, ground_truth=None, *, force: bool = False) -> np.ndarray:
+        """One trajectory per track, ``[N, L, 2]``.
+
+        Args:
+            ground_truth: ``[N, L, 2]`` (or a mapping id -> ``[L, 2]``): then the sample closest to it (smallest
+                mean displacement: the best-of-k of mADE, agent mode). Without it, the medoid sample: the one
+                with the smallest mean displacement to the other samples, a point estimate that no outlier
+                sample can drag.
+            force: choose among the fSoFGAN samples instead.
+        """
+        s = self.force_samples if force else self.samples
+        k, N = s.shape[:2]
+        if N == 0:
+            return s[0].copy()
+        if ground_truth is not None:
+            if isinstance(ground_truth, Mapping):
+                ground_truth = np.stack([np.asarray(ground_truth[i], dtype=np.float64) for i in self.ids])
+            gt = np.asarray(ground_truth, dtype=np.float64)
+            if gt.shape != s.shape[1:]:
+                raise ValueError(f"ground_truth has shape {gt.shape}, expected {s.shape[1:]}")
+            score = np.linalg.norm(s - gt[None], axis=-1).mean(-1)  # [k, N]
+        else:
+            d = np.linalg.norm(s[:, None] - s[None], axis=-1).mean(-1)  # [k, k, N]
+            score = d.sum(1)
+        return s[score.argmin(0), np.arange(N)]
+
+    def to_dict(self, *, force: bool = True) -> dict:
+        """Plain Python data (JSON-serialisable: ``json.dumps`` turns int ids into strings)."""
+        tracks = {}
+        for n, i in enumerate(self.ids):
+            entry = {"last_position": self.last_positions[n].tolist(), "observed": int(self.observed[n]),
+                     "samples": self.samples[:, n].tolist()}
+            if force:
+                entry["force_samples"] = self.force_samples[:, n].tolist()
+            tracks[i] = entry
+        return {"time": float(self.time), "times": self.times.tolist(), "sampling": self.sampling,
+                "seed": int(self.seed), "precision": self.precision, "samples": int(self.k),
+                "skipped": list(self.skipped), "tracks": tracks}
+
+
+# --------------------------------------------------------------------------------------------- predictor
+class Predictor:
+    """SoFGAN on tracked people: features by `sfm`, samples by the network (see the module docstring).
+
+    Args:
+        model: a trained `learned.model.Generator` (put in eval mode).
+        threads: CPU threads for the engine and the network (None: leave torch's and Numba's settings).
+            ``predict`` sets torch's and Numba's thread counts of the calling thread to this, and runs the
+            network's pedestrian blocks on a pool of this many threads.
+        precision: ``"auto"`` (bfloat16 where the CPU has AMX or AVX512-BF16, else float32), ``"bf16"``,
+            ``"fp32"``, or ``"exact"`` (the model's own code: `learned.sampling.sample`, bit for bit).
+        obstacles: the static obstacles used when ``predict`` gets none (see `as_obstacles`).
+        params: engine parameters of the features (``sfm.Params()``, those the network was trained with).
+        padding: ``"cv"`` or ``"still"``: how tracks shorter than 8 observations are padded (`learned.tracks`).
+    """
+
+    def __init__(self, model: Generator, *, threads: int | None = 2, precision: Precision = "auto",
+                 obstacles: ObstaclesLike = None, params: sfm.Params | None = None, padding: Padding = "cv") -> None:
+        if not isinstance(model, Generator):
+            raise ValueError(f"model must be a learned.model.Generator, got {type(model).__name__}")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+        if padding not in PADDINGS:
+            raise ValueError(f"padding must be one of {PADDINGS}, got {padding!r}")
+        if params is not None and not isinstance(params, sfm.Params):
+            raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
+        self.model = model.eval()
+        self.precision = resolve_precision(precision)
+        self.threads = threads
+        self.obstacles = as_obstacles(obstacles)
+        self.params = sfm.DEFAULT_PARAMS if params is None else params
+        self.padding = padding
+        self.obs_len = model.config.obs_len
+        self.pred_len = model.config.pred_len
+        self.n_bins = model.config.n_bins
+        self._fast = None if self.precision == "exact" else FastGenerator(self.model, self.precision)
+        self._pool: ThreadPoolExecutor | None = None
+        self.name = getattr(model, "metadata", {}).get("scene", "")
+
+    # -- construction
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> Predictor:
+        """A predictor from a generator file (or a folder holding ``generator.safetensors``); ``kwargs``
+        are the constructor's."""
+        return cls(load_generator(path), **kwargs)
+
+    @classmethod
+    def from_pretrained(cls, name: str = "zara1", **kwargs) -> Predictor:
+        """A predictor with the weights shipped in ``learned/weights/<name>`` (e.g. ``"zara1"``)."""
+        path = WEIGHTS_ROOT / name / GENERATOR_FILE
+        if not path.is_file():
+            known = sorted(p.parent.name for p in WEIGHTS_ROOT.glob(f"*/{GENERATOR_FILE}"))
+            raise ValueError(f"no shipped weights named {name!r} (shipped: {known})")
+        return cls.from_checkpoint(path, **kwargs)
+
+    def close(self) -> None:
+        """Stop the worker threads (a later ``predict`` starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self) -> Predictor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _threading(self) -> ThreadPoolExecutor | None:
+        if self.threads is None:
+            return None
+        import numba
+
+        torch.set_num_threads(self.threads)
+        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        if self.threads > 1 and self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="sofgan")
+        return self._pool if self.threads > 1 else None
+
+    def warmup(self) -> None:
+        """Prepare for real time: compile the kernels (seconds, once per machine: Numba caches them), build
+        every bfloat16 product shape (`learned.inference.FastGenerator.warmup`, 1-3 s per process) and run
+        one small prediction of each sampling method, so that no later frame pays for any of it."""
+        if self._fast is not None:
+            self._threading()
+            self._fast.warmup()
+        from shapely.geometry import box
+
+        # 60 people (above the engine's all-pairs threshold: its cell-grid kernels load too), a robot and an
+        # obstacle, so that every kernel a real scene needs is compiled or loaded here.
+        lanes = np.arange(60) % 6
+        start = np.column_stack([np.arange(60) // 6 * 1.0, lanes * 1.2])
+        walk = start[:, None] + np.arange(8)[None, :, None] * np.array([0.5, 0.02])
+        obstacles = self.obstacles if self.obstacles is not None else as_obstacles([box(3.0, -3.0, 4.0, -2.0)])
+        for sampling in ("direct", "kmeans"):
+            self.predict(walk, samples=2, sampling=sampling, seed=0, n_candidates=20, robots=[[4.0, 3.0]],
+                         obstacles=obstacles)
+
+    # -- prediction
+    def predict(
+        self,
+        history,
+        *,
+        mask: np.ndarray | None = None,
+        obstacles: ObstaclesLike = None,
+        robots=None,
+        robot_mask: np.ndarray | None = None,
+        samples: int = 20,
+        sampling: str = "direct",
+        seed: int | None = None,
+        time: float = 0.0,
+        targets=None,
+        n_candidates: int = N_CANDIDATES,
+    ) -> PredictionResult:
+        """k samples of the next 12 positions (0.4 s apart) of every track observed now.
+
+        Args:
+            history: the scene's tracks on the 0.4 s grid, the last step being now. Either an array
+                ``[N, T, 2]`` (m; rows are tracks, ids are row indices) with ``mask``, or a mapping
+                ``{track_id: [T_i, 2]}`` of each track's recent positions, oldest first, the last one now
+                (ids int or str). Tracks with fewer than 8 observations are padded (``padding``), those with
+                fewer than 2 or not observed now are not predicted but still exert forces where observed;
+                longer histories are cut to the last 8 steps (the step before them gives the first velocity).
+            mask: ``[N, T]`` bool for an array history: which entries are observations (None: all; entries
+                outside the mask may be NaN). A gap between two observations is interpolated.
+            obstacles: static obstacles for this call (see `as_obstacles`; default: the predictor's). Pass an
+                `sfm.Obstacles` to avoid converting geometries at every call.
+            robots: agents that exert the person <- robot forces (SPEC 2.4) and are not predicted:
+                ``[R, 2]`` (present now only, at rest), ``[R, T, 2]`` on the history's grid (with
+                ``robot_mask``), or a mapping ``{robot_id: [T_r, 2]}`` aligned like a mapping history.
+            robot_mask: ``[R, T]`` bool for ``[R, T, 2]`` robots.
+            samples: k.
+            sampling: ``"direct"`` (k generator samples) or ``"kmeans"`` (``n_candidates`` CVAE goals
+                clustered into k, SPEC 6).
+            seed: seeds the samples; None draws a fresh seed (reported in the result).
+            time: s, the time of the last step (only for the result's time stamps).
+            targets: the ids to predict (default: every track that can be); the others are context.
+            n_candidates: for ``"kmeans"``.
+
+        Raises:
+            ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
+                an int or a str.
+        """
+        t0 = perf_counter()
+        if sampling not in SAMPLING_METHODS:
+            raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {sampling!r}")
+        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+            raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if sampling == "kmeans" and n_candidates < samples:
+            raise ValueError(f"n_candidates ({n_candidates}) must be >= samples ({samples})")
+        if not (isinstance(time, (int, float, np.floating, np.integer)) and math.isfinite(time)):
+            raise ValueError(f"time must be a finite number, got {time!r}")
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % (2**63))
+        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        if isinstance(history, Mapping):
+            if mask is not None:
+                raise ValueError("mask is for an array history; a mapping history holds observations only")
+            ids, pos, valid = _from_mapping("track", history)
+        else:
+            try:
+                pos = np.asarray(history, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"history must be a mapping of track id to positions, or an array (N, T, 2): "
+                                 f"{exc}") from exc
+            if pos.ndim != 3 or pos.shape[2] != 2:
+                raise ValueError(f"history must have shape (N, T, 2), got {pos.shape}")
+            ids, valid = list(range(len(pos))), mask
+        S = pos.shape[1]
+        rpos, rmask = _robots(robots, robot_mask, S)
+        target_mask = None
+        if targets is not None:
+            wanted = {check_track_id(i, "target") for i in targets}
+            unknown = wanted - set(ids)
+            if unknown:
+                raise ValueError(f"targets {sorted(map(str, unknown))[:5]} are not in the history")
+            target_mask = np.array([i in wanted for i in ids], dtype=bool)
+        obst = self.obstacles if obstacles is None else as_obstacles(obstacles)
+        pool = self._threading()
+        sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
+                            params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins)
+        t1 = perf_counter()
+        visible = np.asarray(_visible(pos, valid), dtype=bool)
+        predicted = np.zeros(len(ids), bool)
+        predicted[sf.rows] = True
+        skipped = tuple(ids[i] for i in np.flatnonzero(visible & ~predicted))
+        P, L = len(sf.rows), self.pred_len
+        timings = {"features": t1 - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
+        if P == 0:
+            traj = ftraj = np.zeros((samples, 0, L, 2))
+        else:
+            batch = _batch(sf, L)
+            gen = torch.Generator().manual_seed(int(seed))
+            if self._fast is None:
+                ws = WindowSet(tensors={name: getattr(batch, name) for name in _TENSORS},
+                               seq_start_end=np.array([[0, P]], np.int64))
+                t2 = perf_counter()
+                s = sample(self.model, ws, samples, sampling, generator=gen, n_candidates=n_candidates)
+                timings["network"] = perf_counter() - t2
+                traj, ftraj = s.traj, s.ftraj
+            else:
+                s = sample_fast(self._fast, batch, samples, sampling, generator=gen, n_candidates=n_candidates,
+                                pool=pool)
+                timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
+                traj, ftraj = s.traj, s.ftraj
+        t3 = perf_counter()
+        last = sf.last_pos
+        result = PredictionResult(
+            ids=tuple(ids[i] for i in sf.rows),
+            samples=last[None, :, None] + traj,
+            force_samples=last[None, :, None] + ftraj,
+            times=float(time) + DT * np.arange(1, L + 1),
+            time=float(time),
+            last_positions=last,
+            observed=sf.observed,
+            skipped=skipped,
+            sampling=sampling,
+            seed=int(seed),
+            precision=self.precision,
+            timings=timings,
+        )
+        timings["other"] += perf_counter() - t3
+        timings["total"] = perf_counter() - t0
+        return result
+
+
+_TENSORS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed", "g_r_GT", "future",
+            "last_pos")
+
+
+def _visible(pos: np.ndarray, valid) -> np.ndarray:
+    """``[N]`` whether each track is observed at the last step."""
+    if valid is None:
+        return np.ones(len(pos), bool)
+    return np.asarray(valid)[:, -1]
+
+
+def _batch(sf, L: int) -> Batch:
+    """The float32 `learned.batching.Batch` of the tracks to predict (one window; no ground truth)."""
+    f = sf.features
+    P = len(sf.rows)
+    t = {name: torch.from_numpy(np.ascontiguousarray(getattr(f, name), dtype=np.float32))
+         for name in ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed", "g_r_GT")}
+    return Batch(**t, future=torch.zeros(P, L, 2), last_pos=torch.from_numpy(np.ascontiguousarray(sf.last_pos)),
+                 seq_start_end=torch.tensor([[0, P]], dtype=torch.int64), window_of=torch.zeros(P, dtype=torch.int64))
