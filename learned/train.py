@@ -83,7 +83,7 @@ class TrainConfig:
     clip_grad: float = 0.0  # max gradient norm per network; 0 = no clipping
     val_samples: int = 20
     val_seed: int = 0
-    patience: int = 0  # stop after this many epochs without a better validation mADE; 0 = run all epochs
+    patience: int = 5  # stop after this many epochs without a better validation mADE; 0 = run all epochs
     checkpoint_every_s: float = 180.0  # plus at every epoch end
     min_peds: int = 1  # windows of the training data (SPEC 4)
     obstacles: Literal["mask", "map", "none"] = "mask"  # scene obstacles of the features
