@@ -156,3 +156,27 @@ def lstm_step_bf16(
             hb[j] = _f32_to_bf16(h_r[j])
         if has_out:
             _head(h_r, w_out, b_out, out[r])
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def dense_bf16(
+    x,  # [R, K] uint16, bfloat16 bits: the inputs of a layer (θ_d's last hidden layer)
+    w,  # [M, K] float32: the layer's weights
+    b,  # [M] float32
+    out,  # [R, M] float32, written: x w^T + b, accumulated in float32
+) -> None:
+    """A dense layer with few outputs on bfloat16 inputs, in float32 (no float32 copy of x, and an output
+    that is not rounded to bfloat16: θ_d's goals, 8 significant bits would be 2 cm at 5 m)."""
+    R, K = x.shape
+    M = w.shape[0]
+    row = np.empty(K, np.float32)
+    for r in range(R):
+        xr = x[r]
+        for j in range(K):
+            row[j] = _bf16_to_f32(xr[j])
+        for m in range(M):
+            s = _F(0.0)
+            wm = w[m]
+            for j in range(K):
+                s += wm[j] * row[j]
+            out[r, m] = s + b[m]

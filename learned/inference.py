@@ -28,7 +28,7 @@ from typing import Callable, Literal, Sequence
 import numpy as np
 import torch
 
-from learned._lstm_kernels import lstm_step_bf16, lstm_step_f32
+from learned._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 from learned.model import Generator
 from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, kmeans
 
@@ -133,6 +133,44 @@ class FastGenerator:
             self._b_out = b_out.contiguous().numpy()
         self._enc_gates = _gate_constants(c.encoder_hidden)
         self._dec_gates = _gate_constants(c.decoder_hidden)
+        self._theta_d_fused = self._fuse_theta_d() if self.bf16 and self._theta_d is not None else None
+        if self._theta_d is not None:
+            self._theta_d_last_w = self._theta_d[-1][0].T.contiguous().numpy()  # [2, K] float32
+
+    def _fuse_theta_d(self) -> list | None:
+        """θ_d's bfloat16 layers as oneDNN linear + ReLU primitives on pre-packed weights (one pass instead
+        of a product and a ReLU: ~25 % less time). These are torch's internal oneDNN ops (what its compiler
+        emits on CPU); if they are missing or disagree with ``addmm`` + ``relu``, None: the plain path."""
+        try:
+            fused = []
+            for w_t, b, relu in self._theta_d[:-1]:
+                packed = torch.ops.mkldnn._reorder_linear_weight(w_t.T.contiguous(), MAX_ROWS)
+                fused.append((packed, b, "relu" if relu else "none"))
+            x = torch.randn(64, self._theta_d[0][0].shape[0], generator=torch.Generator().manual_seed(0)).to(self.mm_dtype)
+            a = b_ = x
+            for (w_t, b, relu), (packed, _, attr) in zip(self._theta_d[:-1], fused):
+                a = torch.addmm(b, a, w_t)
+                if relu:
+                    a = a.relu()
+                b_ = torch.ops.mkldnn._linear_pointwise(b_, packed, b, attr, [], "")
+            if not torch.allclose(a.float(), b_.float(), rtol=1e-2, atol=1e-2):
+                return None
+            return fused
+        except (AttributeError, RuntimeError, TypeError):
+            return None
+
+    def _theta_d_hidden(self, h: torch.Tensor) -> torch.Tensor:
+        """θ_d up to its last layer, on rows ``h`` in the product dtype."""
+        with torch.no_grad():
+            if self._theta_d_fused is not None:
+                for packed, b, attr in self._theta_d_fused:
+                    h = torch.ops.mkldnn._linear_pointwise(h, packed, b, attr, [], "")
+                return h
+            for w, b, relu in self._theta_d[:-1]:
+                h = torch.addmm(b, h.to(w.dtype), w)
+                if relu:
+                    h.relu_()
+            return h
 
     def warmup(self) -> None:
         """Run every bfloat16 product once at every padded row count (`bucket_rows`), so that no frame pays
@@ -143,8 +181,7 @@ class FastGenerator:
         with torch.no_grad():
             for m in sizes:
                 if self._theta_d is not None:
-                    for w, b, _ in self._theta_d[:-1]:
-                        torch.addmm(b, torch.zeros(m, w.shape[0], dtype=w.dtype), w)
+                    self._theta_d_hidden(torch.zeros(m, self._theta_d[0][0].shape[0], dtype=self.mm_dtype))
                 for w in (self._enc_whh_t, self._dec_whh_t, self._dec_weff_t):
                     x = torch.zeros(m, w.shape[0], dtype=w.dtype)
                     torch.mm(x, w)
@@ -173,11 +210,16 @@ class FastGenerator:
             for start in range(0, x.shape[0], MAX_ROWS):
                 rows = x[start: start + MAX_ROWS]
                 n = rows.shape[0]
-                h = self._padded(rows.to(self.mm_dtype))
-                for w, b, relu in self._theta_d:
-                    h = torch.addmm(b, h.to(w.dtype), w)
-                    if relu:
-                        h.relu_()
+                h = self._theta_d_hidden(self._padded(rows.to(self.mm_dtype)))
+                w, b, relu = self._theta_d[-1]  # float32, [K, 2]
+                if self.bf16 and not relu:
+                    res = np.empty((n, w.shape[1]), np.float32)
+                    dense_bf16(_u16(h.contiguous())[:n], self._theta_d_last_w, b.numpy(), res)
+                    out[start: start + n] = torch.from_numpy(res)
+                    continue
+                h = torch.addmm(b, h.to(w.dtype), w)
+                if relu:
+                    h.relu_()
                 out[start: start + n] = h[:n]
         return out.reshape(k, P, 2)
 

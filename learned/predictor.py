@@ -21,6 +21,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import perf_counter
@@ -39,6 +40,7 @@ from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sampl
 from learned.tracks import PADDINGS, Padding, scene_features
 
 TrackId = int | str
+PARALLEL_FEATURES = 5000  # agents in a scene from which the engine runs on several threads (see Predictor._threads)
 ObstaclesLike = Any  # sfm.Obstacles, shapely geometries, a ROS map .yaml or a .wkt file, or None
 
 
@@ -311,24 +313,40 @@ class Predictor:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _threading(self) -> ThreadPoolExecutor | None:
+    @contextmanager
+    def _threads(self, n_agents: int):
+        """The thread settings of one prediction, restored afterwards; yields the worker pool (or None).
+
+        The network's parallelism is coarse: blocks of pedestrians on ``threads`` workers, each running
+        torch single-threaded. torch's own (OpenMP) parallelism is off in the calling thread, and the
+        engine's is used only for scenes of `PARALLEL_FEATURES` agents or more: the barrier of every small
+        OpenMP region waits for a descheduled thread, and on a CPU shared with other processes that made a
+        2-thread replay of ZARA1 15x slower than a 1-thread one (docs/predictor.md).
+        """
         if self.threads is None:
-            return None
+            yield None
+            return
         import numba
 
-        torch.set_num_threads(self.threads)
-        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        torch_before, numba_before = torch.get_num_threads(), numba.get_num_threads()
+        torch.set_num_threads(self.threads if self._fast is None else 1)  # "exact": torch's own parallelism
+        numba.set_num_threads(min(self.threads if n_agents >= PARALLEL_FEATURES else 1,
+                                  numba.config.NUMBA_NUM_THREADS))
         if self.threads > 1 and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="sofgan")
-        return self._pool if self.threads > 1 else None
+        try:
+            yield self._pool if self.threads > 1 and self._fast is not None else None
+        finally:
+            torch.set_num_threads(torch_before)
+            numba.set_num_threads(numba_before)
 
     def warmup(self) -> None:
         """Prepare for real time: compile the kernels (seconds, once per machine: Numba caches them), build
         every bfloat16 product shape (`learned.inference.FastGenerator.warmup`, 1-3 s per process) and run
         one small prediction of each sampling method, so that no later frame pays for any of it."""
         if self._fast is not None:
-            self._threading()
-            self._fast.warmup()
+            with self._threads(0):
+                self._fast.warmup()
         from shapely.geometry import box
 
         # 60 people (above the engine's all-pairs threshold: its cell-grid kernels load too), a robot and an
@@ -422,33 +440,33 @@ class Predictor:
                 raise ValueError(f"targets {sorted(map(str, unknown))[:5]} are not in the history")
             target_mask = np.array([i in wanted for i in ids], dtype=bool)
         obst = self.obstacles if obstacles is None else as_obstacles(obstacles)
-        pool = self._threading()
-        sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
-                            params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins)
-        t1 = perf_counter()
-        visible = np.asarray(_visible(pos, valid), dtype=bool)
-        predicted = np.zeros(len(ids), bool)
-        predicted[sf.rows] = True
-        skipped = tuple(ids[i] for i in np.flatnonzero(visible & ~predicted))
-        P, L = len(sf.rows), self.pred_len
-        timings = {"features": t1 - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
-        if P == 0:
-            traj = ftraj = np.zeros((samples, 0, L, 2))
-        else:
-            batch = _batch(sf, L)
-            gen = torch.Generator().manual_seed(int(seed))
-            if self._fast is None:
-                ws = WindowSet(tensors={name: getattr(batch, name) for name in _TENSORS},
-                               seq_start_end=np.array([[0, P]], np.int64))
-                t2 = perf_counter()
-                s = sample(self.model, ws, samples, sampling, generator=gen, n_candidates=n_candidates)
-                timings["network"] = perf_counter() - t2
-                traj, ftraj = s.traj, s.ftraj
+        with self._threads(len(pos) + len(rpos)) as pool:
+            sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
+                                params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins)
+            t1 = perf_counter()
+            visible = np.asarray(_visible(pos, valid), dtype=bool)
+            predicted = np.zeros(len(ids), bool)
+            predicted[sf.rows] = True
+            skipped = tuple(ids[i] for i in np.flatnonzero(visible & ~predicted))
+            P, L = len(sf.rows), self.pred_len
+            timings = {"features": t1 - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
+            if P == 0:
+                traj = ftraj = np.zeros((samples, 0, L, 2))
             else:
-                s = sample_fast(self._fast, batch, samples, sampling, generator=gen, n_candidates=n_candidates,
-                                pool=pool)
-                timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
-                traj, ftraj = s.traj, s.ftraj
+                batch = _batch(sf, L)
+                gen = torch.Generator().manual_seed(int(seed))
+                if self._fast is None:
+                    ws = WindowSet(tensors={name: getattr(batch, name) for name in _TENSORS},
+                                   seq_start_end=np.array([[0, P]], np.int64))
+                    t2 = perf_counter()
+                    s = sample(self.model, ws, samples, sampling, generator=gen, n_candidates=n_candidates)
+                    timings["network"] = perf_counter() - t2
+                    traj, ftraj = s.traj, s.ftraj
+                else:
+                    s = sample_fast(self._fast, batch, samples, sampling, generator=gen, n_candidates=n_candidates,
+                                    pool=pool)
+                    timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
+                    traj, ftraj = s.traj, s.ftraj
         t3 = perf_counter()
         last = sf.last_pos
         result = PredictionResult(

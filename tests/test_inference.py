@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from learned import inference as I
-from learned._lstm_kernels import _f32_to_bf16, _tanh, lstm_step_f32
+from learned._lstm_kernels import _f32_to_bf16, _tanh, dense_bf16, lstm_step_f32
 from learned.model import CVAEConfig, Generator, GeneratorConfig, config_dict
 from learned.sampling import sample
 from tests.learned_fixtures import synthetic_set
@@ -84,6 +84,16 @@ def test_lstm_step_is_one_lstm_cell_step() -> None:
     np.testing.assert_allclose(cell, c_ref.numpy(), atol=2e-6)
     np.testing.assert_allclose(h, h_ref.numpy(), atol=2e-6)
     np.testing.assert_allclose(out, h_ref.numpy() @ w_out.T + b_out, atol=1e-5)
+
+
+def test_dense_bf16_is_the_float32_product_of_the_bf16_inputs() -> None:
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(rng.normal(0, 1, (33, 1024)).astype(np.float32)).bfloat16()
+    w = rng.normal(0, 0.05, (2, 1024)).astype(np.float32)
+    b = rng.normal(0, 1, 2).astype(np.float32)
+    out = np.empty((33, 2), np.float32)
+    dense_bf16(x.view(torch.int16).numpy().view(np.uint16), w, b, out)
+    np.testing.assert_allclose(out, x.double().numpy() @ w.T.astype(np.float64) + b, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
