@@ -420,8 +420,8 @@ def sample_fast(
         batch: a `learned.batching.Batch` of the scene's pedestrians (one window when the model shares
             latents per window).
         k, method, generator, rng, n_candidates: as `learned.sampling.sample`.
-        kmeans_chunk: pedestrians clustered together (memory only; the centres do not depend on it, the
-            seeding draws do).
+        kmeans_chunk: pedestrians clustered together; more of them are clustered in parallel chunks, each
+            chunk seeded by its own child of ``rng`` (``Generator.spawn``).
         pool: worker threads, or None.
     """
     model = fast.model
@@ -470,8 +470,14 @@ def sample_fast(
             t2 = time.perf_counter()
             timings.network += t2 - t1
             step = P if joint else max(1, kmeans_chunk)
-            goals = torch.from_numpy(np.concatenate(
-                [_cluster(cand[:, a: a + step], k, rng, joint) for a in range(0, P, step)], axis=1)).float()
+            starts = list(range(0, P, step))
+            if len(starts) == 1:  # one chunk: the seeding draws of learned.sampling.sample
+                centres = [_cluster(cand, k, rng, joint)]
+            else:  # chunks in parallel (NumPy releases the GIL), each seeded by its own child of rng
+                rngs = rng.spawn(len(starts))
+                centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], k, rngs[j], joint),
+                               list(range(len(starts))))
+            goals = torch.from_numpy(np.concatenate(centres, axis=1)).float()
             timings.kmeans += time.perf_counter() - t2
         t3 = time.perf_counter()
         noise = model.noise(k, P, generator, batch.X_rel, *share.values())

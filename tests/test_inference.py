@@ -185,3 +185,17 @@ def test_fast_generator_refuses_a_training_model() -> None:
         I.FastGenerator(G.train(), "fp32")
     with pytest.raises(ValueError, match="'fp32' or 'bf16'"):
         I.FastGenerator(G.eval(), "exact")
+
+
+def test_kmeans_chunks_in_parallel_give_the_serial_result() -> None:
+    G = _gen(VARIANTS["cvae-offset"])
+    data = synthetic_set([10], seed=8)
+    batch = data.peds(0, data.num_peds)
+    fast = I.FastGenerator(G, "fp32")
+    kw = dict(n_candidates=50, kmeans_chunk=3)
+    serial = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(2), **kw)
+    with ThreadPoolExecutor(2) as pool:
+        parallel = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(2), pool=pool, **kw)
+    np.testing.assert_array_equal(serial.traj, parallel.traj)
+    other = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(3), **kw)
+    assert not np.array_equal(serial.traj, other.traj)

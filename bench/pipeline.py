@@ -1,0 +1,214 @@
+"""Latency of the whole per-frame prediction pipeline (issue 5): features through `sfm`, the network, sampling.
+
+Usage::
+
+    python bench/pipeline.py                          # N = 1 .. 2000, direct and k-means, 2 threads
+    python bench/pipeline.py --sizes 1 100 --modes direct --reps 20
+
+For each N: N people walking in the counter-flow room of `bench/scene.py` (0.7 people/m², 20 pillars and
+the walls as obstacles) are simulated by the engine for 2 s and then observed for 9 steps of 0.4 s; one
+frame is then ``Predictor.predict`` on those 9 steps with the obstacles (the shipped ZARA1 weights), timed
+end to end. ``direct``: 20 generator samples; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
+configuration runs one untimed frame first (after ``Predictor.warmup``), then ``reps`` timed frames with
+different seeds (fewer when a frame takes long, at least 3). Reported: p50/p95/p99 per frame, the mean
+breakdown (features / network / k-means / other, from the result's timings), and the peak resident memory
+of the process during the configuration (VmHWM, reset before each one through /proc/self/clear_refs).
+
+Writes ``bench/results/pipeline.md`` (the table), ``.json`` and ``.png`` (latency against N).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from scene import counterflow_scene  # noqa: E402
+
+RESULTS = ROOT / "bench" / "results"
+SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
+DT_OBS = 0.4  # s, the dataset step the predictor reads
+TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 400.0, ("kmeans", 20): 400.0}  # p95, issue 5
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, {platform.system()}"
+
+
+def _reset_peak() -> bool:
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def scene_history(n: int, seed: int = 0):
+    """9 observed steps (0.4 s apart) of n people in the counter-flow room, and the room's obstacles."""
+    import sfm
+
+    sc = counterflow_scene(n, obstacles=True, seed=seed)
+    obstacles = sfm.Obstacles.from_geometries([*sc.pillars, *sc.walls])
+    state = sfm.State.create(np.array(sc.positions), np.array(sc.goals), desired_speed=sc.desired_speed)
+    dt = 0.05
+    per_obs = int(round(DT_OBS / dt))
+    state, _ = sfm.rollout(state, int(round(2.0 / dt)), dt, obstacles=obstacles)  # 2 s: everybody walking
+    _, traj = sfm.rollout(state, 8 * per_obs, dt, obstacles=obstacles)
+    return np.ascontiguousarray(traj[::per_obs].transpose(1, 0, 2)), obstacles  # [n, 9, 2]
+
+
+def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) -> tuple[list[dict], dict]:
+    import numba
+    import torch
+
+    from learned import Predictor
+
+    predictor = Predictor.from_pretrained("zara1", threads=threads, precision=precision)
+    t0 = time.perf_counter()
+    predictor.warmup()
+    warmup_s = time.perf_counter() - t0
+    rows = []
+    for n in sizes:
+        history, obstacles = scene_history(n)
+        for mode in modes:
+            resettable = _reset_peak()
+            predictor.predict(history, obstacles=obstacles, sampling=mode, seed=0)  # untimed
+            first = time.perf_counter()
+            predictor.predict(history, obstacles=obstacles, sampling=mode, seed=1)
+            first = time.perf_counter() - first
+            count = int(min(reps, max(3, budget_s // max(first, 1e-6))))
+            times, parts = [], []
+            for r in range(count):
+                a = time.perf_counter()
+                res = predictor.predict(history, obstacles=obstacles, sampling=mode, seed=2 + r)
+                times.append(time.perf_counter() - a)
+                parts.append(res.timings)
+            ms = 1e3 * np.array(times)
+            mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in ("features", "network", "kmeans", "other")}
+            rows.append({
+                "n": n, "mode": mode, "reps": count,
+                "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
+                "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+                "breakdown_ms": mean, "peak_mb": _peak_mb(), "peak_reset": resettable,
+                "target_p95_ms": TARGETS_MS.get((mode, n)),
+            })
+            r = rows[-1]
+            print(f"N = {n:>5} {mode:<6} p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  ({count} frames; "
+                  + ", ".join(f"{k} {v:.1f}" for k, v in mean.items()) + f"; peak {r['peak_mb']:.0f} MB)",
+                  flush=True)
+    predictor.close()
+    meta = {
+        "machine": machine(), "threads": threads, "precision": predictor.precision, "warmup_s": warmup_s,
+        "torch": torch.__version__, "numba": numba.__version__, "numpy": np.__version__,
+        "date": time.strftime("%Y-%m-%d"), "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "command": "python bench/pipeline.py " + " ".join(sys.argv[1:]),
+    }
+    return rows, meta
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    lines = [
+        f"Machine: {meta['machine']}; {meta['threads']} threads, {meta['precision']}; torch {meta['torch']}, "
+        f"Numba {meta['numba']}, NumPy {meta['numpy']}; {meta['date']}. Command: `{meta['command'].strip()}`.",
+        f"Load average when it finished: {', '.join(f'{x:.1f}' for x in meta['load_average'] or [])} "
+        "(other processes on the machine share its cores; a loaded machine shows here).",
+        "",
+        "One frame = `Predictor.predict` on 9 observed steps of N people (counter-flow room, 20 pillars and the",
+        "walls), shipped ZARA1 weights; direct = 20 samples, kmeans = 1000 CVAE goals clustered into 20.",
+        "Breakdown: mean ms per frame in the engine features, the network, the k-means and the rest.",
+        "",
+        "| N | sampling | p50 ms | p95 ms | p99 ms | features | network | k-means | other | peak RSS MB | target p95 |",
+        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
+    ]
+    for r in rows:
+        b = r["breakdown_ms"]
+        target = ""
+        if r["target_p95_ms"]:
+            ok = r["p95_ms"] < r["target_p95_ms"]
+            target = f"< {r['target_p95_ms']:.0f} ms: {'met' if ok else '**missed**'}"
+        lines.append(f"| {r['n']:,} | {r['mode']} | {r['p50_ms']:.3g} | {r['p95_ms']:.3g} | {r['p99_ms']:.3g} | "
+                     f"{b['features']:.3g} | {b['network']:.3g} | {b['kmeans']:.3g} | {b['other']:.2g} | "
+                     f"{r['peak_mb']:.0f} | {target} |")
+    lines += ["", f"Warm-up (`Predictor.warmup`, once per process): {meta['warmup_s']:.1f} s. Frames per row: "
+              + ", ".join(sorted({str(r['reps']) for r in rows})) + " (fewer for slow rows, at least 3)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], meta: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for mode, colour in (("direct", "tab:blue"), ("kmeans", "tab:red")):
+        pts = [r for r in rows if r["mode"] == mode]
+        if not pts:
+            continue
+        n = [r["n"] for r in pts]
+        label = "20 direct samples" if mode == "direct" else "1000 -> 20 k-means"
+        ax.plot(n, [r["p50_ms"] for r in pts], "o-", color=colour, label=f"{label}, p50")
+        ax.plot(n, [r["p95_ms"] for r in pts], "s--", color=colour, alpha=0.7, label=f"{label}, p95")
+    for (mode, n), ms in TARGETS_MS.items():
+        ax.plot([n], [ms], "k*", ms=11, label="issue 5 targets (p95)" if (mode, n) == ("direct", 100) else None)
+    ax.axhline(400, color="0.6", lw=0.8, ls=":")
+    ax.axhline(100, color="0.6", lw=0.8, ls=":")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("people N")
+    ax.set_ylabel("ms per frame")
+    ax.set_title(f"Prediction per frame ({meta['threads']} threads, {meta['precision']})", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="numbers of people")
+    parser.add_argument("--modes", nargs="+", choices=("direct", "kmeans"), default=["direct", "kmeans"])
+    parser.add_argument("--threads", type=int, default=2, help="threads (default 2)")
+    parser.add_argument("--reps", type=int, default=30, help="timed frames per configuration at most (default 30)")
+    parser.add_argument("--budget", type=float, default=20.0,
+                        help="seconds per configuration that set fewer frames for slow ones (default 20)")
+    parser.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32", "exact"))
+    parser.add_argument("--out", type=Path, default=RESULTS, help="output folder (default bench/results)")
+    args = parser.parse_args(argv)
+    rows, meta = run(args.sizes, args.modes, args.threads, args.reps, args.budget, args.precision)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "pipeline.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+    (args.out / "pipeline.md").write_text(markdown(rows, meta))
+    plot(rows, meta, args.out / "pipeline.png")
+    print(f"wrote {args.out / 'pipeline.md'}, .json and .png")
+
+
+if __name__ == "__main__":
+    main()
