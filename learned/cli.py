@@ -8,6 +8,23 @@ from learned.data import SCENES  # pure NumPy and cheap; the evaluation stack lo
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    try:
+        from learned.replay import run_replay
+    except ImportError as exc:
+        print(f"sofgan demo: error: the predictor needs torch ({exc}); install the 'learned' extra: "
+              "pip install -e '.[learned]'", file=sys.stderr)
+        return 2
+    try:
+        run_replay(args.out, scene=args.scene, weights=args.weights, frames=args.frames, samples=args.samples,
+                   sampling=args.sampling, threads=args.threads, precision=args.precision, seed=args.seed,
+                   gif_frames=args.gif_frames, progress=args.progress)
+    except ValueError as exc:
+        print(f"sofgan demo: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
     from sfm.demo import run_demo
 
     run_demo(out_dir=args.out, n_agents=args.agents, seconds=args.seconds, seed=args.seed)
@@ -136,12 +153,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sofgan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="run the main job: a small simulation through the engine")
+    demo = sub.add_parser("demo", help="run the main job: ZARA1's test sequence replayed through the online "
+                                       "predictor (latency, mADE/mFDE/%%c, pictures)")
     demo.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
-    demo.add_argument("--agents", type=int, default=60, help="number of agents (default: 60)")
-    demo.add_argument("--seconds", type=float, default=20.0, help="simulated time in s (default: 20)")
+    demo.add_argument("--scene", default="zara1", help="test scene to replay, with its shipped weights (default: zara1)")
+    demo.add_argument("--weights", metavar="PATH", help="a generator file or folder instead of the shipped weights")
+    demo.add_argument("--frames", type=int, help="replay only the first FRAMES frames (default: all)")
+    demo.add_argument("--samples", type=int, default=20, help="samples per person (default: 20)")
+    demo.add_argument("--sampling", choices=("direct", "kmeans"), default="direct",
+                      help="direct (20 generator samples) or kmeans (1000 CVAE goals clustered; default: direct)")
+    demo.add_argument("--threads", type=int, default=2, help="CPU threads (default: 2)")
+    demo.add_argument("--precision", choices=("auto", "bf16", "fp32", "exact"), default="auto",
+                      help="network arithmetic: auto (bf16 on CPUs with AMX/AVX512-BF16, else fp32; default)")
     demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    demo.add_argument("--gif-frames", type=int, default=60, help="frames in the animated GIF (default: 60; 0: none)")
+    demo.add_argument("--progress", action="store_true", help="show a progress bar")
     demo.set_defaults(func=_cmd_demo)
+
+    sim = sub.add_parser("simulate", help="the engine alone: a crowd and a robot crossing a hall with pillars")
+    sim.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
+    sim.add_argument("--agents", type=int, default=60, help="number of agents (default: 60)")
+    sim.add_argument("--seconds", type=float, default=20.0, help="simulated time in s (default: 20)")
+    sim.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    sim.set_defaults(func=_cmd_simulate)
 
     ev = sub.add_parser("evaluate", help="leave-one-out ETH/UCY evaluation: mADE/mFDE (both modes) and %%c")
     ev.add_argument("--model", default="cvm-s",

@@ -251,10 +251,15 @@ def _draw(ax, scene_img, H, table, i: int, result, *, legend: bool) -> None:
         if pid not in result:  # seen, too short to predict: context only
             px = world_to_pixel(H, track)
             ax.plot(px[:, 0], px[:, 1], "-", color="0.8", lw=1.5)
+    if len(result):  # where everybody is now (the people in the photograph are not the tracked ones)
+        now = world_to_pixel(H, result.last_positions)
+        ax.scatter(now[:, 0], now[:, 1], s=22, c=[cmap(n % 10) for n in range(len(result))], edgecolors="white",
+                   linewidths=0.8, zorder=5)
     ax.text(8, 20, f"t = {result.time:.1f} s: {len(result)} predicted, {result.k} samples each",
             color="white", fontsize=8, bbox=dict(facecolor="black", alpha=0.6, lw=0))
     if legend:
-        ax.text(8, h - 14, "thick: observed 3.2 s; thin: predicted 4.8 s; dashed white: what happened",
+        ax.text(8, h - 14, "dot: now; thick: observed 3.2 s; thin: 20 predicted 4.8 s; dashed white: what happened "
+                "(the photograph is one frame of the video, not this instant)",
                 color="white", fontsize=7, bbox=dict(facecolor="black", alpha=0.6, lw=0))
 
 
@@ -284,7 +289,7 @@ def draw_frames(scene: str, table, results: list, path: Path, n_frames: int, pan
     plt.close(fig)
 
 
-def draw_gif(scene: str, table, results: list, path: Path, n: int, scale: float = 0.7) -> None:
+def draw_gif(scene: str, table, results: list, path: Path, n: int, scale: float = 0.6) -> None:
     """``n`` consecutive frames of the replay, the busiest stretch, as an animated GIF at 2.5 Hz."""
     import matplotlib
 
