@@ -145,6 +145,12 @@ class OnlinePredictor:
             raise ValueError(f"predictor must be a learned.Predictor, got {type(predictor).__name__}")
         if not (isinstance(forget_after, (int, float)) and math.isfinite(forget_after) and forget_after > 0):
             raise ValueError(f"forget_after must be a positive number of seconds, got {forget_after!r}")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if sampling not in ("direct", "kmeans"):
+            raise ValueError(f"sampling must be 'direct' or 'kmeans', got {sampling!r}")
+        if sampling == "kmeans" and n_candidates < samples:
+            raise ValueError(f"n_candidates ({n_candidates}) must be >= samples ({samples})")
         self.predictor = predictor
         self.obstacles = predictor.obstacles if obstacles is None else as_obstacles(obstacles)
         self.samples = samples

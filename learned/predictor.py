@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -283,7 +284,7 @@ class Predictor:
         self.n_bins = model.config.n_bins
         self._fast = None if self.precision == "exact" else FastGenerator(self.model, self.precision)
         self._pool: ThreadPoolExecutor | None = None
-        self.name = getattr(model, "metadata", {}).get("scene", "")
+        self._lock = threading.Lock()  # one prediction at a time: calls from several threads queue up
 
     # -- construction
     @classmethod
@@ -404,6 +405,12 @@ class Predictor:
             ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
                 an int or a str.
         """
+        with self._lock:
+            return self._predict(history, mask, obstacles, robots, robot_mask, samples, sampling, seed, time,
+                                 targets, n_candidates)
+
+    def _predict(self, history, mask, obstacles, robots, robot_mask, samples, sampling, seed, time, targets,
+                 n_candidates) -> PredictionResult:
         t0 = perf_counter()
         if sampling not in SAMPLING_METHODS:
             raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {sampling!r}")

@@ -251,3 +251,10 @@ def test_constructor_checks(predictor) -> None:
         OnlinePredictor(predictor, forget_after=0)
     with pytest.raises(ValueError, match="must be a learned.Predictor"):
         OnlinePredictor("zara1")
+
+
+def test_options_are_checked_before_any_frame(predictor) -> None:
+    for kwargs, match in (({"samples": 0}, "samples"), ({"sampling": "beam"}, "sampling"),
+                          ({"sampling": "kmeans", "n_candidates": 5}, "n_candidates")):
+        with pytest.raises(ValueError, match=match):
+            OnlinePredictor(predictor, **kwargs)
