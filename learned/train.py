@@ -64,7 +64,7 @@ WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
 class TrainConfig:
     """Everything a training run depends on besides the data, the seed and the thread count."""
 
-    epochs: int = 35  # <= ~45 min for the largest split (eth) on 2 cores (docs/training.md)
+    epochs: int = 12  # with patience: ~25-35 min per split on a busy 2-core VM (docs/training.md)
     batch_size: int = 256  # pedestrians per batch, whole windows (paper)
     lr_g: float = 5e-4  # paper
     lr_d: float = 5e-4  # paper
