@@ -6,16 +6,18 @@ them equal), for inference only:
 * each LSTM step of the encoder and of the decoder is one torch matrix product plus one compiled, fused gate
   update (`learned._lstm_kernels`), instead of a product and six element-wise torch passes; the decoder's
   output head is fused into the same pass;
-* with ``precision="bf16"`` the recurrent products and the CVAE goal decoder θ_d run in bfloat16
-  (``torch.mm`` on bfloat16 goes to oneDNN, which uses AMX / AVX512-BF16 where the CPU has them). Weights
-  and hidden states are rounded to bfloat16 for the products; gates, cell states, outputs and every sum
-  stay in float32. `bf16_native` says whether this CPU has the instructions; without them bfloat16 is
-  emulated (slower than float32), so ``"auto"`` (`resolve_precision`) then takes float32.
+* with ``precision="bf16"`` the recurrent products and the hidden layers of the CVAE goal decoder θ_d run
+  in bfloat16 (``torch.mm`` on bfloat16 goes to oneDNN, which uses AMX / AVX512-BF16 where the CPU has
+  them; θ_d's layers as fused linear + ReLU on pre-packed weights). Weights and hidden states are rounded to
+  bfloat16 for the products; gates, cell states, the outputs, θ_d's last layer (a goal in bfloat16 would be
+  2 cm off at 5 m) and every sum stay in float32. `bf16_native` says whether this CPU has the instructions;
+  without them bfloat16 is emulated (slower than float32), so ``"auto"`` (`resolve_precision`) then takes
+  float32.
 
-`sample_fast` draws exactly the random numbers `learned.sampling.sample` draws, in the same order (the same
-chunks of pedestrians), and then computes blocks of pedestrians in parallel threads: with ``"fp32"`` it
-agrees with `learned.sampling.sample` to float32 rounding, and its result never depends on the number of
-threads. Where the time goes and what the bf16 path costs in accuracy: docs/predictor.md.
+`sample_fast` draws the random numbers `learned.sampling.sample` draws for the scene as one chunk, in the
+same order, and then computes blocks of pedestrians on worker threads: with ``"fp32"`` it agrees with
+`learned.sampling.sample` to float32 rounding, and its result never depends on the number of threads.
+Where the time goes and what the bf16 path costs in accuracy: docs/predictor.md.
 """
 from __future__ import annotations
 
