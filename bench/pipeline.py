@@ -103,11 +103,12 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
             predictor.predict(history, obstacles=obstacles, sampling=mode, seed=1)
             first = time.perf_counter() - first
             count = int(min(reps, max(3, budget_s // max(first, 1e-6))))
-            times, parts = [], []
+            times, cpu, parts = [], [], []
             for r in range(count):
-                a = time.perf_counter()
+                a, c = time.perf_counter(), time.process_time()
                 res = predictor.predict(history, obstacles=obstacles, sampling=mode, seed=2 + r)
                 times.append(time.perf_counter() - a)
+                cpu.append(time.process_time() - c)
                 parts.append(res.timings)
             ms = 1e3 * np.array(times)
             mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in ("features", "network", "kmeans", "other")}
@@ -115,11 +116,13 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
                 "n": n, "mode": mode, "reps": count,
                 "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
                 "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+                "cpu_ms": 1e3 * float(np.median(cpu)),
                 "breakdown_ms": mean, "peak_mb": _peak_mb(), "peak_reset": resettable,
                 "target_p95_ms": TARGETS_MS.get((mode, n)),
             })
             r = rows[-1]
-            print(f"N = {n:>5} {mode:<6} p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  ({count} frames; "
+            print(f"N = {n:>5} {mode:<6} p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  CPU {r['cpu_ms']:8.1f} ms "
+                  f"({count} frames; "
                   + ", ".join(f"{k} {v:.1f}" for k, v in mean.items()) + f"; peak {r['peak_mb']:.0f} MB)",
                   flush=True)
     predictor.close()
@@ -141,10 +144,12 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "",
         "One frame = `Predictor.predict` on 9 observed steps of N people (counter-flow room, 20 pillars and the",
         "walls), shipped ZARA1 weights; direct = 20 samples, kmeans = 1000 CVAE goals clustered into 20.",
-        "Breakdown: mean ms per frame in the engine features, the network, the k-means and the rest.",
+        "Breakdown: mean ms per frame in the engine features, the network, the k-means and the rest. CPU ms: the",
+        "median CPU time of a frame over all threads (what the frame costs whatever else runs on the machine; on",
+        "free cores the wall time approaches CPU ms / threads where the work is parallel: the network's blocks).",
         "",
-        "| N | sampling | p50 ms | p95 ms | p99 ms | features | network | k-means | other | peak RSS MB | target p95 |",
-        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
+        "| N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | other | peak RSS MB | target p95 |",
+        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
     ]
     for r in rows:
         b = r["breakdown_ms"]
@@ -153,6 +158,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
             ok = r["p95_ms"] < r["target_p95_ms"]
             target = f"< {r['target_p95_ms']:.0f} ms: {'met' if ok else '**missed**'}"
         lines.append(f"| {r['n']:,} | {r['mode']} | {r['p50_ms']:.3g} | {r['p95_ms']:.3g} | {r['p99_ms']:.3g} | "
+                     f"{r['cpu_ms']:.3g} | "
                      f"{b['features']:.3g} | {b['network']:.3g} | {b['kmeans']:.3g} | {b['other']:.2g} | "
                      f"{r['peak_mb']:.0f} | {target} |")
     lines += ["", f"Warm-up (`Predictor.warmup`, once per process): {meta['warmup_s']:.1f} s. Frames per row: "

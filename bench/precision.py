@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     if not bf16_native():
         print("this CPU has no native bfloat16: nothing to compare (the predictor uses float32 here)")
         return
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)  # OpenMP teams on a shared machine are slow (docs/predictor.md, Threads)
     model = Predictor.from_pretrained("zara1").model
     paths = {p: FastGenerator(model, p) for p in ("fp32", "bf16")}
     rows = []
