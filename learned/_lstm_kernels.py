@@ -47,18 +47,6 @@ def _tanh(x):
     return _F(2.0) / (_F(1.0) + _exp(_F(-2.0) * x)) - _F(1.0)
 
 
-@njit(inline="always")
-def _bf16_to_f32(bits):
-    return np.uint32(np.uint32(bits) << np.uint32(16)).view(np.float32)
-
-
-@njit(inline="always")
-def _f32_to_bf16(x):
-    # Round to nearest even on the 16 dropped bits (finite inputs: hidden states are in [-1, 1]).
-    b = np.float32(x).view(np.uint32)
-    return np.uint16((b + np.uint32(0x7FFF) + ((b >> np.uint32(16)) & np.uint32(1))) >> np.uint32(16))
-
-
 @njit(inline="always", fastmath=True, error_model="numpy")
 def _gates_and_cell(a, scale, offset, cell_r, h_r, H):
     """Activations of the pre-activations ``a [4H]`` in place, then the cell and hidden state of one row."""
@@ -137,6 +125,8 @@ def lstm_step_bf16(
     R, H = cell.shape
     P = shared.shape[0]
     a = np.empty(4 * H, np.float32)
+    bits = np.empty(4 * H, np.uint32)  # bfloat16 -> float32 through whole-array views: vectorised
+    as_f32 = bits.view(np.float32)
     for r in range(R):
         s = shared[r % P]
         for j in range(4 * H):
@@ -144,16 +134,20 @@ def lstm_step_bf16(
         if has_gemm:
             g = gemm[r]
             for j in range(4 * H):
-                a[j] += _bf16_to_f32(g[j])
+                bits[j] = np.uint32(g[j]) << np.uint32(16)
+            for j in range(4 * H):
+                a[j] += as_f32[j]
         if has_row:
             q = per_row[r]
             for j in range(4 * H):
                 a[j] += q[j]
         h_r = h_out[r]
         _gates_and_cell(a, scale, offset, cell[r], h_r, H)
+        hbits = h_r.view(np.uint32)
         hb = h_bf16[r]
-        for j in range(H):
-            hb[j] = _f32_to_bf16(h_r[j])
+        for j in range(H):  # round to nearest even on the 16 dropped bits (h is finite, in [-1, 1])
+            x = hbits[j]
+            hb[j] = np.uint16((x + np.uint32(0x7FFF) + ((x >> np.uint32(16)) & np.uint32(1))) >> np.uint32(16))
         if has_out:
             _head(h_r, w_out, b_out, out[r])
 
@@ -169,11 +163,12 @@ def dense_bf16(
     that is not rounded to bfloat16: θ_d's goals, 8 significant bits would be 2 cm at 5 m)."""
     R, K = x.shape
     M = w.shape[0]
-    row = np.empty(K, np.float32)
+    bits = np.empty(K, np.uint32)
+    row = bits.view(np.float32)
     for r in range(R):
         xr = x[r]
         for j in range(K):
-            row[j] = _bf16_to_f32(xr[j])
+            bits[j] = np.uint32(xr[j]) << np.uint32(16)
         for m in range(M):
             s = _F(0.0)
             wm = w[m]

@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from learned import inference as I
-from learned._lstm_kernels import _f32_to_bf16, _tanh, dense_bf16, lstm_step_f32
+from learned._lstm_kernels import _tanh, dense_bf16, lstm_step_bf16, lstm_step_f32
 from learned.model import CVAEConfig, Generator, GeneratorConfig, config_dict
 from learned.sampling import sample
 from tests.learned_fixtures import synthetic_set
@@ -49,20 +49,25 @@ def test_activations_match_numpy() -> None:
     assert np.all(np.abs(out) <= 1.0)
 
 
-def test_bf16_rounding_is_torchs() -> None:
-    from numba import njit
-
-    @njit
-    def to_bf16(x, out):
-        for i in range(x.size):
-            out[i] = _f32_to_bf16(x[i])
-
-    x = (np.random.default_rng(0).standard_normal(100_000) * np.exp(np.random.default_rng(1).uniform(-8, 8, 100_000))
-         ).astype(np.float32)
-    out = np.empty(x.size, np.uint16)
-    to_bf16(x, out)
-    ref = torch.from_numpy(x).bfloat16().view(torch.int16).numpy().view(np.uint16)
-    np.testing.assert_array_equal(out, ref)
+def test_bf16_step_rounds_like_torch_and_matches_the_f32_step() -> None:
+    rng = np.random.default_rng(9)
+    R, H = 50, 32
+    gemm = torch.from_numpy(rng.normal(0, 2, (R, 4 * H)).astype(np.float32)).bfloat16()
+    shared = rng.normal(0, 2, (3, 4 * H)).astype(np.float32)
+    scale, offset = I._gate_constants(H)
+    w_out, b_out = np.ones((4, H), np.float32), np.zeros(4, np.float32)
+    cell, h, hb, out = np.zeros((R, H), np.float32), np.empty((R, H), np.float32), np.empty((R, H), np.uint16), \
+        np.empty((R, 4), np.float32)
+    lstm_step_bf16(gemm.view(torch.int16).numpy().view(np.uint16), True, shared, shared, False, scale, offset, cell,
+                   h, hb, w_out, b_out, out, True)
+    # The bfloat16 copy is torch's round-to-nearest-even of the float32 state.
+    np.testing.assert_array_equal(hb, torch.from_numpy(h).bfloat16().view(torch.int16).numpy().view(np.uint16))
+    # The bfloat16 input is read exactly: the same step on its float32 value gives the same state.
+    cell2, h2, out2 = np.zeros((R, H), np.float32), np.empty((R, H), np.float32), np.empty((R, 4), np.float32)
+    lstm_step_f32(gemm.float().numpy(), True, shared, shared, False, scale, offset, cell2, h2, w_out, b_out, out2, True)
+    np.testing.assert_array_equal(h, h2)
+    np.testing.assert_array_equal(cell, cell2)
+    np.testing.assert_allclose(out, out2, rtol=1e-6)
 
 
 def test_lstm_step_is_one_lstm_cell_step() -> None:
