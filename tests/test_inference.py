@@ -204,3 +204,16 @@ def test_kmeans_chunks_in_parallel_give_the_serial_result() -> None:
     np.testing.assert_array_equal(serial.traj, parallel.traj)
     other = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(3), **kw)
     assert not np.array_equal(serial.traj, other.traj)
+
+
+@pytest.mark.parametrize("method", ["direct", "kmeans"])
+def test_latents_shared_per_window_are_drawn_as_sample_draws_them(method: str) -> None:
+    """A model trained with one latent and noise draw per window: the scene is one window."""
+    if "latent_sharing" not in GeneratorConfig.__dataclass_fields__:
+        pytest.skip("this model version has no latent_sharing")
+    G = _gen(GeneratorConfig(latent_sharing="window", cvae=SMALL_CVAE))
+    data = synthetic_set([6], seed=9)
+    ref = sample(G, data, 8, method, generator=torch.Generator().manual_seed(4), n_candidates=40)
+    out = I.sample_fast(I.FastGenerator(G, "fp32"), data.peds(0, 6), 8, method,
+                        generator=torch.Generator().manual_seed(4), n_candidates=40)
+    np.testing.assert_allclose(out.traj, ref.traj, atol=2e-5)
