@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -32,24 +31,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from engine import machine  # noqa: E402
 from scene import counterflow_scene  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads
 TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 400.0, ("kmeans", 20): 400.0}  # p95, issue 5
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, {platform.system()}"
 
 
 def _reset_peak() -> bool:

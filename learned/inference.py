@@ -32,7 +32,7 @@ import torch
 
 from learned._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 from learned.model import Generator
-from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, kmeans
+from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, cluster
 
 Precision = Literal["auto", "bf16", "fp32", "exact"]
 PRECISIONS = ("auto", "bf16", "fp32", "exact")
@@ -390,11 +390,7 @@ def shares_latents(model: Generator) -> bool:
 def _cluster(cand: np.ndarray, k: int, rng: np.random.Generator, joint: bool) -> np.ndarray:
     """k-means centres ``[k, n, d]`` of ``cand [N, n, d]``: per pedestrian, or (``joint``) of the whole scene
     as one window, as `learned.sampling` clusters shared draws."""
-    if joint:
-        from learned.sampling import cluster
-
-        return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64))
-    return kmeans(cand.transpose(1, 0, 2), k, rng).transpose(1, 0, 2)
+    return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64) if joint else None)
 
 
 def sample_fast(
