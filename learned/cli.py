@@ -98,13 +98,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
                   f"per epoch -> ~{r['epoch_s_estimate']:.0f} s + validation {r['validation_s']:.1f} s")
             return 0
         result = train(args.scene, config, out, resume=args.resume, seed=args.seed, threads=args.threads,
-                       progress=not args.no_progress, max_steps=args.max_steps, overwrite=args.overwrite)
+                       progress=not args.no_progress, max_steps=args.max_steps, overwrite=args.overwrite,
+                       stage=args.stage)
     except ValueError as exc:
         print(f"sofgan train: error: {exc}", file=sys.stderr)
         return 2
     state = "stopped early (resume with --resume)" if result.interrupted else "done"
-    best = (f"best epoch {result.best_epoch}: val mADE {result.best_val_ade:.3f} m"
-            if result.best_epoch > 0 else "no epoch finished yet")
+    best = (f"best epoch {result.best_epoch}: validation score {result.best_val_ade:.3f} m "
+            f"({config.select_on} mode mADE)" if result.best_epoch >= 0 else "no epoch finished yet")
+    if args.stage == "goal":
+        best = "goal module trained (goal_stage.json)"
     print(f"{args.scene}: {state}; {result.epochs_done} epochs, {best}; {result.seconds:.0f} s; {result.out_dir}")
     return 0
 
@@ -202,9 +205,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("train", help="train SoFGAN on one leave-one-out split (needs the 'learned' extra)")
     tr.add_argument("--scene", required=True, help=f"test scene of the split: {', '.join(SCENES)}")
-    tr.add_argument("--variant", choices=("sofgan", "wo1", "wo2", "noforce"),
-                    help="model variant: sofgan (default), wo1 (no CVAE), wo2 (no CVAE, no augmentation), "
-                         "noforce (no CVAE, no force inputs)")
+    tr.add_argument("--variant", choices=("sofgan", "paper", "wo1", "wo2", "noforce"),
+                    help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
+                         "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
+                         "augmentation), noforce (no CVAE, no force inputs)")
+    tr.add_argument("--stage", choices=("both", "goal"), default="both",
+                    help="two-stage variants: 'goal' trains only stage 1 (the goal module); 'both' (default) "
+                         "trains stage 1, or reuses its saved result, then the generator")
     tr.add_argument("--config", metavar="JSON",
                     help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
                          "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")

@@ -205,7 +205,7 @@ class FastGenerator:
         if self._theta_d is None:
             raise ValueError("this generator has no CVAE")
         k, P = z.shape[:2]
-        obs = X_r.flatten(1).unsqueeze(0).expand(k, -1, -1)
+        obs = self.model.cvae.observation(X_r).unsqueeze(0).expand(k, -1, -1)
         x = torch.cat([obs, z.to(X_r.dtype)], dim=2).reshape(k * P, -1)
         out = torch.empty(k * P, 2, dtype=X_r.dtype)
         with torch.no_grad():
@@ -223,7 +223,7 @@ class FastGenerator:
                 if relu:
                     h.relu_()
                 out[start: start + n] = h[:n]
-        return out.reshape(k, P, 2)
+        return self.model.cvae.goal_from_output(X_r, out.reshape(k, P, 2))
 
     # ------------------------------------------------------------------------------------------ LSTM
     def _rows_for(self, n: int) -> int:
@@ -331,7 +331,7 @@ class FastGenerator:
                        lambda t: shared0 if t == 0 else self._dec_beff, lambda t: None, first,
                        (self._w_out, self._b_out, out))
             out_t = torch.from_numpy(out).permute(1, 0, 2).reshape(k, P, L, -1)
-            result = model._outputs(batch, out_t)
+            result = model._outputs(batch, out_t, goals)
         result.goals = goals
         return result
 

@@ -82,6 +82,8 @@ GOAL_INPUTS = ("cvae", "force", "none")
 GOAL_ENCODINGS = ("offset", "force")
 FORCE_TRANSFORMS = ("vlog", "symlog", "clip", "none")
 LATENT_SHARINGS = ("pedestrian", "window")
+CVAE_FRAMES = ("first", "heading")
+GOAL_PATHS = ("free", "pinned")
 K_PERSON: float = 1.52  # 1/s, sfm.Params().k_person (SPEC 2.4), for goal_encoding="force"
 
 
@@ -106,11 +108,15 @@ class CVAEConfig:
     latent_dim: int = 16  # paper: "μ has 16 components"
     test_variance: float = 3.0  # α of z ~ N(0, α I) at test time, paper
     batch_norm: bool = True  # paper: "ReLU ... and batch normalization"
+    frame: Literal["first", "heading"] = "first"  # input/output frame, see the module docstring
+    pred_len: int = PRED_LEN  # steps to the goal: the constant-velocity end point of frame="heading"
 
     def __post_init__(self) -> None:
         for name in ("goal_dims", "encoder_dims", "decoder_dims"):
             object.__setattr__(self, name, _tuple(getattr(self, name)))
-        if self.obs_len < 1 or self.latent_dim < 1 or not self.goal_dims:
+        if self.frame not in CVAE_FRAMES:
+            raise ValueError(f"CVAE frame must be one of {CVAE_FRAMES}, got {self.frame!r}")
+        if self.obs_len < 1 or self.latent_dim < 1 or not self.goal_dims or self.pred_len < 1:
             raise ValueError(f"bad CVAE sizes: obs_len {self.obs_len}, latent {self.latent_dim}, "
                              f"goal_dims {self.goal_dims}")
         _positive("test_variance", self.test_variance)
@@ -133,6 +139,7 @@ class GeneratorConfig:
     use_total_force: bool = True  # φ4(F_total_obs)
     rel_residual: bool = True  # rel = last observed displacement + head output (starts at constant velocity)
     latent_sharing: Literal["pedestrian", "window"] = "pedestrian"  # one noise/latent draw per ... and sample
+    goal_path: Literal["free", "pinned"] = "free"  # "pinned": a correction to the path that reaches the goal
     force_transform: Literal["vlog", "symlog", "clip", "none"] = "vlog"
     force_scale: float = 1.0  # m/s², c of the vlog/symlog transforms
     force_clip: float = 100.0  # m/s², for force_transform="clip"
@@ -147,6 +154,10 @@ class GeneratorConfig:
             raise ValueError(f"goal_encoding must be one of {GOAL_ENCODINGS}, got {self.goal_encoding!r}")
         if self.latent_sharing not in LATENT_SHARINGS:
             raise ValueError(f"latent_sharing must be one of {LATENT_SHARINGS}, got {self.latent_sharing!r}")
+        if self.goal_path not in GOAL_PATHS:
+            raise ValueError(f"goal_path must be one of {GOAL_PATHS}, got {self.goal_path!r}")
+        if self.goal_path == "pinned" and self.goal_input != "cvae":
+            raise ValueError("goal_path='pinned' needs goals: goal_input='cvae'")
         if self.force_transform not in FORCE_TRANSFORMS:
             raise ValueError(f"force_transform must be one of {FORCE_TRANSFORMS}, got {self.force_transform!r}")
         _positive("force_scale", self.force_scale)
@@ -254,6 +265,27 @@ def integrate_forces(force: Tensor, v0: Tensor) -> Tensor:
     return torch.cumsum(v, dim=-2)
 
 
+def goal_path_baseline(v0: Tensor, goal: Tensor, L: int) -> tuple[Tensor, Tensor]:
+    """The constant-acceleration path from the last observed state to a goal, and its shape.
+
+    With semi-implicit Euler (Δt = 1 step, unit mass) and a constant force ``a``, ``x_t = v0 t + a t(t+1)/2``;
+    ``x_L = goal`` gives ``a = 2 (goal - v0 L) / (L (L + 1))``, so ``x_t = v0 t + (goal - v0 L) w_t`` with
+    ``w_t = t (t + 1) / (L (L + 1))``. The same path is the cumulative sum of displacements ``v0 + a t``, so
+    it is a SoFGAN and an fSoFGAN trajectory at once.
+
+    Args:
+        v0: ``[P, 2]`` last observed displacement, m per step.
+        goal: ``[k, P, 2]`` goal relative to the last observed position, m.
+        L: predicted steps.
+
+    Returns:
+        ``[k, P, L, 2]`` positions relative to the last observed position (m) and ``w [L, 1]``.
+    """
+    t = torch.arange(1, L + 1, dtype=goal.dtype, device=goal.device).unsqueeze(-1)  # [L, 1]
+    w = t * (t + 1) / (L * (L + 1))
+    return v0[None, :, None] * t + (goal - v0 * L).unsqueeze(2) * w, w
+
+
 def _lstm_gates(gates: Tensor, cell: Tensor) -> tuple[Tensor, Tensor]:
     """One LSTM update from pre-activations ``[N, 4H]`` (PyTorch's gate order i, f, g, o).
 
@@ -317,16 +349,62 @@ class GoalCVAE(nn.Module):
         self.theta_d = make_mlp((obs_dim + c.latent_dim, *c.decoder_dims, 2), batch_norm=bn,
                                 last_activation=False)
 
+    # -- frames: what θ_e and θ_d read and what θ_d's output means
+    def _heading_frame(self, X_r: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Origin (last observed position) ``[P, 2]``, unit heading ``e [P, 2]`` and the constant-velocity
+        end point ``[P, 2]`` (relative to the first observed position, like ``X_r``)."""
+        last = X_r[:, -1]
+        v = last - X_r[:, -2] if X_r.shape[1] > 1 else torch.zeros_like(last)
+        whole = last - X_r[:, 0]
+        # The last displacement; for a pedestrian standing still at the end, the whole observed track; for
+        # one that never moved, +x. Below 1 mm a direction is noise.
+        d = torch.where(torch.linalg.vector_norm(v, dim=-1, keepdim=True) > 1e-3, v, whole)
+        n = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
+        e = torch.where(n > 1e-3, d / n.clamp_min(1e-3), torch.tensor([1.0, 0.0], dtype=X_r.dtype))
+        return last, e, last + self.config.pred_len * v
+
+    @staticmethod
+    def _to_local(x: Tensor, e: Tensor) -> Tensor:
+        """World vectors ``x [..., P, 2]`` in the frame (heading ``e [P, 2]``, left ``(-e_y, e_x)``)."""
+        return torch.stack([x[..., 0] * e[:, 0] + x[..., 1] * e[:, 1],
+                            x[..., 1] * e[:, 0] - x[..., 0] * e[:, 1]], dim=-1)
+
+    def observation(self, X_r: Tensor) -> Tensor:
+        """What θ_e and θ_d read of the observed track: ``[P, 2T]``. ``frame="first"`` (paper): ``X_r``
+        flattened; ``"heading"``: the observed positions relative to the last one, in its heading frame."""
+        if self.config.frame == "first":
+            return X_r.flatten(1)
+        last, e, _ = self._heading_frame(X_r)
+        return self._to_local((X_r - last.unsqueeze(1)).transpose(0, 1), e).transpose(0, 1).flatten(1)
+
+    def goal_target(self, X_r: Tensor, g_r: Tensor) -> Tensor:
+        """A goal ``g_r [P, 2]`` (relative to the first observed position) as θ_g reads it and θ_d writes it:
+        itself (``"first"``), or its offset from the constant-velocity end point in the heading frame."""
+        if self.config.frame == "first":
+            return g_r
+        _, e, cv_end = self._heading_frame(X_r)
+        return self._to_local(g_r - cv_end, e)
+
+    def goal_from_output(self, X_r: Tensor, out: Tensor) -> Tensor:
+        """The inverse of `goal_target` for θ_d's outputs ``out [k, P, 2]``: goals ``[k, P, 2]``."""
+        if self.config.frame == "first":
+            return out
+        _, e, cv_end = self._heading_frame(X_r)
+        out = out.to(X_r.dtype)
+        world = torch.stack([out[..., 0] * e[:, 0] - out[..., 1] * e[:, 1],
+                             out[..., 0] * e[:, 1] + out[..., 1] * e[:, 0]], dim=-1)
+        return cv_end + world
+
     def encode(self, X_r: Tensor, g_r_GT: Tensor) -> tuple[Tensor, Tensor]:
         """Posterior q(z | X_r, g): ``X_r [P, T, 2]``, ``g_r_GT [P, 2]`` -> ``mu, logvar [P, latent]``."""
-        h = self.theta_e(torch.cat([X_r.flatten(1), self.theta_g(g_r_GT)], dim=1))
+        h = self.theta_e(torch.cat([self.observation(X_r), self.theta_g(self.goal_target(X_r, g_r_GT))], dim=1))
         mu, logvar = h.chunk(2, dim=1)
         return mu, logvar
 
     def decode(self, X_r: Tensor, z: Tensor) -> Tensor:
         """Goals ``[k, P, 2]`` from ``X_r [P, T, 2]`` and latents ``z [k, P, latent]``."""
-        obs = X_r.flatten(1).unsqueeze(0).expand(z.shape[0], -1, -1)
-        return _flat_mlp(self.theta_d, torch.cat([obs, z], dim=2))
+        obs = self.observation(X_r).unsqueeze(0).expand(z.shape[0], -1, -1)
+        return self.goal_from_output(X_r, _flat_mlp(self.theta_d, torch.cat([obs, z], dim=2)))
 
     def sample_prior(self, X_r: Tensor, k: int, generator: torch.Generator | None, *,
                      dtype: torch.dtype | None = None, rows_per_chunk: int = 4096,
@@ -344,7 +422,7 @@ class GoalCVAE(nn.Module):
         if self.training:
             return self.decode(X_r, z)
         layers = self._folded_decoder(dtype or X_r.dtype)
-        obs = X_r.flatten(1).unsqueeze(0).expand(k, -1, -1)
+        obs = self.observation(X_r).unsqueeze(0).expand(k, -1, -1)
         x = torch.cat([obs, z], dim=2).reshape(k * X_r.shape[0], -1)
         out = torch.empty(x.shape[0], 2, dtype=X_r.dtype, device=X_r.device)
         for start in range(0, x.shape[0], rows_per_chunk):
@@ -354,7 +432,7 @@ class GoalCVAE(nn.Module):
                 if relu:
                     h.relu_()
             out[start: start + rows_per_chunk] = h
-        return out.reshape(k, X_r.shape[0], 2)
+        return self.goal_from_output(X_r, out.reshape(k, X_r.shape[0], 2))
 
     def _folded_decoder(self, dtype: torch.dtype) -> list[tuple[Tensor, Tensor, bool]]:
         """θ_d in eval mode as ``(W^T, b, relu)`` per layer, batch norm folded in."""
@@ -434,6 +512,11 @@ class Generator(nn.Module):
         self.hidden2rel = nn.Linear(c.decoder_hidden, 2)
         self.hidden2force = nn.Linear(c.decoder_hidden, 2)
         self.cvae = GoalCVAE(**asdict(c.cvae)) if c.uses_cvae else None
+        if c.goal_path == "pinned":
+            # An untrained generator is exactly the constant-acceleration path to its goal (see _outputs).
+            for head in (self.hidden2rel, self.hidden2force):
+                nn.init.zeros_(head.weight)
+                nn.init.zeros_(head.bias)
 
     # -- inputs
     def _tf(self, f: Tensor) -> Tensor:
@@ -528,9 +611,9 @@ class Generator(nn.Module):
         return self.encoder(x)[1][0][0].reshape(k, P, -1)
 
     # -- decoding
-    def decode(self, batch, h_enc: Tensor, noise: Tensor) -> GeneratorOutput:
+    def decode(self, batch, h_enc: Tensor, noise: Tensor, goals: Tensor | None = None) -> GeneratorOutput:
         """Decode ``h_enc [k, P, H_enc]`` (or ``[P, H_enc]``, shared by the samples) with ``noise
-        [k, P, noise_dim]``.
+        [k, P, noise_dim]`` (``goals [k, P, 2]``: the end points of ``goal_path="pinned"``).
 
         The decoder feeds back the embedding of its own outputs, ``emb([rel, force])`` with ``[rel, force] =
         W_out h + b_out``: all linear. So from the second step on the LSTM gates are ``W_eff h + b_eff`` with
@@ -550,9 +633,9 @@ class Generator(nn.Module):
         gates0 = self.dec_embedding(prev) @ w_ih.T + h @ w_hh.T + b
         hs = lstm_scan(gates0, b_eff.expand(1, c.pred_len - 1, -1), w_eff)  # [kP, L, Hd]
         out = hs @ w_out.T + b_out  # [kP, L, 4]
-        return self._outputs(batch, out.reshape(k, P, c.pred_len, 4))
+        return self._outputs(batch, out.reshape(k, P, c.pred_len, 4), goals)
 
-    def decode_reference(self, batch, h_enc: Tensor, noise: Tensor) -> GeneratorOutput:
+    def decode_reference(self, batch, h_enc: Tensor, noise: Tensor, goals: Tensor | None = None) -> GeneratorOutput:
         """`decode` written step by step with ``nn.LSTMCell`` (slow; the tests' reference)."""
         c = self.config
         k, P = noise.shape[:2]
@@ -562,7 +645,7 @@ class Generator(nn.Module):
             h, cell = self.decoder(self.dec_embedding(prev), (h, cell))
             prev = torch.cat([self.hidden2rel(h), self.hidden2force(h)], dim=-1)
             outs.append(prev)
-        return self._outputs(batch, torch.stack(outs, dim=1).reshape(k, P, c.pred_len, 4))
+        return self._outputs(batch, torch.stack(outs, dim=1).reshape(k, P, c.pred_len, 4), goals)
 
     def _decoder_start(self, batch, h_enc: Tensor, noise: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         c = self.config
@@ -575,13 +658,25 @@ class Generator(nn.Module):
         prev = prev.unsqueeze(0).expand(k, -1, -1).reshape(k * P, 4)
         return h, torch.zeros_like(h), prev
 
-    def _outputs(self, batch, out: Tensor) -> GeneratorOutput:
+    def _outputs(self, batch, out: Tensor, goals: Tensor | None = None) -> GeneratorOutput:
         k = out.shape[0]
         rel, force = out[..., :2], out[..., 2:]
+        v0 = batch.X_rel[:, -1]
+        if self.config.goal_path == "pinned":
+            if goals is None:
+                raise ValueError("goal_path='pinned' needs goals [k, P, 2]")
+            base, shape = goal_path_baseline(v0, goals - batch.X_r[None, :, -1], self.config.pred_len)
+            d_traj = torch.cumsum(rel, dim=2)
+            d_ftraj = integrate_forces(force, torch.zeros_like(v0).expand(k, -1, -1))
+            # Corrections bent so that they vanish at the last step: both paths end on the goal.
+            traj = base + d_traj - shape * d_traj[:, :, -1:]
+            ftraj = base + d_ftraj - shape * d_ftraj[:, :, -1:]
+            rel = torch.diff(traj, dim=2, prepend=torch.zeros_like(traj[:, :, :1]))
+            return GeneratorOutput(rel=rel, force=force, traj=traj, ftraj=ftraj)
         if self.config.rel_residual:
             rel = rel + batch.X_rel[None, :, -1:]
         traj = torch.cumsum(rel, dim=2)
-        ftraj = integrate_forces(force, batch.X_rel[:, -1].unsqueeze(0).expand(k, -1, -1))
+        ftraj = integrate_forces(force, v0.unsqueeze(0).expand(k, -1, -1))
         return GeneratorOutput(rel=rel, force=force, traj=traj, ftraj=ftraj)
 
     def noise(self, k: int, P: int, generator: torch.Generator | None, like: Tensor,
@@ -618,7 +713,7 @@ class Generator(nn.Module):
                                  f"{None if goals is None else tuple(goals.shape)}")
         elif goals is not None:
             raise ValueError("this generator has no CVAE (goal_input != 'cvae'); goals must be None")
-        out = self.decode(batch, self.encode(batch, goals), noise)
+        out = self.decode(batch, self.encode(batch, goals), noise, goals)
         out.goals = goals
         return out
 

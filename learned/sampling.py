@@ -220,6 +220,29 @@ def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of:
     return centres.transpose(1, 0, 2)
 
 
+def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray) -> np.ndarray:
+    """Per-pedestrian k-means centres ``[k, n, d]``, ordered so that centre j of a window's pedestrians is one
+    coherent configuration of the window.
+
+    The candidates must be drawn with latents shared per window (draw i of every pedestrian of a window
+    comes from the same latent). Each pedestrian's own k-means centres (the best set of k for it alone, as
+    in agent mode) are assigned one-to-one to the k joint centres of its window (`cluster` with
+    ``window_of``) by the smallest total squared distance between its centre and its part of the joint
+    centre (Hungarian algorithm), and renumbered by that assignment. The set of each pedestrian's centres
+    is exactly its own k-means'; only their numbering, which scene mode scores, follows the joint solution.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    own = cluster(candidates, k, rng)  # [k, n, d]
+    joint = cluster(candidates, k, rng, window_of)  # [k, n, d]
+    cost = ((own.transpose(1, 0, 2)[:, :, None] - joint.transpose(1, 0, 2)[:, None]) ** 2).sum(-1)  # [n, k, k]
+    out = np.empty_like(own)
+    for p in range(own.shape[1]):
+        rows, cols = linear_sum_assignment(cost[p])
+        out[cols, p] = own[rows, p]
+    return out
+
+
 def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
                   candidate_dtype: torch.dtype | None):
     n = batch.num_peds

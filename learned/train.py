@@ -49,13 +49,17 @@ import torch
 from learned import losses
 from learned.augment import augment
 from learned.batching import Batch, WindowSet
+from learned.goals import GoalTrainConfig, fit_goal_module, history_columns, set_test_scale
 from learned.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_state, save_generator, save_training_state
 from learned.metrics import ade_fde
 from learned.model import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
 from learned.sampling import sample
 
-VARIANTS = ("sofgan", "wo1", "wo2", "noforce")
+VARIANTS = ("sofgan", "paper", "wo1", "wo2", "noforce")
 LOG_FILE = "log.csv"
+GOAL_STAGE_FILE = "goal_stage.safetensors"  # stage 1's goal module (goal_stage="separate")
+GOAL_LOG_FILE = "goal_log.csv"
+GOAL_REPORT_FILE = "goal_stage.json"  # its best epoch, latent scale and validation diagnostics
 CURVES_FILE = "curves.png"
 WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
 
@@ -78,6 +82,8 @@ class TrainConfig:
     variety_reduction: Literal["window_sum", "mean"] = "window_sum"  # Social GAN's: sum of window means
     detach_goals: bool = False  # True: the variety loss does not train the CVAE through its goals
     generator_goals: Literal["cvae", "truth"] = "cvae"  # goals the generator reads in training (see train_step)
+    goal_stage: Literal["joint", "separate"] = "joint"  # "separate": the two-stage recipe (module docstring)
+    select_on: Literal["scene", "agent", "mean"] = "scene"  # validation mADE that picks the kept epoch
     rotate: bool = True  # augmentation (off in M(w/o2))
     mirror: bool = True
     clip_grad: float = 0.0  # max gradient norm per network; 0 = no clipping
@@ -89,8 +95,15 @@ class TrainConfig:
     obstacles: Literal["mask", "map", "none"] = "mask"  # scene obstacles of the features
     generator: GeneratorConfig = field(default_factory=GeneratorConfig)
     discriminator: DiscriminatorConfig = field(default_factory=DiscriminatorConfig)
+    goal_train: GoalTrainConfig = field(default_factory=GoalTrainConfig)  # stage 1 of goal_stage="separate"
 
     def __post_init__(self) -> None:
+        if isinstance(self.goal_train, dict):
+            object.__setattr__(self, "goal_train", GoalTrainConfig(**self.goal_train))
+        if self.goal_stage not in ("joint", "separate"):
+            raise ValueError(f"goal_stage must be 'joint' or 'separate', got {self.goal_stage!r}")
+        if self.select_on not in ("scene", "agent", "mean"):
+            raise ValueError(f"select_on must be 'scene', 'agent' or 'mean', got {self.select_on!r}")
         if isinstance(self.generator, dict):
             object.__setattr__(self, "generator", GeneratorConfig(**self.generator))
         if isinstance(self.discriminator, dict):
@@ -144,8 +157,10 @@ def variant_config(name: str) -> TrainConfig:
     """
     base = TrainConfig()
     g = base.generator
-    if name == "sofgan":
+    if name == "paper":
         return base
+    if name == "sofgan":
+        return two_stage_config()
     if name == "wo1":
         return replace(base, generator=replace(g, goal_input="force"))
     if name == "wo2":
@@ -153,6 +168,18 @@ def variant_config(name: str) -> TrainConfig:
     if name == "noforce":
         return replace(base, generator=replace(g, goal_input="none", use_bins=False, use_total_force=False))
     raise ValueError(f"unknown variant {name!r}; known: {VARIANTS}")
+
+
+def two_stage_config() -> TrainConfig:
+    """The default SoFGAN recipe (docs/training.md): stage 1 trains the goal CVAE alone (heading frame, a
+    reconstruction term, free bits; `learned.goals`), stage 2 trains the generator on true goals, its output
+    a correction to the constant-acceleration path that ends on the goal (``goal_path="pinned"``), with the
+    best of k chosen per pedestrian, and keeps the epoch with the best mean of the scene- and agent-mode
+    validation mADE (goals from the trained prior, as at test time)."""
+    base = TrainConfig()
+    g = replace(base.generator, goal_path="pinned", cvae=replace(base.generator.cvae, frame="heading"))
+    return replace(base, generator=g, goal_stage="separate", generator_goals="truth", variety_mode="agent",
+                   select_on="mean", epochs=16, patience=5)
 
 
 def default_out_dir(scene: str, variant: str = "sofgan") -> Path:
@@ -200,10 +227,12 @@ def train_step(nets: Nets, batch: Batch, config: TrainConfig, generator: torch.G
     if config.rotate or config.mirror:
         batch = augment(batch, generator, rotate=config.rotate, mirror=config.mirror)
     k, P = config.samples, batch.num_peds
-    goals, mu, logvar = G.sample_goals(batch, k, generator, posterior=True)
+    goals = mu = logvar = None
+    if config.goal_stage == "joint":
+        goals, mu, logvar = G.sample_goals(batch, k, generator, posterior=True)
     noise = G.noise(k, P, generator, batch.X_rel, batch.window_of)
     g_goals = goals  # what the generator reads
-    if goals is not None and config.generator_goals == "truth":
+    if G.cvae is not None and (config.generator_goals == "truth" or config.goal_stage == "separate"):
         g_goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1)
     with torch.no_grad():
         full = G.run(batch, None if g_goals is None else g_goals.detach(), noise)
@@ -346,6 +375,7 @@ def train(
     max_steps: int | None = None,
     data: tuple[WindowSet, WindowSet] | None = None,
     overwrite: bool = False,
+    stage: Literal["both", "goal"] = "both",
 ) -> TrainResult:
     """Train SoFGAN on ``scene``'s leave-one-out split.
 
@@ -364,6 +394,8 @@ def train(
         data: (train, val) windows instead of loading ``scene`` (tests).
         overwrite: start afresh even though ``out_dir`` holds a training state (otherwise a ValueError:
             an hours-long run is not thrown away by a forgotten ``--resume``).
+        stage: ``"goal"`` stops after stage 1 of ``goal_stage="separate"`` (the goal module, kept in
+            ``goal_stage.safetensors``, which a later run of both stages reuses instead of retraining it).
     """
     from tqdm import tqdm
 
@@ -391,6 +423,17 @@ def train(
             raise ValueError(f"{state_path} was trained with seed {meta['seed']}, not {seed}")
     else:
         out.mkdir(parents=True, exist_ok=True)
+    if config.goal_stage == "separate" and nets.G.cvae is not None:
+        _goal_stage(nets.G, train_set, val_set, config, out, seed, progress)
+        if stage == "goal":
+            return TrainResult(out_dir=out, epochs_done=st.epoch, best_epoch=st.best_epoch,
+                               best_val_ade=st.best_val_ade, history=list(st.history), interrupted=False,
+                               seconds=time.perf_counter() - t_start)
+        if not st.history:  # the untrained generator (the constant-acceleration path) is a candidate too
+            _validate_into(nets, val_set, config, st, out, scene, seed, device, epoch=0)
+            _save_state(state_path, nets, gen, st, config, scene, seed)
+    elif stage == "goal":
+        raise ValueError("stage='goal' needs goal_stage='separate' and a CVAE")
     steps_per_epoch = len(train_set.pack(np.arange(train_set.num_windows), config.batch_size))
     bar = tqdm(total=config.epochs * steps_per_epoch, initial=min(st.global_step, config.epochs * steps_per_epoch),
                desc=f"train {scene}", unit="step", disable=not progress, dynamic_ncols=True)
@@ -435,7 +478,7 @@ def train(
 
 def _out_of_patience(st: _State, config: TrainConfig) -> bool:
     """Early stopping: ``config.patience`` finished epochs since the best validation mADE."""
-    return config.patience > 0 and st.best_epoch > 0 and st.epoch - st.best_epoch >= config.patience
+    return config.patience > 0 and st.best_epoch >= 0 and st.epoch - st.best_epoch >= config.patience
 
 
 def _postfix(st: _State, terms: Mapping[str, float]) -> str:
@@ -447,27 +490,72 @@ def _postfix(st: _State, terms: Mapping[str, float]) -> str:
     return " ".join(parts)
 
 
+def selection_score(val: Mapping[str, float], select_on: str) -> float:
+    """The validation number that picks the kept epoch: scene-mode mADE, agent-mode mADE or their mean."""
+    if select_on == "scene":
+        return val["val_ade"]
+    if select_on == "agent":
+        return val["val_agent_ade"]
+    return 0.5 * (val["val_ade"] + val["val_agent_ade"])
+
+
 def _finish_epoch(nets: Nets, val_set: WindowSet, config: TrainConfig, st: _State, out: Path, scene: str,
                   seed: int, device) -> None:
-    t0 = time.perf_counter()
-    val = validate(nets.G, val_set, config, device)
-    n = max(st.step_in_epoch, 1)
-    row = {"epoch": st.epoch + 1, "step": st.global_step, "train_seconds": round(st.epoch_seconds, 3),
-           "val_seconds": round(time.perf_counter() - t0, 3)}
-    row.update({k: v / n for k, v in sorted(st.sums.items())})
-    row.update(val)
-    st.history.append(row)
-    if val["val_ade"] < st.best_val_ade:
-        st.best_val_ade, st.best_epoch = val["val_ade"], st.epoch + 1
-        save_generator(out / GENERATOR_FILE, nets.G, {
-            "scene": scene, "epoch": st.epoch + 1, "step": st.global_step, "seed": seed,
-            "obstacles": config.obstacles, "min_peds": config.min_peds, "validation": val,
-            "train_config": config_dict(config), "torch": torch.__version__, "python": platform.python_version(),
-        })
+    _validate_into(nets, val_set, config, st, out, scene, seed, device, epoch=st.epoch + 1)
     st.epoch += 1
     st.order = None
     _write_log(out, st.history)
     _plot(out, st.history)
+
+
+def _validate_into(nets: Nets, val_set: WindowSet, config: TrainConfig, st: _State, out: Path, scene: str,
+                   seed: int, device, epoch: int) -> None:
+    """Validate, append the log row of ``epoch`` and keep the generator when it is the best so far."""
+    t0 = time.perf_counter()
+    val = validate(nets.G, val_set, config, device)
+    n = max(st.step_in_epoch, 1)
+    row = {"epoch": epoch, "step": st.global_step, "train_seconds": round(st.epoch_seconds, 3),
+           "val_seconds": round(time.perf_counter() - t0, 3)}
+    row.update({k: v / n for k, v in sorted(st.sums.items())})
+    row.update(val)
+    st.history.append(row)
+    score = selection_score(val, config.select_on)
+    if score < st.best_val_ade:
+        st.best_val_ade, st.best_epoch = score, epoch
+        meta = {"scene": scene, "epoch": epoch, "step": st.global_step, "seed": seed,
+                "obstacles": config.obstacles, "min_peds": config.min_peds, "validation": val,
+                "train_config": config_dict(config), "torch": torch.__version__, "python": platform.python_version()}
+        goal_report = out / GOAL_REPORT_FILE
+        if config.goal_stage == "separate" and goal_report.is_file():
+            meta["goal_stage"] = json.loads(goal_report.read_text(encoding="utf-8"))
+        save_generator(out / GENERATOR_FILE, nets.G, meta)
+
+
+def _goal_stage(G: Generator, train_set: WindowSet, val_set: WindowSet, config: TrainConfig, out: Path,
+                seed: int, progress: bool) -> None:
+    """Stage 1: fit ``G.cvae`` alone (or load the fit of an earlier run), then freeze it and record its
+    test-time latent scale in ``G.config``."""
+    from safetensors.torch import load_file, save_file
+
+    path = out / GOAL_STAGE_FILE
+    if path.is_file():
+        G.cvae.load_state_dict(load_file(str(path)), strict=True)
+        report = json.loads((out / GOAL_REPORT_FILE).read_text(encoding="utf-8"))
+        set_test_scale(G.cvae, report["scale"])
+    else:
+        fit = fit_goal_module(G.cvae, train_set, val_set, config.goal_train, seed=seed, progress=progress)
+        report = {"best_epoch": fit.best_epoch, "epochs": len(fit.history), "scale": fit.scale,
+                  "test_variance": fit.scale ** 2, "scale_scores": fit.scale_scores,
+                  "validation": fit.diagnostics, "seconds": round(fit.seconds, 1)}
+        _write_rows(out / GOAL_LOG_FILE, fit.history)
+        tmp = out / f".{GOAL_REPORT_FILE}.tmp"
+        tmp.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(out / GOAL_REPORT_FILE)
+        save_file({k: v.contiguous() for k, v in G.cvae.state_dict().items()}, str(path))
+    G.cvae.eval()
+    for p in G.cvae.parameters():
+        p.requires_grad_(False)
+    G.config = replace(G.config, cvae=G.cvae.config)
 
 
 LOG_COLUMNS = ("epoch", "step", "train_seconds", "val_seconds", "d_loss", "g_adv", "g_variety", "best_ade",
@@ -476,13 +564,18 @@ LOG_COLUMNS = ("epoch", "step", "train_seconds", "val_seconds", "d_loss", "g_adv
 
 def _write_log(out: Path, history: list[dict]) -> None:
     present = {k for row in history for k in row}
-    keys = [k for k in LOG_COLUMNS if k in present] + sorted(present - set(LOG_COLUMNS))
-    tmp = out / f".{LOG_FILE}.tmp"
+    _write_rows(out / LOG_FILE, history, [k for k in LOG_COLUMNS if k in present] + sorted(present - set(LOG_COLUMNS)))
+
+
+def _write_rows(path: Path, rows: list[dict], keys: list[str] | None = None) -> None:
+    """``rows`` as a CSV file, written to a temporary file first (an interruption leaves the old one)."""
+    keys = keys if keys is not None else history_columns(rows)
+    tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
-        w.writerows(history)
-    tmp.replace(out / LOG_FILE)
+        w.writerows(rows)
+    tmp.replace(path)
 
 
 def _plot(out: Path, history: list[dict]) -> None:
@@ -494,8 +587,8 @@ def _plot(out: Path, history: list[dict]) -> None:
     ep = [r["epoch"] for r in history]
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     for key in ("d_loss", "g_adv", "g_variety", "kl", "goal"):
-        if key in history[0]:
-            a.plot(ep, [r[key] for r in history], marker=".", label=key)
+        if any(key in r for r in history):  # an epoch-0 row (before training) has no losses
+            a.plot(ep, [r.get(key, math.nan) for r in history], marker=".", label=key)
     a.set_xlabel("epoch")
     a.set_title("training losses (epoch means)")
     a.legend()

@@ -111,7 +111,8 @@ def test_train_writes_its_files_and_resumes_exactly(tmp_path: Path) -> None:
 
 
 def test_variants_and_json_configs() -> None:
-    assert variant_config("sofgan") == TrainConfig()
+    assert variant_config("paper") == TrainConfig()
+    assert variant_config("sofgan").goal_stage == "separate"
     wo1 = variant_config("wo1")
     assert wo1.generator.goal_input == "force" and wo1.rotate and wo1.mirror
     wo2 = variant_config("wo2")
