@@ -38,7 +38,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from learned.evaluate import evaluate, format_tables
 
     t0 = time.perf_counter()
-    if args.model in ("sofgan", "fsofgan"):
+    if args.model in ("sofgan", "fsofgan", "goal-ca"):
         try:
             from learned.sampling import register_predictors
         except ImportError as exc:
@@ -46,7 +46,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                   "install the 'learned' extra: pip install -e '.[learned]'", file=sys.stderr)
             return 2
         register_predictors(weights=args.weights, method=args.sampling, n_candidates=args.candidates,
-                            threads=args.threads, bf16_candidates=args.bf16_candidates)
+                            threads=args.threads, bf16_candidates=args.bf16_candidates,
+                            kmeans_mode=args.kmeans_mode, goal_source=args.goals)
     try:
         result = evaluate(
             model=args.model,
@@ -55,10 +56,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             min_peds=args.min_peds,
             seed=args.seed,
             progress=not args.no_progress,
+            save_trajectories=args.save_trajectories,
         )
     except ValueError as exc:
         print(f"sofgan evaluate: error: {exc}", file=sys.stderr)
         return 2
+    if args.model in ("sofgan", "fsofgan", "goal-ca"):
+        result["sampling"] = {"method": args.sampling, "candidates": args.candidates,
+                              "kmeans_mode": args.kmeans_mode, "goals": args.goals}
+        if args.goals != "prior":
+            result["model"] = f"{result['model']} oracle-{args.goals}"
     elapsed = time.perf_counter() - t0
     print(format_tables(result), end="")
     print(f"\n{result['model']}, k = {result['samples']}, min_peds = {result['min_peds']}, "
@@ -182,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="leave-one-out ETH/UCY evaluation: mADE/mFDE (both modes) and %%c")
     ev.add_argument("--model", default="cvm-s",
-                    help="registered predictor: cvm-s, cvm, gt, sofgan or fsofgan (default: cvm-s)")
+                    help="predictor: cvm-s, cvm, gt, sofgan, fsofgan, or goal-ca (the constant-acceleration path "
+                         "to the trained model's goals, no generator) (default: cvm-s)")
     ev.add_argument("--samples", type=int, default=20, help="k, samples per pedestrian (default: 20)")
     ev.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
                     help=f"test scenes (default: {' '.join(SCENES)})")
@@ -201,6 +209,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=2, help="sofgan/fsofgan: torch threads (default: 2)")
     ev.add_argument("--bf16-candidates", action="store_true",
                     help="sofgan/fsofgan with kmeans: CVAE goal candidates in bfloat16 (~2.5x faster on AMX CPUs)")
+    ev.add_argument("--kmeans-mode", choices=("pedestrian", "joint", "matched"),
+                    help="sofgan/fsofgan/goal-ca with kmeans: cluster each pedestrian's goals alone, a window's "
+                         "jointly, or each alone numbered after the joint centres (default: the weights' own)")
+    ev.add_argument("--goals", choices=("prior", "posterior", "truth"), default="prior",
+                    help="sofgan/fsofgan/goal-ca: goals from the prior (the model, default) or the ORACLES "
+                         "posterior q(z|X, g_GT) and the true goal (labelled in the output)")
+    ev.add_argument("--save-trajectories", metavar="DIR",
+                    help="write every test window (obs, gt, samples) in the Joint-Metrics-Matter layout "
+                         "DIR/<scene>/<file>/<last observed frame>/")
     ev.set_defaults(func=_cmd_evaluate)
 
     tr = sub.add_parser("train", help="train SoFGAN on one leave-one-out split (needs the 'learned' extra)")

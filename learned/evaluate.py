@@ -7,6 +7,7 @@ looks them up by name.
 from __future__ import annotations
 
 import zlib
+from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -14,6 +15,7 @@ from tqdm import tqdm
 
 from learned.baselines import cvm, cvm_s
 from learned.data import SCENES, Windows, load_split
+from learned.formats import write_jmm
 from learned.metrics import ade_fde, collision_pct
 
 Predictor = Callable[[Windows, int, np.random.Generator], np.ndarray]
@@ -58,9 +60,11 @@ def _scene_rng(seed: int, scene: str) -> np.random.Generator:
 
 
 def evaluate_windows(
-    windows: Windows, model: str = "cvm-s", samples: int = 20, rng: np.random.Generator | None = None
+    windows: Windows, model: str = "cvm-s", samples: int = 20, rng: np.random.Generator | None = None,
+    *, save_to: str | Path | None = None, scene: str = "scene",
 ) -> dict:
-    """Evaluate one predictor on one set of windows.
+    """Evaluate one predictor on one set of windows (``save_to``: also write the predictions there in the
+    Joint-Metrics-Matter layout, under ``scene``, `learned.formats.write_jmm`).
 
     Returns:
         ``{"scene_mode": {"ade", "fde"}, "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians",
@@ -77,6 +81,8 @@ def evaluate_windows(
     expected = (windows.num_peds, windows.pred_len, 2)
     if pred.ndim != 4 or pred.shape[1:] != expected:
         raise ValueError(f"predictor {model!r} returned shape {pred.shape}, expected (k, *{expected})")
+    if save_to is not None:
+        write_jmm(save_to, scene, windows, pred)
     gt, sse = windows.pred, windows.seq_start_end
     s_ade, s_fde = ade_fde(pred, gt, sse, mode="scene")
     a_ade, a_fde = ade_fde(pred, gt, sse, mode="agent")
@@ -98,6 +104,7 @@ def evaluate(
     seed: int = 0,
     progress: bool = True,
     root: str | None = None,
+    save_trajectories: str | Path | None = None,
 ) -> dict:
     """Evaluate a registered predictor on the test split of each scene.
 
@@ -109,6 +116,8 @@ def evaluate(
         seed: seeds one generator per scene (keyed by scene name).
         progress: show a tqdm bar over scenes (on stderr).
         root: data folder; defaults to the repository's ``data/eth_ucy``.
+        save_trajectories: a folder: every test window's observation, ground truth and samples are written
+            there in the Joint-Metrics-Matter layout (`learned.formats.write_jmm`), one subfolder per scene.
 
     Returns:
         ``{"model", "samples", "min_peds", "results": {scene: {"scene_mode": {"ade", "fde"},
@@ -130,7 +139,7 @@ def evaluate(
     for scene in bar:
         bar.set_postfix_str(scene)
         w = load_split(scene, "test", min_peds=min_peds, root=root)
-        r = evaluate_windows(w, model, samples, _scene_rng(seed, scene))
+        r = evaluate_windows(w, model, samples, _scene_rng(seed, scene), save_to=save_trajectories, scene=scene)
         ks.add(r.pop("samples"))
         results[scene] = r
     results["avg"] = _average([results[s] for s in scenes])

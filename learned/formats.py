@@ -1,5 +1,6 @@
 """File formats users bring: Social-GAN text and TrajNet++ ndjson. Everything here turns files into the
-``(R, 4)`` row array ``[frame, ped, x, y]`` that `learned.data.windows` takes, and back.
+``(R, 4)`` row array ``[frame, ped, x, y]`` that `learned.data.windows` takes, and back. Predictions of a
+test set are exported in the Joint-Metrics-Matter layout (`write_jmm`, `read_jmm`) for other evaluators.
 
 TrajNet++ (Kothari et al., "Human trajectory forecasting in crowds: a deep learning perspective", T-ITS
 2021) writes one JSON object per line, as its ``trajnetplusplustools`` reader/writer do:
@@ -27,6 +28,8 @@ __all__ = [
     "write_sgan_txt",
     "read_trajnet_ndjson",
     "write_trajnet_ndjson",
+    "write_jmm",
+    "read_jmm",
 ]
 
 
@@ -181,3 +184,91 @@ def write_trajnet_ndjson(
     for f, p, x, y in windows.tables[source].to_rows().tolist():
         lines.append(json.dumps({"track": {"f": int(f), "p": int(p), "x": x, "y": y}}))
     Path(path).write_text("".join(line + "\n" for line in lines), encoding="utf-8", newline="\n")
+
+
+# ------------------------------------------------------------------------------ Joint-Metrics-Matter
+JMM_FMT = ("%d", "%d", "%.6f", "%.6f")  # frame_id agent_id x y (m: micrometre rounding)
+
+
+def _jmm_rows(frames: np.ndarray, ids: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Rows ``[frame, id, x, y]`` of ``xy [n, t, 2]``, ordered by frame then agent."""
+    n, t = xy.shape[:2]
+    return np.column_stack([np.repeat(frames, n), np.tile(ids, t), xy.transpose(1, 0, 2).reshape(-1, 2)])
+
+
+def write_jmm(root: str | Path, scene: str, windows: Windows, pred: np.ndarray) -> int:
+    """Write every window of ``windows`` with its predictions in the Joint-Metrics-Matter layout.
+
+    ``root/<scene>/<file stem>/<frame id of the last observed step>/`` holds ``obs.txt`` (obs_len frames),
+    ``gt.txt`` and ``sample_000.txt`` ... (pred_len frames each), one line ``frame_id agent_id x y`` per agent
+    and frame (world metres; the data's own frame and agent ids; agents in the window's order).
+
+    Args:
+        root: the output folder.
+        scene: the first path level (the test scene).
+        windows: the test windows.
+        pred: ``[k, P, pred_len, 2]`` absolute predicted positions (m).
+
+    Returns:
+        The number of window folders written.
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    T, L = windows.obs_len, windows.pred_len
+    if pred.ndim != 4 or pred.shape[1:] != (windows.num_peds, L, 2):
+        raise ValueError(f"pred has shape {pred.shape}, expected (k, {windows.num_peds}, {L}, 2)")
+    stems = [Path(f).stem for f in windows.files]
+    for w, (a, b) in enumerate(windows.seq_start_end):
+        frames = windows.frames[w]
+        ids = windows.ped_ids[a:b]
+        folder = Path(root) / scene / stems[windows.source[w]] / str(int(frames[T - 1]))
+        folder.mkdir(parents=True, exist_ok=True)
+        np.savetxt(folder / "obs.txt", _jmm_rows(frames[:T], ids, windows.traj[a:b, :T]), fmt=JMM_FMT)
+        np.savetxt(folder / "gt.txt", _jmm_rows(frames[T:], ids, windows.traj[a:b, T:]), fmt=JMM_FMT)
+        for j in range(pred.shape[0]):
+            np.savetxt(folder / f"sample_{j:03d}.txt", _jmm_rows(frames[T:], ids, pred[j, a:b]), fmt=JMM_FMT)
+    return len(windows.seq_start_end)
+
+
+@dataclass(frozen=True)
+class JmmWindow:
+    """One window folder read back: agent ids ``[n]``, frames ``[T + L]``, ``obs [n, T, 2]``, ``gt [n, L, 2]``
+    and ``samples [k, n, L, 2]`` (m)."""
+
+    ids: np.ndarray
+    frames: np.ndarray
+    obs: np.ndarray
+    gt: np.ndarray
+    samples: np.ndarray
+
+
+def _read_jmm_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rows = np.loadtxt(path, ndmin=2)
+    if rows.shape[1] != 4:
+        raise ValueError(f"{path}: expected 4 columns (frame_id agent_id x y), got {rows.shape[1]}")
+    frames = np.unique(rows[:, 0]).astype(np.int64)
+    ids = rows[: len(rows) // len(frames), 1].astype(np.int64)
+    if len(ids) * len(frames) != len(rows):
+        raise ValueError(f"{path}: not every agent has every frame")
+    return frames, ids, rows[:, 2:].reshape(len(frames), len(ids), 2).transpose(1, 0, 2)
+
+
+def read_jmm(root: str | Path, scene: str) -> dict[tuple[str, int], JmmWindow]:
+    """The windows `write_jmm` wrote for ``scene``, keyed by ``(file stem, last observed frame id)``."""
+    out = {}
+    base = Path(root) / scene
+    if not base.is_dir():
+        raise ValueError(f"no Joint-Metrics-Matter folder {base}")
+    for folder in sorted(p for p in base.glob("*/*") if p.is_dir()):
+        f_obs, ids, obs = _read_jmm_file(folder / "obs.txt")
+        f_gt, ids_gt, gt = _read_jmm_file(folder / "gt.txt")
+        if not np.array_equal(ids, ids_gt):
+            raise ValueError(f"{folder}: obs.txt and gt.txt have different agents")
+        samples = []
+        for s in sorted(folder.glob("sample_*.txt")):
+            _, ids_s, xy = _read_jmm_file(s)
+            if not np.array_equal(ids_s, ids):
+                raise ValueError(f"{s}: agents differ from obs.txt")
+            samples.append(xy)
+        out[(folder.parent.name, int(folder.name))] = JmmWindow(
+            ids=ids, frames=np.concatenate([f_obs, f_gt]), obs=obs, gt=gt, samples=np.stack(samples))
+    return out

@@ -54,7 +54,7 @@ class GoalTrainConfig:
     val_samples: int = 20
     # Test-time latent scales tried on validation (standard deviations of z; α = σ²).
     scales: tuple[float, ...] = (0.6, 0.8, 1.0, 1.2, 1.4)
-    scale_peds: int = 3000  # validation pedestrians of the latent-scale choice (k-means is costly)
+    scale_peds: int = 600  # validation pedestrians of the latent-scale choice (1000 goals each: ~20 s per scale)
     n_candidates: int = 1000  # k-means candidates of the latent-scale choice (as the evaluation)
 
     def __post_init__(self) -> None:
@@ -106,12 +106,15 @@ def _fde(goals: np.ndarray, truth: np.ndarray, window_of: np.ndarray, num_window
 
 def prior_goals(cvae: GoalCVAE, X_r: torch.Tensor, k: int, scale: float, generator: torch.Generator,
                 window_of: torch.Tensor | None = None) -> np.ndarray:
-    """``[k, P, 2]`` prior goals with latent standard deviation ``scale`` (eval mode)."""
-    from learned.model import shared_randn
-
-    with torch.no_grad():
-        z = shared_randn(k, X_r.shape[0], cvae.config.latent_dim, generator, X_r, window_of) * scale
-        return cvae.decode(X_r, z).double().numpy()
+    """``[k, P, 2]`` prior goals with latent standard deviation ``scale``, through `GoalCVAE.sample_prior`
+    (eval mode: the decoder runs in row chunks; k·P rows at once would need gigabytes of activations)."""
+    config = cvae.config
+    cvae.config = replace(config, test_variance=scale * scale)
+    try:
+        with torch.no_grad():
+            return cvae.sample_prior(X_r, k, generator, window_of=window_of).double().numpy()
+    finally:
+        cvae.config = config
 
 
 def goal_diagnostics(cvae: GoalCVAE, data: WindowSet, *, scale: float = 1.0, samples: int = 20, seed: int = 0,
@@ -228,24 +231,25 @@ def fit_goal_module(cvae: GoalCVAE, train_set: WindowSet, val_set: WindowSet, co
         bar.close()
     cvae.load_state_dict(best_state)
     cvae.eval()
-    scores = choose_scale(cvae, val_set, config)
+    scores, diags = choose_scale(cvae, val_set, config)
     scale = min(scores, key=lambda s: scores[s]["fde_kmeans_agent"])
     set_test_scale(cvae, float(scale))
-    diag = goal_diagnostics(cvae, val_set, scale=float(scale), samples=config.val_samples,
-                            kmeans_candidates=config.n_candidates, max_peds=config.scale_peds)
+    diag = diags[scale]
     return GoalFit(history=history, best_epoch=best_epoch, scale=float(scale),
                    scale_scores={str(s): v for s, v in scores.items()}, diagnostics=diag,
                    seconds=time.perf_counter() - t0)
 
 
-def choose_scale(cvae: GoalCVAE, val_set: WindowSet, config: GoalTrainConfig) -> dict[float, dict[str, float]]:
-    """Validation k-means goal FDE (agent and scene mode) for every latent scale of ``config.scales``."""
-    out = {}
+def choose_scale(cvae: GoalCVAE, val_set: WindowSet, config: GoalTrainConfig
+                 ) -> tuple[dict[float, dict[str, float]], dict[float, dict[str, float]]]:
+    """Validation k-means goal FDE (agent and scene mode) for every latent scale of ``config.scales``, and
+    the full `goal_diagnostics` of each."""
+    scores, diags = {}, {}
     for s in config.scales:
-        d = goal_diagnostics(cvae, val_set, scale=s, samples=config.val_samples,
-                             kmeans_candidates=config.n_candidates, max_peds=config.scale_peds)
-        out[s] = {k: d[k] for k in ("fde_kmeans_agent", "fde_kmeans_scene", "fde_direct_agent")}
-    return out
+        d = diags[s] = goal_diagnostics(cvae, val_set, scale=s, samples=config.val_samples,
+                                        kmeans_candidates=config.n_candidates, max_peds=config.scale_peds)
+        scores[s] = {k: d[k] for k in ("fde_kmeans_agent", "fde_kmeans_scene", "fde_direct_agent")}
+    return scores, diags
 
 
 def set_test_scale(cvae: GoalCVAE, scale: float) -> None:

@@ -23,9 +23,15 @@ import numpy as np
 import torch
 
 from learned.batching import WindowSet
-from learned.model import Generator
+from learned.model import Generator, goal_path_baseline, shared_randn
 
 SAMPLING_METHODS = ("kmeans", "direct")
+KMEANS_MODES = ("pedestrian", "joint", "matched")
+GOAL_SOURCES = ("prior", "posterior", "truth")
+PATH_KINDS = ("generator", "baseline")
+KmeansMode = Literal["pedestrian", "joint", "matched"]
+GoalSource = Literal["prior", "posterior", "truth"]
+PathKind = Literal["generator", "baseline"]
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
 WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
 Method = Literal["kmeans", "direct"]
@@ -127,6 +133,9 @@ def sample(
     kmeans_chunk: int = 128,
     candidate_dtype: torch.dtype | None = None,
     device: torch.device | str = "cpu",
+    kmeans_mode: KmeansMode | None = None,
+    goal_source: GoalSource = "prior",
+    path: PathKind = "generator",
 ) -> Samples:
     """k samples for every pedestrian of ``data``.
 
@@ -144,7 +153,26 @@ def sample(
         candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
             ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
         device: where the model runs.
+        kmeans_mode: how ``kmeans`` clusters CVAE goal candidates (None: ``"joint"`` for a model that shares
+            latents per window, else ``"pedestrian"``): ``"pedestrian"``, each pedestrian's own candidates
+            (independent latents); ``"joint"``, a window's candidates drawn from shared latents and
+            clustered as one point per draw; ``"matched"``, shared latents, each pedestrian's own centres
+            numbered after the joint ones (`cluster_matched`). The generator noise is shared per window
+            with ``"joint"`` and ``"matched"``.
+        goal_source: ``"prior"`` (the model at test time), or the labelled oracles ``"posterior"`` (goals
+            from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
+            goal).
+        path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
+            (`learned.model.goal_path_baseline`; both trajectories are that path).
     """
+    if kmeans_mode is not None and kmeans_mode not in KMEANS_MODES:
+        raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {kmeans_mode!r}")
+    if goal_source not in GOAL_SOURCES:
+        raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {goal_source!r}")
+    if path not in PATH_KINDS:
+        raise ValueError(f"path must be one of {PATH_KINDS}, got {path!r}")
+    if (goal_source != "prior" or path != "generator") and model.cvae is None:
+        raise ValueError("oracle goals and the goal baseline path need a model with a CVAE")
     if method not in SAMPLING_METHODS:
         raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
     if k < 1:
@@ -169,7 +197,8 @@ def sample(
         with torch.no_grad():
             for start, stop in window_chunks(data.seq_start_end, chunk):
                 batch = data.peds(start, stop).to(device)
-                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype)
+                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
+                                     kmeans_mode, goal_source, path)
                 traj[:, start:stop] = t
                 ftraj[:, start:stop] = f
     finally:
@@ -244,8 +273,12 @@ def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, wi
 
 
 def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
-                  candidate_dtype: torch.dtype | None):
+                  candidate_dtype: torch.dtype | None, kmeans_mode: str | None = None, goal_source: str = "prior",
+                  path: str = "generator"):
     n = batch.num_peds
+    if kmeans_mode is not None or goal_source != "prior" or path != "generator":
+        return _sample_goals_then_paths(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
+                                        kmeans_mode, goal_source, path)
     if method == "direct":
         out = model(batch, k, generator, posterior=False)
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
@@ -263,6 +296,39 @@ def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, 
         pts = tr.reshape(n_candidates, n, -1).double().cpu().numpy()
         res.append(cluster(pts, k, rng, share_np).reshape(k, n, -1, 2))  # [k, n, L, 2]
     return res[0], res[1]
+
+
+def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
+                             candidate_dtype, kmeans_mode: str | None, goal_source: str, path: str):
+    """CVAE models with an explicit k-means mode, oracle goals or the baseline path (see `sample`)."""
+    n = batch.num_peds
+    mode = kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
+    share = batch.window_of if mode in ("joint", "matched") else None
+    cvae = model.cvae
+    draws = n_candidates if method == "kmeans" else k
+    if goal_source == "truth":
+        goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
+    else:
+        if goal_source == "posterior":
+            mu, logvar = cvae.encode(batch.X_r, batch.g_r_GT)
+            eps = shared_randn(draws, n, mu.shape[1], generator, mu, share)
+            cand = cvae.decode(batch.X_r, mu.unsqueeze(0) + torch.exp(0.5 * logvar).unsqueeze(0) * eps)
+        else:
+            cand = cvae.sample_prior(batch.X_r, draws, generator, dtype=candidate_dtype, window_of=share)
+        if method == "kmeans":
+            c = cand.double().cpu().numpy()
+            w = None if share is None else share.cpu().numpy()
+            centres = (cluster_matched(c, k, rng, w) if mode == "matched" else cluster(c, k, rng, w))
+            goals = torch.from_numpy(centres).to(batch.X_r)
+        else:
+            goals = cand
+    if path == "baseline":
+        base, _ = goal_path_baseline(batch.X_rel[:, -1], goals - batch.X_r[None, :, -1], model.config.pred_len)
+        b = base.double().cpu().numpy()
+        return b, b.copy()
+    noise = shared_randn(k, n, model.config.noise_dim, generator, batch.X_rel, share)
+    out = model.run(batch, goals, noise)
+    return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
 
 
 # -------------------------------------------------------------------------------------------- predictors
@@ -308,7 +374,8 @@ def _cached_generator(path: str) -> Generator:
 
 def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
                    method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                   bf16_candidates: bool = False):
+                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                   goal_source: GoalSource = "prior", path: PathKind = "generator"):
     """A `learned.evaluate.Predictor` for a trained generator.
 
     Args:
@@ -319,6 +386,8 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         n_candidates: for ``kmeans``.
         threads: ``torch.set_num_threads`` before predicting (None: leave it).
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
+        kmeans_mode, goal_source, path: as `sample` (None: the mode stored in the weights' metadata
+            ``sampling.kmeans_mode`` when there is one, else `sample`'s default).
     """
     from learned.checkpoint import GENERATOR_FILE
 
@@ -337,8 +406,10 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         obstacles = model.metadata.get("obstacles", "mask")
         data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
         gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+        mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
         s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
-                   candidate_dtype=torch.bfloat16 if bf16_candidates else None)
+                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
+                   goal_source=goal_source, path=path)
         rel = s.traj if output == "traj" else s.ftraj
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
 
@@ -347,11 +418,15 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
 
 def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
                         n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                        bf16_candidates: bool = False) -> None:
-    """Register ``sofgan`` and ``fsofgan`` with `learned.evaluate` (replacing earlier registrations);
-    the arguments are `make_predictor`'s."""
+                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                        goal_source: GoalSource = "prior") -> None:
+    """Register ``sofgan``, ``fsofgan`` and ``goal-ca`` (the constant-acceleration path to the model's goals)
+    with `learned.evaluate` (replacing earlier registrations); the arguments are `make_predictor`'s."""
     from learned.evaluate import register_predictor
 
-    for name, output in (("sofgan", "traj"), ("fsofgan", "ftraj")):
+    for name, output, path in (("sofgan", "traj", "generator"), ("fsofgan", "ftraj", "generator"),
+                               ("goal-ca", "traj", "baseline")):
         register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,
-                                                threads=threads, bf16_candidates=bf16_candidates), replace=True)
+                                                threads=threads, bf16_candidates=bf16_candidates,
+                                                kmeans_mode=kmeans_mode, goal_source=goal_source, path=path),
+                           replace=True)

@@ -179,7 +179,7 @@ def two_stage_config() -> TrainConfig:
     base = TrainConfig()
     g = replace(base.generator, goal_path="pinned", cvae=replace(base.generator.cvae, frame="heading"))
     return replace(base, generator=g, goal_stage="separate", generator_goals="truth", variety_mode="agent",
-                   select_on="mean", epochs=16, patience=5)
+                   select_on="mean", epochs=14, patience=4)
 
 
 def default_out_dir(scene: str, variant: str = "sofgan") -> Path:
