@@ -111,8 +111,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print(f"sofgan train: error: {exc}", file=sys.stderr)
         return 2
     state = "stopped early (resume with --resume)" if result.interrupted else "done"
-    best = (f"best epoch {result.best_epoch}: validation score {result.best_val_ade:.3f} m "
-            f"({config.select_on} mode mADE)" if result.best_epoch >= 0 else "no epoch finished yet")
+    score = {"scene": "scene-mode mADE", "agent": "agent-mode mADE", "mean": "mean of scene- and agent-mode mADE"}
+    best = (f"best epoch {result.best_epoch}: validation {score[config.select_on]} {result.best_val_ade:.3f} m"
+            if result.best_epoch >= 0 else "no epoch finished yet")
     if args.stage == "goal":
         best = "goal module trained (goal_stage.json)"
     print(f"{args.scene}: {state}; {result.epochs_done} epochs, {best}; {result.seconds:.0f} s; {result.out_dir}")
@@ -226,9 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
                          "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
                          "augmentation), noforce (no CVAE, no force inputs)")
-    tr.add_argument("--stage", choices=("both", "goal"), default="both",
-                    help="two-stage variants: 'goal' trains only stage 1 (the goal module); 'both' (default) "
-                         "trains stage 1, or reuses its saved result, then the generator")
+    tr.add_argument("--stage", choices=("both", "goal", "generator"), default="both",
+                    help="two-stage variants: 'goal' trains only stage 1 (the goal module), 'generator' only "
+                         "stage 2 (needs stage 1's result in --out); 'both' (default) trains stage 1, or reuses "
+                         "its saved result, then the generator")
     tr.add_argument("--config", metavar="JSON",
                     help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
                          "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")

@@ -375,7 +375,7 @@ def train(
     max_steps: int | None = None,
     data: tuple[WindowSet, WindowSet] | None = None,
     overwrite: bool = False,
-    stage: Literal["both", "goal"] = "both",
+    stage: Literal["both", "goal", "generator"] = "both",
 ) -> TrainResult:
     """Train SoFGAN on ``scene``'s leave-one-out split.
 
@@ -395,7 +395,8 @@ def train(
         overwrite: start afresh even though ``out_dir`` holds a training state (otherwise a ValueError:
             an hours-long run is not thrown away by a forgotten ``--resume``).
         stage: ``"goal"`` stops after stage 1 of ``goal_stage="separate"`` (the goal module, kept in
-            ``goal_stage.safetensors``, which a later run of both stages reuses instead of retraining it).
+            ``goal_stage.safetensors``, which a later run of both stages reuses instead of retraining it);
+            ``"generator"`` requires that file and trains stage 2 only; ``"both"`` does what is missing.
     """
     from tqdm import tqdm
 
@@ -424,6 +425,9 @@ def train(
     else:
         out.mkdir(parents=True, exist_ok=True)
     if config.goal_stage == "separate" and nets.G.cvae is not None:
+        if stage == "generator" and not (out / GOAL_STAGE_FILE).is_file():
+            raise ValueError(f"stage='generator' needs stage 1's {out / GOAL_STAGE_FILE}; train it with "
+                             "stage='goal' (or both stages)")
         _goal_stage(nets.G, train_set, val_set, config, out, seed, progress)
         if stage == "goal":
             return TrainResult(out_dir=out, epochs_done=st.epoch, best_epoch=st.best_epoch,
@@ -432,8 +436,8 @@ def train(
         if not st.history:  # the untrained generator (the constant-acceleration path) is a candidate too
             _validate_into(nets, val_set, config, st, out, scene, seed, device, epoch=0)
             _save_state(state_path, nets, gen, st, config, scene, seed)
-    elif stage == "goal":
-        raise ValueError("stage='goal' needs goal_stage='separate' and a CVAE")
+    elif stage != "both":
+        raise ValueError(f"stage={stage!r} needs goal_stage='separate' and a CVAE")
     steps_per_epoch = len(train_set.pack(np.arange(train_set.num_windows), config.batch_size))
     bar = tqdm(total=config.epochs * steps_per_epoch, initial=min(st.global_step, config.epochs * steps_per_epoch),
                desc=f"train {scene}", unit="step", disable=not progress, dynamic_ncols=True)
@@ -536,6 +540,7 @@ def _goal_stage(G: Generator, train_set: WindowSet, val_set: WindowSet, config: 
     """Stage 1: fit ``G.cvae`` alone (or load the fit of an earlier run), then freeze it and record its
     test-time latent scale in ``G.config``."""
     from safetensors.torch import load_file, save_file
+    from tqdm import tqdm
 
     path = out / GOAL_STAGE_FILE
     if path.is_file():
@@ -552,6 +557,13 @@ def _goal_stage(G: Generator, train_set: WindowSet, val_set: WindowSet, config: 
         tmp.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         tmp.replace(out / GOAL_REPORT_FILE)
         save_file({k: v.contiguous() for k, v in G.cvae.state_dict().items()}, str(path))
+        if progress:
+            d = fit.diagnostics
+            tqdm.write(f"goal module: best epoch {fit.best_epoch}/{len(fit.history)}, latent scale {fit.scale}; "
+                       f"validation goal FDE k-means {d['fde_kmeans_agent']:.3f} (agent) / "
+                       f"{d['fde_kmeans_scene']:.3f} (scene), best of 20 {d['fde_direct_agent']:.3f}, one sample "
+                       f"{d['single']:.3f}, constant velocity {d['cv_end']:.3f}, CVM-S-20 {d['cvm_s_agent']:.3f} m; "
+                       f"KL {d['kl']:.2f} nats; {fit.seconds:.0f} s")
     G.cvae.eval()
     for p in G.cvae.parameters():
         p.requires_grad_(False)

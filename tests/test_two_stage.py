@@ -186,7 +186,11 @@ def test_separate_stages_train_write_reuse_and_resume(tmp_path: Path) -> None:
         assert ka == kb and torch.equal(va, vb), ka
     goal_only = train("syn", config, tmp_path / "c", data=(train_set, val_set), progress=False, stage="goal")
     assert goal_only.history == [] and (tmp_path / "c" / "goal_stage.json").is_file()
-    with pytest.raises(ValueError, match="stage='goal'"):
+    with pytest.raises(ValueError, match="needs stage 1"):
+        train("syn", config, tmp_path / "e", data=(train_set, val_set), progress=False, stage="generator")
+    gen_only = train("syn", config, tmp_path / "c", data=(train_set, val_set), progress=False, stage="generator")
+    assert [r["epoch"] for r in gen_only.history] == [0, 1, 2]
+    with pytest.raises(ValueError, match="stage="):
         train("syn", replace(config, goal_stage="joint"), tmp_path / "d", data=(train_set, val_set),
               progress=False, stage="goal")
 
