@@ -13,8 +13,8 @@ import argparse
 
 import torch
 
-from learned.batching import WindowSet
-from learned.checkpoint import load_generator
+from learned.model.batching import WindowSet
+from learned.model.checkpoint import load_generator
 
 
 def main() -> None:

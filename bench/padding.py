@@ -25,12 +25,12 @@ RESULTS = ROOT / "bench" / "results"
 def main() -> None:
     import torch
 
-    from learned.data import load_split
-    from learned.features import _load_obstacles, obstacle_paths
-    from learned.inference import FastGenerator, sample_fast
-    from learned.metrics import ade_fde
-    from learned.predictor import Predictor, _batch
-    from learned.tracks import scene_features
+    from learned.protocol.data import load_split
+    from learned.features.dataset import _load_obstacles, obstacle_paths
+    from learned.runtime.inference import FastGenerator, sample_fast
+    from learned.protocol.metrics import ade_fde
+    from learned.runtime.predictor import Predictor, _batch
+    from learned.features.tracks import scene_features
 
     torch.set_num_threads(1)
     w = load_split("zara1", "test")

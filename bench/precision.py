@@ -34,10 +34,10 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from learned.batching import WindowSet
-    from learned.inference import FastGenerator, bf16_native, sample_fast
-    from learned.metrics import ade_fde
-    from learned.predictor import Predictor
+    from learned.model.batching import WindowSet
+    from learned.runtime.inference import FastGenerator, bf16_native, sample_fast
+    from learned.protocol.metrics import ade_fde
+    from learned.runtime.predictor import Predictor
 
     if not bf16_native():
         print("this CPU has no native bfloat16: nothing to compare (the predictor uses float32 here)")
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for scene in args.scenes:
         data = WindowSet.from_split(scene, "test")
-        from learned.data import load_split
+        from learned.protocol.data import load_split
 
         w = load_split(scene, "test")
         batch = data.peds(0, data.num_peds)

@@ -6,9 +6,9 @@ use, so that ``import learned`` stays light: neither torch nor the engine is imp
 from __future__ import annotations
 
 _LAZY = {
-    "Predictor": "learned.predictor",
-    "PredictionResult": "learned.predictor",
-    "OnlinePredictor": "learned.online",
+    "Predictor": "learned.runtime.predictor",
+    "PredictionResult": "learned.runtime.predictor",
+    "OnlinePredictor": "learned.runtime.online",
 }
 
 __all__ = sorted(_LAZY)

@@ -4,12 +4,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from learned.data import SCENES  # pure NumPy and cheap; the evaluation stack loads only when run
+from learned.protocol.data import SCENES  # pure NumPy and cheap; the evaluation stack loads only when run
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     try:
-        from learned.replay import run_replay
+        from learned.apps.replay import run_replay
     except ImportError as exc:
         print(f"sofgan demo: error: the predictor needs torch ({exc}); install the 'learned' extra: "
               "pip install -e '.[learned]'", file=sys.stderr)
@@ -25,7 +25,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from sfm.demo import run_demo
+    from learned.apps.engine_demo import run_demo
 
     run_demo(out_dir=args.out, n_agents=args.agents, seconds=args.seconds, seed=args.seed)
     return 0
@@ -35,12 +35,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from learned.evaluate import evaluate, format_tables
+    from learned.protocol.evaluate import evaluate, format_tables
 
     t0 = time.perf_counter()
     if args.model in ("sofgan", "fsofgan"):
         try:
-            from learned.sampling import register_predictors
+            from learned.model.sampling import register_predictors
         except ImportError as exc:
             print(f"sofgan evaluate: error: the SoFGAN predictors need torch ({exc}); "
                   "install the 'learned' extra: pip install -e '.[learned]'", file=sys.stderr)
@@ -74,7 +74,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
     try:
-        from learned.train import config_from_json, default_out_dir, saved_config, train
+        from learned.model.train import config_from_json, default_out_dir, saved_config, train
     except ImportError as exc:
         print(f"sofgan train: error: training needs torch ({exc}); install the 'learned' extra: "
               "pip install -e '.[learned]'", file=sys.stderr)
@@ -89,7 +89,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.epochs is not None:
             config = dataclasses.replace(config, epochs=args.epochs)
         if args.profile:
-            from learned.train import profile_steps
+            from learned.model.train import profile_steps
 
             r = profile_steps(args.scene, config, steps=args.profile, threads=args.threads, seed=args.seed)
             print(f"{args.scene} ({variant}): {r['steps']} steps of ~{r['mean_peds']:.0f} pedestrians, "
@@ -112,12 +112,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_scenes(args: argparse.Namespace) -> int:
     try:
         if args.action == "build":
-            from learned.scenes import build
+            from learned.apps.scene_build import build
 
             for f in build(tuple(args.scenes)):
                 print(f"{f.path}: {f.shapes} shapes" + (f", {f.dropped} specks dropped" if f.dropped else ""))
         else:
-            from learned.scene_pictures import DOCS_SCENES, draw_all
+            from learned.apps.scene_pictures import DOCS_SCENES, draw_all
 
             out = args.out or DOCS_SCENES
             for scene, pct in draw_all(tuple(args.scenes), out, seed=args.seed).items():
@@ -132,7 +132,7 @@ def _cmd_scenes(args: argparse.Namespace) -> int:
 def _cmd_features(args: argparse.Namespace) -> int:
     import time
 
-    from learned.features import build_all
+    from learned.features.dataset import build_all
 
     t0 = time.perf_counter()
     try:

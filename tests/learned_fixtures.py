@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learned.features import Features
+from learned.features.dataset import Features
 
 OBS, PRED = 8, 12
 
@@ -50,7 +50,7 @@ def synthetic_features(traj: np.ndarray, sizes, seed: int = 0, huge: bool = True
 
 def synthetic_set(sizes, seed: int = 0, **kw):
     """A `learned.batching.WindowSet` of windows with ``sizes`` pedestrians each."""
-    from learned.batching import WindowSet
+    from learned.model.batching import WindowSet
 
     traj = synthetic_traj(sizes, seed, **kw)
     return WindowSet.from_arrays(synthetic_features(traj, sizes, seed), traj)

@@ -12,7 +12,7 @@ from shapely.geometry import LineString, Polygon, box
 torch = pytest.importorskip("torch")
 
 import sfm
-from learned.augment import augment, mirror_bin_permutation, mirror_bins, transform
+from learned.model.augment import augment, mirror_bin_permutation, mirror_bins, transform
 from tests.learned_fixtures import synthetic_set
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learned.baselines import cvm, cvm_s
-from learned.evaluate import evaluate
+from learned.protocol.baselines import cvm, cvm_s
+from learned.protocol.evaluate import evaluate
 
 
 def _line(p: int = 3) -> np.ndarray:

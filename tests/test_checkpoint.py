@@ -10,7 +10,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned.checkpoint import (
+from learned.model.checkpoint import (
     GENERATOR_FILE,
     load_generator,
     load_training_state,
@@ -18,8 +18,8 @@ from learned.checkpoint import (
     save_generator,
     save_training_state,
 )
-from learned.model import CVAEConfig, Discriminator, Generator, GeneratorConfig, config_dict
-from learned.sampling import sample
+from learned.model.networks import CVAEConfig, Discriminator, Generator, GeneratorConfig, config_dict
+from learned.model.sampling import sample
 from tests.learned_fixtures import synthetic_set
 
 CONFIGS = [GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32))), GeneratorConfig(goal_input="force"),

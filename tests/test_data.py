@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learned import data as D
+from learned.protocol import data as D
 
 REPO_DATA = Path(__file__).resolve().parent.parent / "data"
 

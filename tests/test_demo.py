@@ -22,7 +22,7 @@ def test_demo_replays_zara1_and_scores_its_windows(tmp_path, capsys):
     pytest.importorskip("torch")
     from PIL import Image
 
-    from learned.data import load_split
+    from learned.protocol.data import load_split
 
     frames = 40
     assert main(["demo", "--out", str(tmp_path), "--frames", str(frames), "--gif-frames", "6", "--threads", "1"]) == 0

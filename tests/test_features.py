@@ -9,9 +9,9 @@ import pytest
 from shapely.geometry import box
 
 import sfm
-from learned import features as F
-from learned.data import DT, load_split, read_sgan_txt, split_files, windows
-from learned.scenes import scene_obstacles
+from learned.features import dataset as F
+from learned.protocol.data import DT, load_split, read_sgan_txt, split_files, windows
+from learned.protocol.scenes import scene_obstacles
 
 OBS = 8
 INPUTS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed")  # all but g_r_GT

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learned import data as D
-from learned import formats as F
+from learned.protocol import data as D
+from learned.protocol import formats as F
 
 REPO_DATA = Path(__file__).resolve().parent.parent / "data" / "eth_ucy"
 TEST_FILES = [

@@ -7,7 +7,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned import losses
+from learned.model import losses
 
 
 def test_discriminator_and_adversarial_losses_by_hand() -> None:

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from learned import cli
-from learned import data as D
-from learned import evaluate as E
-from learned.metrics import ade_fde, collision_pct, colliding_per_frame
+from learned.protocol import data as D
+from learned.protocol import evaluate as E
+from learned.protocol.metrics import ade_fde, collision_pct, colliding_per_frame
 
 # --------------------------------------------------------------------------------- mADE / mFDE
 # Three pedestrians in two windows ([0, 2) and [2, 3)), T = 2 steps, k = 2 samples. Each sample is the

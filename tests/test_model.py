@@ -10,8 +10,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned import features
-from learned.model import (
+from learned.features import dataset as features
+from learned.model.networks import (
     N_BINS,
     CVAEConfig,
     Discriminator,
@@ -244,7 +244,7 @@ def test_the_light_packages_do_not_import_torch() -> None:
     from pathlib import Path
 
     root = str(Path(__file__).resolve().parents[1])
-    code = ("import sys, sfm, learned, learned.cli, learned.evaluate, learned.features, learned.data; "
+    code = ("import sys, sfm, learned, learned.cli, learned.protocol.evaluate, learned.features.dataset, learned.protocol.data; "
             "sys.exit(int('torch' in sys.modules))")
     env = {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
     assert subprocess.run([sys.executable, "-c", code], cwd=root, env=env).returncode == 0

@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from learned import OnlinePredictor, Predictor
-from learned.data import DT
+from learned.protocol.data import DT
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,13 @@ torch = pytest.importorskip("torch")
 
 import sfm
 from learned import Predictor
-from learned.batching import WindowSet
-from learned.data import DT, load_split
-from learned.features import _load_obstacles, obstacle_paths, split_features
-from learned.inference import bf16_native
-from learned.predictor import PredictionResult, as_obstacles
-from learned.sampling import sample
-from learned.tracks import fill_gaps, scene_features
+from learned.model.batching import WindowSet
+from learned.protocol.data import DT, load_split
+from learned.features.dataset import _load_obstacles, obstacle_paths, split_features
+from learned.runtime.inference import bf16_native
+from learned.runtime.predictor import PredictionResult, as_obstacles
+from learned.model.sampling import sample
+from learned.features.tracks import fill_gaps, scene_features
 
 INPUTS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed")
 
@@ -95,7 +95,7 @@ def test_predictions_equal_sampling_sample_on_dataset_windows(zara1, exact, fp32
 
 
 def _rows(f, a: int, b: int):
-    from learned.features import Features
+    from learned.features.dataset import Features
 
     return Features(**{name: (v[a:b] if name not in ("seq_start_end", "frames") else v)
                        for name, v in f.arrays().items()} | {"seq_start_end": np.array([[0, b - a]])})
@@ -256,13 +256,13 @@ def test_threads_do_not_change_the_samples() -> None:
 @pytest.mark.skipif(not bf16_native(), reason="no native bfloat16 on this CPU")
 def test_bf16_keeps_zara1_errors_within_5_mm(zara1) -> None:
     """The issue's accuracy bound on real windows (the first 150 ZARA1 test windows, direct sampling)."""
-    from learned.metrics import ade_fde
+    from learned.protocol.metrics import ade_fde
 
     w, f, _ = zara1
     a, b = 0, int(w.seq_start_end[150, 0])
     data = WindowSet.from_arrays(_rows(f, a, b), w.traj[a:b])
     batch = data.peds(0, data.num_peds)
-    from learned.inference import FastGenerator, sample_fast
+    from learned.runtime.inference import FastGenerator, sample_fast
 
     model = Predictor.from_pretrained("zara1", threads=1).model
     gt, sse, last = w.pred[a:b], w.seq_start_end[:150], w.obs[a:b, -1]

@@ -9,9 +9,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned.checkpoint import save_generator
-from learned.model import CVAEConfig, Generator, GeneratorConfig, config_dict
-from learned.sampling import kmeans, make_predictor, register_predictors, sample
+from learned.model.checkpoint import save_generator
+from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
+from learned.model.sampling import kmeans, make_predictor, register_predictors, sample
 from tests.learned_fixtures import synthetic_set
 
 SMALL = GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)))
@@ -111,8 +111,8 @@ def test_predictions_do_not_read_the_future() -> None:
 
 
 def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
-    from learned.data import load_split
-    from learned.evaluate import evaluate_windows, predictors
+    from learned.protocol.data import load_split
+    from learned.protocol.evaluate import evaluate_windows, predictors
 
     G = _model()
     save_generator(tmp_path / "eth", G, {"obstacles": "mask"})
@@ -131,7 +131,7 @@ def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
 
 
 def test_window_chunks_cover_every_pedestrian_and_never_split_a_window() -> None:
-    from learned.sampling import window_chunks
+    from learned.model.sampling import window_chunks
 
     sizes = np.array([3, 1, 7, 2, 2, 5, 1])
     ends = np.cumsum(sizes)
@@ -162,7 +162,7 @@ def test_window_shared_latents_are_shared_inside_windows_only() -> None:
 
 
 def test_joint_clustering_of_window_shared_candidates() -> None:
-    from learned.sampling import cluster
+    from learned.model.sampling import cluster
 
     rng = np.random.default_rng(9)
     # window 0: pedestrians 0, 1 whose candidate j moves together (shared latent); window 1: pedestrian 2

@@ -12,8 +12,9 @@ import shapely
 from shapely.geometry import LineString, Polygon, box
 
 import sfm
-from learned import scenes as S
-from learned.data import SCENES, read_sgan_txt, split_files
+from learned.apps import scene_build as B
+from learned.protocol import scenes as S
+from learned.protocol.data import SCENES, read_sgan_txt, split_files
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "data" / "scenes"
 SOURCES = [(scene, "mask") for scene in SCENES] + [(scene, "map") for scene in S.MAP_SCENES]
@@ -36,7 +37,7 @@ def test_shipped_obstacle_files_parse_and_are_valid(scene: str, source: str) -> 
         assert np.all(np.isfinite(shapely.get_coordinates(g)))
         assert isinstance(g, Polygon) if source == "mask" else isinstance(g, LineString | Polygon)
     if source == "mask":
-        assert all(g.area >= S.MIN_AREA for g in geoms)
+        assert all(g.area >= B.MIN_AREA for g in geoms)
     obstacles = S.scene_obstacles(scene, source)
     assert isinstance(obstacles, sfm.Obstacles)
     assert obstacles.n_shapes == len(geoms)
@@ -69,7 +70,7 @@ def test_shipped_files_are_what_the_builder_makes(tmp_path: Path) -> None:
         for name in ("reference.png", "oracle.png", "H_sgan.txt", "map.xml"):
             if (SCENES_DIR / scene / name).is_file():
                 shutil.copy(SCENES_DIR / scene / name, dst / name)
-    built = S.build(root=tmp_path)
+    built = B.build(root=tmp_path)
     assert len(built) == 7 and all(b.dropped == 0 for b in built)
     for b in built:
         shipped = SCENES_DIR / b.path.parent.name / b.path.name
@@ -146,7 +147,7 @@ def test_map_xml_reader_and_chaining(tmp_path: Path) -> None:
     )
     segments, circles = S.read_map_xml(xml)
     assert segments == [(0, 0, 1, 0), (1, 0, 1, 1), (5, 5, 6, 5)] and circles == [(3, 3, 0.5)]
-    chains = S.chain_segments(segments)
+    chains = B.chain_segments(segments)
     assert [list(c.coords) for c in chains] == [[(0, 0), (1, 0), (1, 1)], [(5, 5), (6, 5)]]
     bad = tmp_path / "bad.xml"
     bad.write_text(xml.read_text().replace("<Points/>", '<Polygons><Polygon/></Polygons>'))

@@ -7,11 +7,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned.batching import WindowSet
-from learned.checkpoint import load_generator, read_generator_header
-from learned.data import SCENES
-from learned.metrics import ade_fde
-from learned.sampling import WEIGHTS_ROOT, sample
+from learned.model.batching import WindowSet
+from learned.model.checkpoint import load_generator, read_generator_header
+from learned.protocol.data import SCENES
+from learned.protocol.metrics import ade_fde
+from learned.model.sampling import WEIGHTS_ROOT, sample
 
 
 @pytest.mark.parametrize("scene", SCENES)

@@ -11,11 +11,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned import losses
-from learned.checkpoint import load_generator
+from learned.model import losses
+from learned.model.checkpoint import load_generator
 from learned.cli import main
-from learned.model import CVAEConfig, GeneratorConfig
-from learned.train import TrainConfig, _errors, _pick, build_nets, config_from_json, train, train_step, variant_config
+from learned.model.networks import CVAEConfig, GeneratorConfig
+from learned.model.train import TrainConfig, _errors, _pick, build_nets, config_from_json, train, train_step, variant_config
 from tests.learned_fixtures import synthetic_set
 
 SMALL_G = GeneratorConfig(embedding_dim=16, encoder_hidden=32, decoder_hidden=48, noise_dim=8,
@@ -157,7 +157,7 @@ def test_truth_goals_reach_the_generator_and_not_through_the_cvae() -> None:
 
 
 def test_patience_stops_training_after_epochs_without_improvement(tmp_path: Path) -> None:
-    from learned.train import _out_of_patience, _State
+    from learned.model.train import _out_of_patience, _State
 
     config = replace(SMALL, patience=2)
     assert not _out_of_patience(_State(epoch=0, best_epoch=-1), config)

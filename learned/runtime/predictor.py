@@ -32,13 +32,13 @@ import numpy as np
 import torch
 
 import sfm
-from learned.batching import Batch, WindowSet
-from learned.checkpoint import GENERATOR_FILE, load_generator
-from learned.data import DT, OBS_LEN
-from learned.inference import FastGenerator, Precision, resolve_precision, sample_fast
-from learned.model import Generator
-from learned.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sample
-from learned.tracks import PADDINGS, Padding, scene_features
+from learned.model.batching import Batch, WindowSet
+from learned.model.checkpoint import GENERATOR_FILE, load_generator
+from learned.protocol.data import DT, OBS_LEN
+from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
+from learned.model.networks import Generator
+from learned.model.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sample
+from learned.features.tracks import PADDINGS, Padding, scene_features
 
 TrackId = int | str
 PARALLEL_FEATURES = 5000  # agents in a scene from which the engine runs on several threads (see Predictor._threads)
@@ -69,7 +69,7 @@ def as_obstacles(obstacles: ObstaclesLike) -> sfm.Obstacles | None:
         if path.suffix.lower() in (".yaml", ".yml"):
             return sfm.Obstacles.from_occupancy_grid(path)
         if path.suffix.lower() == ".wkt":
-            from learned.scenes import read_wkt
+            from learned.protocol.scenes import read_wkt
 
             return sfm.Obstacles.from_geometries(read_wkt(path))
         raise ValueError(f"obstacle file {path} must be a ROS map .yaml or a .wkt file")

@@ -12,9 +12,9 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from learned.baselines import cvm, cvm_s
-from learned.data import SCENES, Windows, load_split
-from learned.metrics import ade_fde, collision_pct
+from learned.protocol.baselines import cvm, cvm_s
+from learned.protocol.data import SCENES, Windows, load_split
+from learned.protocol.metrics import ade_fde, collision_pct
 
 Predictor = Callable[[Windows, int, np.random.Generator], np.ndarray]
 """(windows, samples, rng) -> (k, P, pred_len, 2). A deterministic predictor may return k = 1."""

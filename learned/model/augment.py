@@ -31,7 +31,7 @@ import math
 import torch
 from torch import Tensor
 
-from learned.batching import Batch
+from learned.model.batching import Batch
 
 _VECTOR_FIELDS = ("X_rel", "F_total_obs", "X_r", "f_goal", "velocity", "g_r_GT", "future", "last_pos")
 

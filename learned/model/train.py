@@ -46,18 +46,18 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from learned import losses
-from learned.augment import augment
-from learned.batching import Batch, WindowSet
-from learned.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_state, save_generator, save_training_state
-from learned.metrics import ade_fde
-from learned.model import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
-from learned.sampling import sample
+from learned.model import losses
+from learned.model.augment import augment
+from learned.model.batching import Batch, WindowSet
+from learned.model.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_state, save_generator, save_training_state
+from learned.protocol.metrics import ade_fde
+from learned.model.networks import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
+from learned.model.sampling import sample
 
 VARIANTS = ("sofgan", "wo1", "wo2", "noforce")
 LOG_FILE = "log.csv"
 CURVES_FILE = "curves.png"
-WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
+WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 
 
 @dataclass(frozen=True)
@@ -322,7 +322,7 @@ def _load_state(path: Path, nets: Nets, gen: torch.Generator) -> tuple[_State, d
 
 def saved_config(out_dir: str | Path) -> TrainConfig:
     """The config of the training state in ``out_dir`` (for resuming without restating it)."""
-    from learned.checkpoint import read_training_meta
+    from learned.model.checkpoint import read_training_meta
 
     return TrainConfig(**read_training_meta(Path(out_dir) / STATE_FILE)["config"])
 

@@ -22,12 +22,12 @@ from typing import Literal
 import numpy as np
 import torch
 
-from learned.batching import WindowSet
-from learned.model import Generator
+from learned.model.batching import WindowSet
+from learned.model.networks import Generator
 
 SAMPLING_METHODS = ("kmeans", "direct")
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
-WEIGHTS_ROOT = Path(__file__).resolve().parent / "weights"
+WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 Method = Literal["kmeans", "direct"]
 
 
@@ -255,8 +255,8 @@ def features_for(windows, obstacles: str = "mask"):
     """`learned.features.Features` of ``windows``: the cached split when it is exactly these windows, else
     computed (seconds)."""
     import sfm
-    from learned.features import compute_features, obstacle_paths, split_features
-    from learned.scenes import read_wkt
+    from learned.features.dataset import compute_features, obstacle_paths, split_features
+    from learned.protocol.scenes import read_wkt
 
     split = {Path(f).parent.name for f in windows.files}
     try:
@@ -278,7 +278,7 @@ def features_for(windows, obstacles: str = "mask"):
 
 @functools.lru_cache(maxsize=8)
 def _cached_generator(path: str) -> Generator:
-    from learned.checkpoint import load_generator
+    from learned.model.checkpoint import load_generator
 
     return load_generator(path)
 
@@ -297,7 +297,7 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         threads: ``torch.set_num_threads`` before predicting (None: leave it).
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
     """
-    from learned.checkpoint import GENERATOR_FILE
+    from learned.model.checkpoint import GENERATOR_FILE
 
     if output not in ("traj", "ftraj"):
         raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
@@ -327,7 +327,7 @@ def register_predictors(*, weights: str | Path | None = None, method: Method = "
                         bf16_candidates: bool = False) -> None:
     """Register ``sofgan`` and ``fsofgan`` with `learned.evaluate` (replacing earlier registrations);
     the arguments are `make_predictor`'s."""
-    from learned.evaluate import register_predictor
+    from learned.protocol.evaluate import register_predictor
 
     for name, output in (("sofgan", "traj"), ("fsofgan", "ftraj")):
         register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,

@@ -53,12 +53,12 @@ from typing import Final, Literal, Sequence
 import numpy as np
 
 import sfm
-from learned.data import DT, SCENES, SPLITS, FrameTable, Windows, load_split, split_files
-from learned.scenes import MAP_SCENES, obstacle_file, read_wkt
+from learned.protocol.data import DT, SCENES, SPLITS, FrameTable, Windows, load_split, split_files
+from learned.protocol.scenes import MAP_SCENES, obstacle_file, read_wkt
 
 FEATURES_VERSION: Final = 1  # bump when the definitions above change
 N_BINS: Final = 4  # M, angle bins (SPEC 6)
-CACHE_DIR: Final = Path(__file__).resolve().parent.parent / ".cache" / "features"
+CACHE_DIR: Final = Path(__file__).resolve().parents[2] / ".cache" / "features"
 
 ObstacleChoice = Literal["mask", "map", "none"]
 OBSTACLE_CHOICES: Final = ("mask", "map", "none")

@@ -30,7 +30,7 @@ SPLITS: Final = ("train", "val", "test")
 
 # The data ships in the repository next to the package (an editable install or a checkout finds it here);
 # elsewhere pass `root=`.
-DATA_ROOT: Final = Path(__file__).resolve().parent.parent / "data" / "eth_ucy"
+DATA_ROOT: Final = Path(__file__).resolve().parents[2] / "data" / "eth_ucy"
 
 
 # --------------------------------------------------------------------------------------------- reading

@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import LineString, box
 
-from sfm.geometry import Obstacles
-from sfm.params import ROBOT
-from sfm.simulate import State, rollout
+from sfm import ROBOT, Obstacles, State, rollout
 
 HALL = (0.0, 0.0, 24.0, 12.0)  # xmin, ymin, xmax, ymax, m
 

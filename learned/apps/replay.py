@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from learned.data import DT, load_split
-from learned.metrics import ade_fde, collision_pct
+from learned.protocol.data import DT, load_split
+from learned.protocol.metrics import ade_fde, collision_pct
 
 DEADLINE_S = 0.1  # one frame period of real-time prediction on the paper's robot (SPEC 7)
 
@@ -54,9 +54,9 @@ def run_replay(
     Returns:
         The summary (as written to ``summary.json``).
     """
-    from learned.online import OnlinePredictor
-    from learned.predictor import Predictor
-    from learned.scenes import scene_obstacles
+    from learned.runtime.online import OnlinePredictor
+    from learned.runtime.predictor import Predictor
+    from learned.protocol.scenes import scene_obstacles
 
     if frames is not None and frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
@@ -189,7 +189,7 @@ def _print(s: dict, out: Path) -> None:
 def _background(scene: str):
     from PIL import Image
 
-    from learned.scenes import read_homography, scene_dir
+    from learned.protocol.scenes import read_homography, scene_dir
 
     with Image.open(scene_dir(scene) / "reference.png") as img:
         return np.asarray(img.convert("RGB")), read_homography(scene)
@@ -220,7 +220,7 @@ def _draw(ax, scene_img, H, table, i: int, result, *, legend: bool) -> None:
     from matplotlib import colormaps
     from matplotlib.collections import LineCollection
 
-    from learned.scene_pictures import world_to_pixel
+    from learned.apps.scene_pictures import world_to_pixel
 
     h, w = scene_img.shape[:2]
     ax.imshow(scene_img, extent=(-0.5, w - 0.5, h - 0.5, -0.5))

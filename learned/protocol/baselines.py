@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learned.data import PRED_LEN
+from learned.protocol.data import PRED_LEN
 
 CVM_S_SIGMA_DEG = 25.0  # degrees, std of the angular noise of CVM-S (Schöller et al. 2020)
 

@@ -12,8 +12,8 @@ from typing import Final, Sequence
 import numpy as np
 from shapely.geometry import Polygon
 
-from learned.data import SCENES, read_sgan_txt, split_files
-from learned.scenes import (
+from learned.protocol.data import SCENES, read_sgan_txt, split_files
+from learned.protocol.scenes import (
     MAP_SCENES,
     image_size,
     inside_any,
@@ -23,7 +23,7 @@ from learned.scenes import (
     scene_dir,
 )
 
-DOCS_SCENES: Final = Path(__file__).resolve().parent.parent / "docs" / "scenes"
+DOCS_SCENES: Final = Path(__file__).resolve().parents[2] / "docs" / "scenes"
 N_TRACKS: Final = 40  # pedestrians drawn as full tracks; every other test position is a faint dot
 
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from learned.data import DT, Windows, read_sgan_txt
+from learned.protocol.data import DT, Windows, read_sgan_txt
 
 __all__ = [
     "TrajnetScene",

@@ -74,7 +74,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
-from learned.data import OBS_LEN, PRED_LEN
+from learned.protocol.data import OBS_LEN, PRED_LEN
 
 N_BINS: int = 4  # M, as learned.features.N_BINS (not imported: that module loads the engine)
 

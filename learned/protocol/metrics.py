@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from learned._metric_kernels import colliding_counts
+from learned.protocol._metric_kernels import colliding_counts
 
 COLLISION_THRESHOLD = 0.1  # m, paper section 5 ("closer than 0.1 m in a frame")
 

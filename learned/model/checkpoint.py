@@ -25,7 +25,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 from torch import nn
 
-from learned.model import Generator, config_dict
+from learned.model.networks import Generator, config_dict
 
 GENERATOR_FORMAT = "sofgan-generator/1"
 STATE_FORMAT = "sofgan-train-state/1"

@@ -1,0 +1,4 @@
+"""Applications on top of the library: the replay demo, scene building and pictures, the engine demo.
+
+Imports any lower layer; only `learned.cli` imports these.
+"""
