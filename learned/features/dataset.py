@@ -436,11 +436,3 @@ def build_all(
             size = path.stat().st_size if path.is_file() else 0
             reports.append(BuildReport(scene, split, f.num_peds, time.perf_counter() - t0, path, size))
     return reports
-
-
-if __name__ == "__main__":
-    import sys
-
-    from learned.cli import main
-
-    sys.exit(main(["features", *sys.argv[1:]]))

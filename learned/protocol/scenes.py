@@ -15,7 +15,6 @@ run time. ``sofgan scenes draw`` makes the overlay pictures (`learned.apps.scene
 """
 from __future__ import annotations
 
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Final, Literal, Sequence
@@ -226,9 +225,3 @@ def inside_any(geometries: Sequence, points: np.ndarray) -> np.ndarray:
             geom = Polygon(geom.coords)
         hit |= shapely.intersects_xy(geom, points[:, 0], points[:, 1])
     return hit
-
-
-if __name__ == "__main__":
-    from learned.cli import main
-
-    sys.exit(main(["scenes", *sys.argv[1:]]))
