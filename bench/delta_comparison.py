@@ -5,19 +5,14 @@
 other at 1.3 m/s with a small lateral offset; we record the closest distance of their centres, the largest
 lateral deviation from the straight line, and the time until they are side by side.
 
-Usage: ``python bench/delta_comparison.py`` -> ``bench/results/delta.md`` and ``bench/results/delta.png``.
+Usage: ``python -m bench.delta_comparison`` -> ``bench/results/delta.md`` and ``bench/results/delta.png``.
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-import sfm  # noqa: E402
+import sfm
+from bench._common import RESULTS
 
 OFFSETS = (0.0, 0.05, 0.3, 0.6)  # m, lateral offset of the second walker
 DT = 0.05
@@ -39,11 +34,11 @@ def head_on(delta: str, offset: float) -> tuple[dict, np.ndarray]:
 
 
 def main() -> None:
-    out = ROOT / "bench" / "results"
+    out = RESULTS
     out.mkdir(parents=True, exist_ok=True)
     lines = [
         "Head-on encounter: two walkers 10 m apart on parallel lanes, 1.3 m/s, default parameters, dt 0.05 s, 20 s.",
-        "Command: `python bench/delta_comparison.py`. Free walking would pass after 10 / 2.6 = 3.85 s.",
+        "Command: `python -m bench.delta_comparison`. Free walking would pass after 10 / 2.6 = 3.85 s.",
         "",
         "| lateral offset (m) | delta | closest distance (m) | max lateral deviation (m) | time to pass (s) | both home |",
         "|---:|---|---:|---:|---:|:---:|",

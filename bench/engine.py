@@ -2,8 +2,8 @@
 
 Usage::
 
-    python bench/engine.py                      # N = 10 .. 100 000, with and without obstacles, all peers
-    python bench/engine.py --sizes 10 1000 --no-peers
+    python -m bench.engine                      # N = 10 .. 100 000, with and without obstacles, all peers
+    python -m bench.engine --sizes 10 1000 --no-peers
 
 Writes ``bench/results/engine.md`` (the table), ``bench/results/engine.json`` and
 ``bench/results/engine.png`` (ms per step against N, log-log). Each of our configurations runs in a fresh
@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -26,13 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench._common import RESULTS, ROOT, machine, peak_rss_mb, save_log_log
+from bench.scene import counterflow_scene
 
-from scene import counterflow_scene  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results"
 SIZES = (10, 100, 1_000, 10_000, 100_000)
 DT = 0.05  # s, SPEC 2.5
 
@@ -46,15 +40,6 @@ def _steps_for(n: int) -> tuple[int, int]:
     return 2, 8
 
 
-def _rss_mb() -> float:
-    """Peak resident set of this process, MB. VmHWM, not ru_maxrss: Linux carries ru_maxrss over from
-    the parent across fork and exec, so a worker would report the benchmark driver's peak."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
     """Time our step in this process; returns the median and the peak memory above the baseline."""
     import numba
@@ -65,7 +50,7 @@ def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
     obs = sfm.Obstacles.from_geometries([*scene.pillars, *scene.walls]) if obstacles else None
     state = sfm.State.create(np.array(scene.positions), np.array(scene.goals), desired_speed=scene.desired_speed)
     sfm.step(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2))), DT, obstacles=obs)  # load the kernels
-    base = _rss_mb()
+    base = peak_rss_mb()
     warmup, steps = _steps_for(n)
     for _ in range(warmup):
         state = sfm.step(state, DT, obstacles=obs)
@@ -85,8 +70,8 @@ def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
         "ms_per_step": 1000 * float(np.median(times)),
         "ms_p90": 1000 * float(np.percentile(times, 90)),
         "steps": steps,
-        "peak_mb": _rss_mb(),  # the whole worker process: interpreter, numba, scene and engine
-        "step_mb": max(_rss_mb() - base, 0.0),  # what stepping added on top
+        "peak_mb": peak_rss_mb(),  # the whole worker process: interpreter, numba, scene and engine
+        "step_mb": max(peak_rss_mb() - base, 0.0),  # what stepping added on top
         "threads": numba.get_num_threads(),
         "threading_layer": numba.threading_layer(),
         "cpu_per_wall": cpu_per_wall,
@@ -95,8 +80,8 @@ def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
 
 
 def _run_worker(n: int, obstacles: bool, env: dict | None = None) -> dict:
-    cmd = [sys.executable, __file__, "--worker", str(n), "1" if obstacles else "0"]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+    cmd = [sys.executable, "-m", "bench.engine", "--worker", str(n), "1" if obstacles else "0"]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -117,18 +102,6 @@ def compile_times() -> dict:
     return {"first_s": first, "cached_s": cached}
 
 
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, {platform.system()}"
-
-
 def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -> str:
     by_key = {(p["name"], p["n"], p["obstacles"]): p for p in peers}
     names = sorted({p["name"] for p in peers})
@@ -137,7 +110,7 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
         f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
         "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
         "both bin sets and the integration for us); ours is the median of 3 fresh processes (range in brackets),",
-        "each peer ran once in the same invocation. Command: `python bench/engine.py`.",
+        "each peer ran once in the same invocation. Command: `python -m bench.engine`.",
         "",
         "| N | obstacles | sofgan ms/step | peak RSS MB | " + " | ".join(f"{n} ms/step (× ours)" for n in names) + " |",
         "|---:|:---:|---:|---:|" + "---:|" * len(names),
@@ -186,16 +159,8 @@ def plot(rows: list[dict], peers: list[dict], path: Path) -> None:
             if pts:
                 ax.plot([p["n"] for p in pts], [p["ms_per_step"] for p in pts], "s" + styles[obstacles],
                         color=color, label=f"{name} {'with' if obstacles else 'no'} obstacles")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("agents N")
-    ax.set_ylabel("ms per step (median)")
-    ax.set_title("One simulation step, counter-flow room at 0.7 agents/m²")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_log_log(fig, ax, path, "agents N", "ms per step (median)",
+                 "One simulation step, counter-flow room at 0.7 agents/m²")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -224,7 +189,7 @@ def main(argv: list[str] | None = None) -> None:
                    peak_mb=max(r["peak_mb"] for r in runs))
         rows.append(row)
         if not args.no_peers:
-            from peers import run_all
+            from bench.peers import run_all
 
             scene = counterflow_scene(n, obstacles=obst)
             steps = max(3, min(args.peer_steps, 200_000 // max(n, 1)))

@@ -5,7 +5,7 @@ best-of-20 ADE (agent mode), the spread of the end points, the same with the gro
 the CVAE's, and how far the predicted end points move when every goal is moved 3 m along x. A generator that
 follows its goals moves its end points by about 3 m; one that ignores them by about 0.
 
-    python bench/goal_probe.py [--weights learned/weights/zara1] [--scene zara1] [--threads 2]
+    python -m bench.goal_probe [--weights learned/weights/zara1] [--scene zara1] [--threads 2]
 """
 from __future__ import annotations
 

@@ -6,20 +6,15 @@ observations (the other people keep theirs). The pedestrians are predicted with 
 (20 direct samples, fp32, seed 0) for ``padding="cv"`` and ``"still"``, and scored against the ground truth
 (mADE/mFDE, scene mode, SPEC 5). ``n = 8`` is the full history (no padding: both agree).
 
-Usage: ``python bench/padding.py`` (about a minute); writes ``bench/results/padding.md``.
+Usage: ``python -m bench.padding`` (about a minute); writes ``bench/results/padding.md``.
 """
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-RESULTS = ROOT / "bench" / "results"
+from bench._common import RESULTS
 
 
 def main() -> None:
@@ -72,7 +67,7 @@ def main() -> None:
     lines = [
         "Padding of short tracks (`learned.tracks`), ZARA1 test set, shipped weights, 20 direct samples, seed 0;",
         "the window pedestrians keep their last n observations, everybody else keeps the full context.",
-        "Command: `python bench/padding.py`. mADE/mFDE in metres, scene mode.",
+        "Command: `python -m bench.padding`. mADE/mFDE in metres, scene mode.",
         "",
         "| observations n | padding | SoFGAN mADE/mFDE | fSoFGAN mADE/mFDE |",
         "|---:|:---|---|---|",

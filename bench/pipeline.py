@@ -2,8 +2,8 @@
 
 Usage::
 
-    python bench/pipeline.py                          # N = 1 .. 2000, direct and k-means, 2 threads
-    python bench/pipeline.py --sizes 1 100 --modes direct --reps 20
+    python -m bench.pipeline                          # N = 1 .. 2000, direct and k-means, 2 threads
+    python -m bench.pipeline --sizes 1 100 --modes direct --reps 20
 
 For each N: N people walking in the counter-flow room of `bench/scene.py` (0.7 people/m², 20 pillars and
 the walls as obstacles) are simulated by the engine for 2 s and then observed for 9 steps of 0.4 s; one
@@ -27,14 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from bench._common import RESULTS, machine, peak_rss_mb, save_log_log
+from bench.scene import counterflow_scene
 
-from engine import machine  # noqa: E402
-from scene import counterflow_scene  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results"
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads
 TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 400.0, ("kmeans", 20): 400.0}  # p95, issue 5
@@ -46,15 +41,6 @@ def _reset_peak() -> bool:
         return True
     except OSError:
         return False
-
-
-def _peak_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def scene_history(n: int, seed: int = 0):
@@ -105,7 +91,7 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
                 "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
                 "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
                 "cpu_ms": 1e3 * float(np.median(cpu)),
-                "breakdown_ms": mean, "peak_mb": _peak_mb(), "peak_reset": resettable,
+                "breakdown_ms": mean, "peak_mb": peak_rss_mb(), "peak_reset": resettable,
                 "target_p95_ms": TARGETS_MS.get((mode, n)),
             })
             r = rows[-1]
@@ -118,7 +104,7 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
         "machine": machine(), "threads": threads, "precision": predictor.precision, "warmup_s": warmup_s,
         "torch": torch.__version__, "numba": numba.__version__, "numpy": np.__version__,
         "date": time.strftime("%Y-%m-%d"), "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
-        "command": "python bench/pipeline.py " + " ".join(sys.argv[1:]),
+        "command": "python -m bench.pipeline " + " ".join(sys.argv[1:]),
     }
     return rows, meta
 
@@ -173,16 +159,8 @@ def plot(rows: list[dict], meta: dict, path: Path) -> None:
         ax.plot([n], [ms], "k*", ms=11, label="issue 5 targets (p95)" if (mode, n) == ("direct", 100) else None)
     ax.axhline(400, color="0.6", lw=0.8, ls=":")
     ax.axhline(100, color="0.6", lw=0.8, ls=":")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("people N")
-    ax.set_ylabel("ms per frame")
-    ax.set_title(f"Prediction per frame ({meta['threads']} threads, {meta['precision']})", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_log_log(fig, ax, path, "people N", "ms per frame",
+                 f"Prediction per frame ({meta['threads']} threads, {meta['precision']})", fontsize=10)
 
 
 def main(argv: list[str] | None = None) -> None:

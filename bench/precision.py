@@ -7,22 +7,17 @@ SoFGAN and fSoFGAN. ``direct`` compares like with like: only the arithmetic diff
 The weights are the shipped ZARA1 ones on every scene (only ZARA1 is trained so far: on the other scenes this
 measures the arithmetic, not the model).
 
-Usage: ``python bench/precision.py [--scenes zara1 eth ...] [--seeds 3]`` (minutes; k-means is run on ZARA1
+Usage: ``python -m bench.precision [--scenes zara1 eth ...] [--seeds 3]`` (minutes; k-means is run on ZARA1
 only); writes ``bench/results/precision.md``.
 """
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-RESULTS = ROOT / "bench" / "results"
+from bench._common import RESULTS
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -67,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
             a, b = np.array(res["fp32"]), np.array(res["bf16"])
             rows.append((scene, method, data.num_peds, a.mean(0), b.mean(0), np.abs(b - a).max(0)))
     lines = [
-        "bfloat16 against float32 (`python bench/precision.py`), shipped ZARA1 weights, 20 samples, "
+        "bfloat16 against float32 (`python -m bench.precision`), shipped ZARA1 weights, 20 samples, "
         f"seeds 0..{args.seeds - 1}, the same draws in both.",
         "mADE/mFDE in metres, scene mode, mean over the seeds; 'largest |difference|' is over the seeds, per seed.",
         "",

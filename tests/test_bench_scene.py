@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # `bench/` is not an installed package; pytest may not add the root
-    sys.path.insert(0, str(ROOT))
-
-from bench.scene import (  # noqa: E402
+from bench.scene import (
     DENSITY,
     DESIRED_SPEED,
     GOAL_INSET,
