@@ -243,7 +243,7 @@ def test_the_light_packages_do_not_import_torch() -> None:
     import sys
     from pathlib import Path
 
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     code = ("import sys, sfm, learned, learned.cli, learned.protocol.evaluate, learned.features.dataset, learned.protocol.data; "
             "sys.exit(int('torch' in sys.modules))")
     env = {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}

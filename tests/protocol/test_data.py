@@ -10,7 +10,7 @@ import pytest
 
 from learned.protocol import data as D
 
-REPO_DATA = Path(__file__).resolve().parent.parent / "data"
+REPO_DATA = Path(__file__).resolve().parents[2] / "data"
 
 # SPEC 4 table: (pedestrian-windows, windows) for min_peds = 1 and min_peds = 2.
 SPEC4_COUNTS = {
