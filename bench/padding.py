@@ -1,4 +1,4 @@
-"""How tracks shorter than 8 observations are best padded (`learned.tracks`, ``padding``), measured on ZARA1.
+"""How tracks shorter than 8 observations are best padded (`learned.features.tracks`, ``padding``), measured on ZARA1.
 
 Every ZARA1 test window is rebuilt from the raw frames as a tracked scene (9 frames: the 8 observed and
 the one before; everybody present is context), then each window pedestrian keeps only its last ``n``
@@ -65,7 +65,8 @@ def main() -> None:
             rows.append((n, padding, *ade_fde(pred, w.pred, w.seq_start_end), *ade_fde(fpred, w.pred, w.seq_start_end)))
             print(rows[-1], f"{time.perf_counter() - t0:.0f} s", flush=True)
     lines = [
-        "Padding of short tracks (`learned.tracks`), ZARA1 test set, shipped weights, 20 direct samples, seed 0;",
+        "Padding of short tracks (`learned.features.tracks`), ZARA1 test set, shipped weights, 20 direct samples, "
+        "seed 0;",
         "the window pedestrians keep their last n observations, everybody else keeps the full context.",
         "Command: `python -m bench.padding`. mADE/mFDE in metres, scene mode.",
         "",

@@ -1,7 +1,7 @@
 """What the bfloat16 path costs in accuracy (issue 5: within 0.005 m of float32 on the test sets).
 
 For each test set, the same samples are drawn (same seed: the same latents and noise) through the fast path
-in float32 and in bfloat16 (`learned.inference`), and both are scored (mADE/mFDE, scene mode, SPEC 5) for
+in float32 and in bfloat16 (`learned.runtime.inference`), and both are scored (mADE/mFDE, scene mode, SPEC 5) for
 SoFGAN and fSoFGAN. ``direct`` compares like with like: only the arithmetic differs. ``kmeans`` re-clusters
 1000 goals whose last bits differ, so a few clusters come out differently; it is compared over several seeds.
 The weights are the shipped ZARA1 ones on every scene (only ZARA1 is trained so far: on the other scenes this

@@ -49,7 +49,7 @@ def synthetic_features(traj: np.ndarray, sizes, seed: int = 0, huge: bool = True
 
 
 def synthetic_set(sizes, seed: int = 0, **kw):
-    """A `learned.batching.WindowSet` of windows with ``sizes`` pedestrians each."""
+    """A `learned.model.batching.WindowSet` of windows with ``sizes`` pedestrians each."""
     from learned.model.batching import WindowSet
 
     traj = synthetic_traj(sizes, seed, **kw)

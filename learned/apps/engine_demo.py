@@ -1,5 +1,5 @@
 """The engine demo, ``sofgan simulate``: a small crowd simulated through the engine (``make demo`` is the
-predictor's replay of ZARA1, `learned.replay`).
+predictor's replay of ZARA1, `learned.apps.replay`).
 
 Two groups cross a hall with four pillars in counter-flow; one robot (kind 1) crosses the hall
 diagonally among them. The demo prints what happened and writes a PNG of the trajectories.

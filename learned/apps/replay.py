@@ -6,7 +6,7 @@ one frame at a time at its own rate, 2.5 Hz (frame i at ``t = 0.4 i`` s), with t
 the 100 ms deadline), then scores the predictions the replay made at the last observed frame of every test
 window (SPEC 4) against the ground truth: mADE/mFDE in scene and agent mode and %c (SPEC 5), for SoFGAN and
 fSoFGAN. Those numbers are the online pipeline's own; they agree with ``sofgan evaluate --model sofgan
---sampling direct`` up to sampling noise because the features are the same (tests/test_predictor.py).
+--sampling direct`` up to sampling noise because the features are the same (tests/runtime/test_predictor.py).
 
 It writes ``<out>/<scene>_predictions.png`` (four frames: observed tracks, the samples, the ground truth,
 over the scene's reference image), ``<out>/<scene>_replay.gif`` (``gif_frames`` consecutive frames of the

@@ -84,7 +84,7 @@ _FIELDS: Final = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "g_r_GT", "vel
 
 @dataclass(frozen=True, eq=False)
 class Features:
-    """SoFGAN inputs of every pedestrian-window of a split, packed like `learned.data.Windows`.
+    """SoFGAN inputs of every pedestrian-window of a split, packed like `learned.protocol.data.Windows`.
 
     Attributes (P pedestrian-windows, W windows, T observed steps, M bins; see the module docstring):
         X_rel: ``[P, T, 2]`` m per step.
@@ -207,7 +207,7 @@ def compute_features(
     """Features of every pedestrian-window (no cache; see `split_features`).
 
     Args:
-        windows: from `learned.data.load_split` / `load_files` / `windows`.
+        windows: from `learned.protocol.data.load_split` / `load_files` / `windows`.
         obstacles: one `sfm.Obstacles` (or None) per file of ``windows.files``.
         params: engine parameters; ``sfm.Params()`` by default.
         n_bins: M, angle bins.
@@ -379,7 +379,7 @@ def split_features(
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
 ) -> Features:
-    """Features of every window of ``<scene>/<split>`` (`learned.data.load_split`), cached on disk.
+    """Features of every window of ``<scene>/<split>`` (`learned.protocol.data.load_split`), cached on disk.
 
     Args:
         scene, split: e.g. ``"eth"``, ``"train"``.

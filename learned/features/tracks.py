@@ -1,8 +1,8 @@
-"""SoFGAN inputs for tracked people (issue 5): the features of `learned.features`, for any scene.
+"""SoFGAN inputs for tracked people (issue 5): the features of `learned.features.dataset`, for any scene.
 
 `scene_features` takes the recent positions of everybody in a scene on the dataset's 0.4 s grid (a position
 array with a validity mask; the last step is "now") plus, optionally, robots and static obstacles, and
-returns the SPEC 6 inputs of the tracks to predict, computed exactly as `learned.features` computes them for
+returns the SPEC 6 inputs of the tracks to predict, computed exactly as `learned.features.dataset` computes them for
 a dataset window (the tests hold the two equal on ZARA1's test windows):
 
 * velocities are backward differences over one 0.4 s step, zero where the agent was not observed at the
@@ -12,7 +12,7 @@ a dataset window (the tests hold the two equal on ZARA1's test windows):
   agent observed at that step: all tracks (also those too short to predict, and those no longer seen) and
   the robots (kind 1: they exert the person <- robot forces of SPEC 2.4; nobody predicts them);
 * ``X_rel``, ``F_total_obs``, ``X_r``, ``desired_speed`` and ``f_goal`` come from the same code as the
-  dataset's (`learned.features._assemble`).
+  dataset's (`learned.features.dataset._assemble`).
 
 Tracks with fewer than 8 observations are padded to 8 steps before the first one (``padding``):
 
@@ -49,7 +49,7 @@ class SceneFeatures:
     """Inputs of the P tracks to predict, and where they came from.
 
     Attributes:
-        features: `learned.features.Features` of the P tracks (one window; ``g_r_GT`` is zero: unknown).
+        features: `learned.features.dataset.Features` of the P tracks (one window; ``g_r_GT`` is zero: unknown).
         rows: ``[P]`` int64, the rows of the input arrays that these are.
         last_pos: ``[P, 2]`` m, position at the last step (now).
         observed: ``[P]`` int64, observed steps among the last ``obs_len`` (after filling gaps); the rest
@@ -209,7 +209,7 @@ def scene_features(
         agents = np.concatenate([pos[present, s], rpos[rpresent, s]])
         agent_vel = np.concatenate([vel[present, s], rvel[rpresent, s]])
         kinds = np.concatenate([kinds_all[present], kinds_all[N + rpresent]])
-        # Goals are irrelevant for the bins (as in learned.features.frame_forces): on-goal agents.
+        # Goals are irrelevant for the bins (as in learned.features.dataset.frame_forces): on-goal agents.
         forces = sfm.compute_forces(agents, agent_vel, agents, obstacles=obstacles, params=params, kinds=kinds,
                                     n_bins=n_bins, bin_frame="heading")
         where = np.searchsorted(present, wanted)

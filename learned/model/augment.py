@@ -3,7 +3,7 @@ augmentation"; the ablation M(w/o2) switches it off).
 
 Every pedestrian of a window gets the same map ``v -> R(θ) S v`` (S = diag(1, -1) when mirrored, else the
 identity; the mirror is about the world x axis, then the rotation by θ ~ U[0, 2π)). It acts on every
-world-frame vector of a `learned.batching.Batch`: ``X_rel``, ``F_total_obs``, ``X_r``, ``f_goal``,
+world-frame vector of a `learned.model.batching.Batch`: ``X_rel``, ``F_total_obs``, ``X_r``, ``f_goal``,
 ``velocity``, ``g_r_GT``, ``future`` and ``last_pos`` (positions rotate about the world origin; only their
 differences are learned from). Speeds stay as they are.
 
@@ -22,7 +22,7 @@ The bins ``R_p`` are in each pedestrian's heading frame (x ahead, y to the left;
   exactly on a bin boundary (an angle ``(2j + 1) π / M``) would land in the neighbouring bin, because the
   bins are half-open; that has probability zero for real data.
 
-`tests/test_augment.py` checks both against `sfm.compute_forces` on a mirrored and a rotated scene.
+`tests/model/test_augment.py` checks both against `sfm.compute_forces` on a mirrored and a rotated scene.
 """
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
 """Pedestrian-windows packed into torch batches with ``seq_start_end`` (Social GAN style).
 
 A `WindowSet` holds one split as float32 tensors (built once from the cached features of
-`learned.features.split_features` and the ground truth of `learned.data.load_split`); `WindowSet.batches`
-packs whole windows into batches of about ``batch_size`` pedestrians, in file order or shuffled by a
-`torch.Generator`. Nothing here computes features: an epoch is a gather of rows.
+`learned.features.dataset.split_features` and the ground truth of `learned.protocol.data.load_split`);
+`WindowSet.batches` packs whole windows into batches of about ``batch_size`` pedestrians, in file order or
+shuffled by a `torch.Generator`. Nothing here computes features: an epoch is a gather of rows.
 """
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ class WindowSet:
 
     @classmethod
     def from_arrays(cls, features, traj: np.ndarray) -> WindowSet:
-        """From a `learned.features.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m)."""
+        """From a `learned.features.dataset.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m)."""
         traj = np.asarray(traj, dtype=np.float64)
         T = features.X_rel.shape[1]
         if traj.shape[0] != features.num_peds or traj.ndim != 3 or traj.shape[1] <= T:
@@ -116,7 +116,7 @@ class WindowSet:
     @classmethod
     def from_split(cls, scene: str, split: str, *, min_peds: int = 1, obstacles: str = "mask",
                    n_bins: int = 4, **feature_kwargs) -> WindowSet:
-        """Cached features (`learned.features.split_features`) and ground truth of ``scene``/``split``."""
+        """Cached features (`learned.features.dataset.split_features`) and ground truth of ``scene``/``split``."""
         from learned.protocol.data import load_split
         from learned.features.dataset import split_features
 

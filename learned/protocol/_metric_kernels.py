@@ -1,4 +1,4 @@
-"""Compiled kernels behind `learned.metrics`. Private: call `learned.metrics.collision_pct`."""
+"""Compiled kernels behind `learned.protocol.metrics`. Private: call `learned.protocol.metrics.collision_pct`."""
 from __future__ import annotations
 
 import math

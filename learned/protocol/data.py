@@ -1,7 +1,7 @@
 """ETH/UCY data protocol (SPEC 4): read Social-GAN text files and cut them into 20-frame windows.
 
 Pure NumPy. The middle of the project works on the arrays returned here; file formats live at the edge
-(`read_sgan_txt` here, the rest in `learned.formats`).
+(`read_sgan_txt` here, the rest in `learned.protocol.formats`).
 
 Protocol (Social GAN's `TrajectoryDataset`, made exact):
 * the unique frame ids of one file, sorted, define the time axis; a window is 20 *consecutive unique

@@ -1,5 +1,5 @@
 """File formats users bring: Social-GAN text and TrajNet++ ndjson. Everything here turns files into the
-``(R, 4)`` row array ``[frame, ped, x, y]`` that `learned.data.windows` takes, and back.
+``(R, 4)`` row array ``[frame, ped, x, y]`` that `learned.protocol.data.windows` takes, and back.
 
 TrajNet++ (Kothari et al., "Human trajectory forecasting in crowds: a deep learning perspective", T-ITS
 2021) writes one JSON object per line, as its ``trajnetplusplustools`` reader/writer do:
@@ -156,7 +156,7 @@ def write_trajnet_ndjson(
 
     Args:
         path: output file.
-        windows: windows from `learned.data`.
+        windows: windows from `learned.protocol.data`.
         source: index of the source file to write; may be omitted when ``windows`` has one file.
             Ped ids are unique only within a file, so one ndjson file holds one source.
         tag: the scene ``tag`` value; TrajNet++ uses ``[main, [sub, ...]]`` categories, which we do not

@@ -1,4 +1,4 @@
-"""Compiled LSTM cell updates behind `learned.inference`. Private: use `learned.inference.FastGenerator`.
+"""Compiled LSTM cell updates behind `learned.runtime.inference`. Private: use its `FastGenerator`.
 
 One kernel call is one LSTM step for R rows: it adds the pre-activation terms (a matrix product computed by
 torch, a term shared by the rows of one pedestrian and an optional per-row term), applies the gates, writes
@@ -12,9 +12,9 @@ for g. `_tanh` is ``2 / (1 + exp(-2x)) - 1`` with a vectorisable float32 exp (ra
 ``|r| <= ln 2 / 2``, a degree-6 Taylor polynomial, the power of two built in the exponent bits): within
 3.3e-7 (absolute) of tanh, and sigmoid within 1.8e-7. Gate order i, f, g, o, as ``torch.nn.LSTM``.
 
-Rows are sample-major, ``r = s * P + p`` for sample s of pedestrian p (as `learned.model.Generator` packs
+Rows are sample-major, ``r = s * P + p`` for sample s of pedestrian p (as `learned.model.networks.Generator` packs
 ``[k, P]``), so the shared term of row r is row ``r % P``. The kernels are serial and release the GIL:
-`learned.inference` runs blocks of rows in parallel threads.
+`learned.runtime.inference` runs blocks of rows in parallel threads.
 """
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ network was trained on) anchored at the first frame's time ``t0``: grid time ``t
   at 2.5 Hz) is forgotten: it is no longer live, and if its id comes back it starts a new track. Its past
   grid positions still act as agents at their steps, exactly as in a batch `Predictor.predict` on the same
   0.4 s data, until they leave the 9-step window. A gap shorter than ``forget_after`` that skips a grid
-  time leaves a hole, which `learned.tracks` fills by interpolation.
+  time leaves a hole, which `learned.features.tracks` fills by interpolation.
 * **Robots** (``robot_pose``: ``(x, y)`` or ``(x, y, heading)``, or a mapping of robot id to such poses)
   are resampled the same way and exert forces (kind 1), but are never predicted.
 * **Bad input** raises before anything changes: time not after the previous frame, NaN or inf, a track id
@@ -130,7 +130,7 @@ class OnlinePredictor:
 
     Args:
         predictor: the `Predictor` (its threads and precision apply).
-        obstacles: the static obstacles (default: the predictor's; see `learned.predictor.as_obstacles`).
+        obstacles: the static obstacles (default: the predictor's; see `learned.runtime.predictor.as_obstacles`).
         samples: k.
         sampling: ``"direct"`` or ``"kmeans"``.
         seed: seeds every prediction (None: fresh entropy; the seed of each result is in ``result.seed``).

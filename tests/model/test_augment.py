@@ -1,4 +1,4 @@
-"""Augmentation (learned/augment.py): a mirrored or rotated batch equals the features `sfm` computes on the
+"""Augmentation (learned/model/augment.py): a mirrored or rotated batch equals the features `sfm` computes on the
 mirrored or rotated scene; every world-frame field moves with the same map."""
 from __future__ import annotations
 

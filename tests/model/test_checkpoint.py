@@ -1,4 +1,4 @@
-"""Checkpoints (learned/checkpoint.py): safetensors + JSON, loaded in one call, identical predictions."""
+"""Checkpoints (learned/model/checkpoint.py): safetensors + JSON, loaded in one call, identical predictions."""
 from __future__ import annotations
 
 import json

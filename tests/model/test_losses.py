@@ -1,4 +1,4 @@
-"""Every SoFGAN loss term against a value computed by hand on a small batch (learned/losses.py)."""
+"""Every SoFGAN loss term against a value computed by hand on a small batch (learned/model/losses.py)."""
 from __future__ import annotations
 
 import math

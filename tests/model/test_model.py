@@ -1,4 +1,4 @@
-"""SoFGAN networks (learned/model.py): shapes, per-pedestrian independence, the fast LSTM paths against
+"""SoFGAN networks (learned/model/networks.py): shapes, per-pedestrian independence, the fast LSTM paths against
 ``nn.LSTM``/``nn.LSTMCell``, force integration by hand, the input transform, and the configs."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Test-time sampling (learned/sampling.py): batched k-means, direct and k-means sampling, and the
+"""Test-time sampling (learned/model/sampling.py): batched k-means, direct and k-means sampling, and the
 ``sofgan``/``fsofgan`` predictors in the evaluation registry."""
 from __future__ import annotations
 

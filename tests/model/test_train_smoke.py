@@ -1,4 +1,4 @@
-"""Training (learned/train.py): the two-pass best-of-k gradient, a tiny overfit, files, exact resume, CLI."""
+"""Training (learned/model/train.py): the two-pass best-of-k gradient, a tiny overfit, files, exact resume, CLI."""
 from __future__ import annotations
 
 import csv

@@ -1,5 +1,5 @@
 """SPEC 5 metrics on hand-made cases, the compiled %c against a slow NumPy twin, GT %c on the test sets,
-and the evaluation driver (`learned.evaluate`, `sofgan evaluate`)."""
+and the evaluation driver (`learned.protocol.evaluate`, `sofgan evaluate`)."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""The fast inference path (learned/inference.py, learned/_lstm_kernels.py) against the model's own code."""
+"""The fast inference path (learned/runtime/inference.py, _lstm_kernels.py) against the model's own code."""
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
@@ -129,7 +129,7 @@ def test_prior_goals_equal_sample_prior() -> None:
 @pytest.mark.parametrize("method", ["direct", "kmeans"])
 @pytest.mark.parametrize("name", ["cvae-offset", "goal-force"])
 def test_sample_fast_draws_what_sample_draws(method: str, name: str) -> None:
-    """One scene (one chunk of learned.sampling.sample): the same samples, to float32 rounding, whatever
+    """One scene (one chunk of learned.model.sampling.sample): the same samples, to float32 rounding, whatever
     the number of worker threads."""
     G = _gen(VARIANTS[name])
     data = synthetic_set([7], seed=6)

@@ -1,4 +1,4 @@
-"""OnlinePredictor (learned/online.py): frames at 2.5 Hz, 10 Hz and irregular rates against the batch
+"""OnlinePredictor (learned/runtime/online.py): frames at 2.5 Hz, 10 Hz and irregular rates against the batch
 `Predictor.predict` on the same 0.4 s data, tracks appearing, disappearing and coming back, robots, a tracker
 pause, determinism, and every bad frame."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The public Predictor API (learned/predictor.py, learned/tracks.py) end to end: dataset features and
+"""The public Predictor API (learned/runtime/predictor.py, learned/features/tracks.py) end to end: dataset features and
 samples reproduced, the two history forms, padding, robots, determinism, and every bad input."""
 from __future__ import annotations
 
