@@ -20,12 +20,12 @@ from bench._common import RESULTS
 def main() -> None:
     import torch
 
-    from learned.protocol.data import load_split
     from learned.features.dataset import _load_obstacles, obstacle_paths
-    from learned.runtime.inference import FastGenerator, sample_fast
-    from learned.protocol.metrics import ade_fde
-    from learned.runtime.predictor import Predictor, _batch
     from learned.features.tracks import scene_features
+    from learned.protocol.data import load_split
+    from learned.protocol.metrics import ade_fde
+    from learned.runtime.inference import FastGenerator, sample_fast
+    from learned.runtime.predictor import Predictor, _batch
 
     torch.set_num_threads(1)
     w = load_split("zara1", "test")

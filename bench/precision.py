@@ -30,8 +30,8 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from learned.model.batching import WindowSet
-    from learned.runtime.inference import FastGenerator, bf16_native, sample_fast
     from learned.protocol.metrics import ade_fde
+    from learned.runtime.inference import FastGenerator, bf16_native, sample_fast
     from learned.runtime.predictor import Predictor
 
     if not bf16_native():

@@ -54,9 +54,9 @@ def run_replay(
     Returns:
         The summary (as written to ``summary.json``).
     """
+    from learned.protocol.scenes import scene_obstacles
     from learned.runtime.online import OnlinePredictor
     from learned.runtime.predictor import Predictor
-    from learned.protocol.scenes import scene_obstacles
 
     if frames is not None and frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")

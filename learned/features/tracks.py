@@ -36,8 +36,8 @@ from typing import Final, Literal
 import numpy as np
 
 import sfm
-from learned.protocol.data import DT, OBS_LEN
 from learned.features.dataset import N_BINS, Features, _assemble
+from learned.protocol.data import DT, OBS_LEN
 
 Padding = Literal["cv", "still"]
 PADDINGS: Final = ("cv", "still")

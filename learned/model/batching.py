@@ -117,8 +117,8 @@ class WindowSet:
     def from_split(cls, scene: str, split: str, *, min_peds: int = 1, obstacles: str = "mask",
                    n_bins: int = 4, **feature_kwargs) -> WindowSet:
         """Cached features (`learned.features.dataset.split_features`) and ground truth of ``scene``/``split``."""
-        from learned.protocol.data import load_split
         from learned.features.dataset import split_features
+        from learned.protocol.data import load_split
 
         f = split_features(scene, split, min_peds=min_peds, obstacles=obstacles, n_bins=n_bins, **feature_kwargs)
         w = load_split(scene, split, min_peds=min_peds, root=feature_kwargs.get("data_root"))

@@ -50,9 +50,9 @@ from learned.model import losses
 from learned.model.augment import augment
 from learned.model.batching import Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_state, save_generator, save_training_state
-from learned.protocol.metrics import ade_fde
 from learned.model.networks import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
 from learned.model.sampling import sample
+from learned.protocol.metrics import ade_fde
 
 VARIANTS = ("sofgan", "wo1", "wo2", "noforce")
 LOG_FILE = "log.csv"

@@ -30,9 +30,9 @@ from typing import Callable, Literal, Sequence
 import numpy as np
 import torch
 
-from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 from learned.model.networks import Generator
 from learned.model.sampling import N_CANDIDATES, SAMPLING_METHODS, cluster
+from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 
 Precision = Literal["auto", "bf16", "fp32", "exact"]
 PRECISIONS = ("auto", "bf16", "fp32", "exact")

@@ -32,13 +32,13 @@ import numpy as np
 import torch
 
 import sfm
+from learned.features.tracks import PADDINGS, Padding, scene_features
 from learned.model.batching import Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, load_generator
-from learned.protocol.data import DT, OBS_LEN
-from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 from learned.model.networks import Generator
 from learned.model.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sample
-from learned.features.tracks import PADDINGS, Padding, scene_features
+from learned.protocol.data import DT, OBS_LEN
+from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 
 TrackId = int | str
 PARALLEL_FEATURES = 5000  # agents in a scene from which the engine runs on several threads (see Predictor._threads)

@@ -11,9 +11,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from learned.cli import main
 from learned.model import losses
 from learned.model.checkpoint import load_generator
-from learned.cli import main
 from learned.model.networks import CVAEConfig, GeneratorConfig
 from learned.model.train import TrainConfig, _errors, _pick, build_nets, config_from_json, train, train_step, variant_config
 from tests.learned_fixtures import synthetic_set

@@ -8,10 +8,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned.runtime import inference as I
-from learned.runtime._lstm_kernels import _tanh, dense_bf16, lstm_step_bf16, lstm_step_f32
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
 from learned.model.sampling import sample
+from learned.runtime import inference as I
+from learned.runtime._lstm_kernels import _tanh, dense_bf16, lstm_step_bf16, lstm_step_f32
 from tests.learned_fixtures import synthetic_set
 
 SMALL_CVAE = CVAEConfig(decoder_dims=(32, 16, 32))

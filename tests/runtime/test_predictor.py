@@ -11,13 +11,13 @@ torch = pytest.importorskip("torch")
 
 import sfm
 from learned import Predictor
-from learned.model.batching import WindowSet
-from learned.protocol.data import DT, load_split
 from learned.features.dataset import _load_obstacles, obstacle_paths, split_features
+from learned.features.tracks import fill_gaps, scene_features
+from learned.model.batching import WindowSet
+from learned.model.sampling import sample
+from learned.protocol.data import DT, load_split
 from learned.runtime.inference import bf16_native
 from learned.runtime.predictor import PredictionResult, as_obstacles
-from learned.model.sampling import sample
-from learned.features.tracks import fill_gaps, scene_features
 
 INPUTS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed")
 
