@@ -1,4 +1,4 @@
-"""How tracks shorter than 8 observations are best padded (`learned.tracks`, ``padding``), measured on ZARA1.
+"""How tracks shorter than 8 observations are best padded (`learned.features.tracks`, ``padding``), measured on ZARA1.
 
 Every ZARA1 test window is rebuilt from the raw frames as a tracked scene (9 frames: the 8 observed and
 the one before; everybody present is context), then each window pedestrian keeps only its last ``n``
@@ -6,31 +6,26 @@ observations (the other people keep theirs). The pedestrians are predicted with 
 (20 direct samples, fp32, seed 0) for ``padding="cv"`` and ``"still"``, and scored against the ground truth
 (mADE/mFDE, scene mode, SPEC 5). ``n = 8`` is the full history (no padding: both agree).
 
-Usage: ``python bench/padding.py`` (about a minute); writes ``bench/results/padding.md``.
+Usage: ``python -m bench.padding`` (about a minute); writes ``bench/results/padding.md``.
 """
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-RESULTS = ROOT / "bench" / "results"
+from bench._common import RESULTS
 
 
 def main() -> None:
     import torch
 
-    from learned.data import load_split
-    from learned.features import _load_obstacles, obstacle_paths
-    from learned.inference import FastGenerator, sample_fast
-    from learned.metrics import ade_fde
-    from learned.predictor import Predictor, _batch
-    from learned.tracks import scene_features
+    from learned.features.dataset import _load_obstacles, obstacle_paths
+    from learned.features.tracks import scene_features
+    from learned.protocol.data import load_split
+    from learned.protocol.metrics import ade_fde
+    from learned.runtime.inference import FastGenerator, sample_fast
+    from learned.runtime.predictor import Predictor, _batch
 
     torch.set_num_threads(1)
     w = load_split("zara1", "test")
@@ -70,9 +65,10 @@ def main() -> None:
             rows.append((n, padding, *ade_fde(pred, w.pred, w.seq_start_end), *ade_fde(fpred, w.pred, w.seq_start_end)))
             print(rows[-1], f"{time.perf_counter() - t0:.0f} s", flush=True)
     lines = [
-        "Padding of short tracks (`learned.tracks`), ZARA1 test set, shipped weights, 20 direct samples, seed 0;",
+        "Padding of short tracks (`learned.features.tracks`), ZARA1 test set, shipped weights, 20 direct samples, "
+        "seed 0;",
         "the window pedestrians keep their last n observations, everybody else keeps the full context.",
-        "Command: `python bench/padding.py`. mADE/mFDE in metres, scene mode.",
+        "Command: `python -m bench.padding`. mADE/mFDE in metres, scene mode.",
         "",
         "| observations n | padding | SoFGAN mADE/mFDE | fSoFGAN mADE/mFDE |",
         "|---:|:---|---|---|",

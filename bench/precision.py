@@ -1,28 +1,23 @@
 """What the bfloat16 path costs in accuracy (issue 5: within 0.005 m of float32 on the test sets).
 
 For each test set, the same samples are drawn (same seed: the same latents and noise) through the fast path
-in float32 and in bfloat16 (`learned.inference`), and both are scored (mADE/mFDE, scene mode, SPEC 5) for
+in float32 and in bfloat16 (`learned.runtime.inference`), and both are scored (mADE/mFDE, scene mode, SPEC 5) for
 SoFGAN and fSoFGAN. ``direct`` compares like with like: only the arithmetic differs. ``kmeans`` re-clusters
 1000 goals whose last bits differ, so a few clusters come out differently; it is compared over several seeds.
 The weights are the shipped ZARA1 ones on every scene (only ZARA1 is trained so far: on the other scenes this
 measures the arithmetic, not the model).
 
-Usage: ``python bench/precision.py [--scenes zara1 eth ...] [--seeds 3]`` (minutes; k-means is run on ZARA1
+Usage: ``python -m bench.precision [--scenes zara1 eth ...] [--seeds 3]`` (minutes; k-means is run on ZARA1
 only); writes ``bench/results/precision.md``.
 """
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-RESULTS = ROOT / "bench" / "results"
+from bench._common import RESULTS
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -34,10 +29,10 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from learned.batching import WindowSet
-    from learned.inference import FastGenerator, bf16_native, sample_fast
-    from learned.metrics import ade_fde
-    from learned.predictor import Predictor
+    from learned.model.batching import WindowSet
+    from learned.protocol.metrics import ade_fde
+    from learned.runtime.inference import FastGenerator, bf16_native, sample_fast
+    from learned.runtime.predictor import Predictor
 
     if not bf16_native():
         print("this CPU has no native bfloat16: nothing to compare (the predictor uses float32 here)")
@@ -48,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for scene in args.scenes:
         data = WindowSet.from_split(scene, "test")
-        from learned.data import load_split
+        from learned.protocol.data import load_split
 
         w = load_split(scene, "test")
         batch = data.peds(0, data.num_peds)
@@ -67,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
             a, b = np.array(res["fp32"]), np.array(res["bf16"])
             rows.append((scene, method, data.num_peds, a.mean(0), b.mean(0), np.abs(b - a).max(0)))
     lines = [
-        "bfloat16 against float32 (`python bench/precision.py`), shipped ZARA1 weights, 20 samples, "
+        "bfloat16 against float32 (`python -m bench.precision`), shipped ZARA1 weights, 20 samples, "
         f"seeds 0..{args.seeds - 1}, the same draws in both.",
         "mADE/mFDE in metres, scene mode, mean over the seeds; 'largest |difference|' is over the seeds, per seed.",
         "",

@@ -1,0 +1,432 @@
+"""Test-time sampling of a trained generator (SPEC 6) and the ``sofgan`` / ``fsofgan`` predictors.
+
+* ``direct``: k generator samples per pedestrian (CVAE goals from the prior z ~ N(0, α I)).
+* ``kmeans`` (Y-Net's test-time sampling, which the paper uses): with a CVAE, draw ``n_candidates`` = 1000
+  goals per pedestrian, cluster them into k = 20 with k-means and run the generator once per cluster centre;
+  without a CVAE, draw 1000 full trajectories and return the 20 cluster centres (the SoFGAN and fSoFGAN
+  trajectories are clustered separately, each in its own 24-d space).
+
+Pedestrians are processed in chunks of whole windows (a few thousand generator rows each), so latents shared
+per window (``latent_sharing="window"``) stay shared. `kmeans` is a batched Lloyd's algorithm with k-means++
+seeding over all point sets of a chunk at once (NumPy, seeded by the caller's generator); with shared
+latents `cluster` clusters a window's pedestrians jointly, so that centre j is one configuration of the whole
+window, as a direct sample is.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from learned.model.batching import WindowSet
+from learned.model.networks import Generator, goal_path_baseline, shared_randn
+
+SAMPLING_METHODS = ("kmeans", "direct")
+KMEANS_MODES = ("pedestrian", "joint", "matched")
+GOAL_SOURCES = ("prior", "posterior", "truth")
+PATH_KINDS = ("generator", "baseline")
+KmeansMode = Literal["pedestrian", "joint", "matched"]
+GoalSource = Literal["prior", "posterior", "truth"]
+PathKind = Literal["generator", "baseline"]
+N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
+WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
+Method = Literal["kmeans", "direct"]
+
+
+# ----------------------------------------------------------------------------------------------- k-means
+def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 30) -> np.ndarray:
+    """k-means of B independent point sets at once.
+
+    k-means++ seeding, then Lloyd iterations until no assignment changes (or ``iters``). An emptied
+    cluster is re-seeded with the point farthest from its centre, so every centre is the mean of a
+    non-empty cluster. Distances are computed in float32 (the candidates are float32 anyway); the centres
+    are accumulated in float64.
+
+    Args:
+        points: ``[B, N, d]`` (N >= k).
+        k: clusters per set.
+        rng: the source of the seeding draws.
+        iters: maximum Lloyd iterations.
+
+    Returns:
+        ``[B, k, d]`` float64 centres.
+    """
+    x = np.ascontiguousarray(points, dtype=np.float32)
+    if x.ndim != 3 or x.shape[1] < k or k < 1:
+        raise ValueError(f"points must have shape (B, N >= k, d) with k >= 1; got {x.shape}, k = {k}")
+    B, N, d = x.shape
+    bi = np.arange(B)
+    # k-means++ seeding: each next centre drawn with probability proportional to D(x)².
+    centres = np.empty((B, k, d), dtype=np.float32)
+    centres[:, 0] = x[bi, rng.integers(0, N, size=B)]
+    d2 = ((x - centres[:, :1]) ** 2).sum(-1, dtype=np.float64)  # [B, N]
+    for j in range(1, k):
+        cum = np.cumsum(d2, axis=1)
+        u = rng.random(B) * cum[:, -1]
+        idx = np.minimum((cum < u[:, None]).sum(1), N - 1)
+        centres[:, j] = x[bi, idx]
+        d2 = np.minimum(d2, ((x - centres[:, j: j + 1]) ** 2).sum(-1, dtype=np.float64))
+    assign = np.full((B, N), -1)
+    active = bi  # sets whose assignment still changes: converged ones drop out
+    for _ in range(iters):
+        xa, ca = x[active], centres[active]
+        dist = (ca * ca).sum(-1)[:, None, :] - 2.0 * (xa @ ca.transpose(0, 2, 1))  # [b, N, k] (+ |x|²)
+        new = dist.argmin(-1)
+        changed = (new != assign[active]).any(1)
+        active, new = active[changed], new[changed]
+        if len(active) == 0:
+            break
+        assign[active] = new
+        means, counts = _cluster_means(x[active], new, k)
+        full = counts > 0
+        centres[active] = np.where(full[:, :, None], means, centres[active]).astype(np.float32)
+        for a, j in zip(*np.nonzero(~full)):
+            # Empty cluster: take the point farthest from its current centre.
+            b = active[a]
+            own = ((x[b] - centres[b, assign[b]]) ** 2).sum(-1)
+            far = int(own.argmax())
+            centres[b, j] = x[b, far]
+            assign[b, far] = j
+    # Final centres in float64: the means of the final clusters.
+    means, counts = _cluster_means(x, assign, k)
+    return np.where((counts > 0)[:, :, None], means, centres.astype(np.float64))
+
+
+def _cluster_means(x: np.ndarray, assign: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means ``[B, k, d]`` (float64, 0 for empty clusters) and sizes ``[B, k]`` of the clusters."""
+    B, N, d = x.shape
+    lab = (assign + (np.arange(B) * k)[:, None]).ravel()
+    counts = np.bincount(lab, minlength=B * k).reshape(B, k)
+    flat = x.reshape(B * N, d)
+    sums = np.stack([np.bincount(lab, weights=flat[:, c], minlength=B * k) for c in range(d)], -1)
+    return sums.reshape(B, k, d) / np.maximum(counts, 1)[:, :, None], counts
+
+
+# ---------------------------------------------------------------------------------------------- sampling
+@dataclass(frozen=True)
+class Samples:
+    """k trajectories per pedestrian, relative to its last observed position (m, float64).
+
+    Attributes:
+        traj: ``[k, P, L, 2]`` SoFGAN (summed displacements).
+        ftraj: ``[k, P, L, 2]`` fSoFGAN (integrated forces).
+    """
+
+    traj: np.ndarray
+    ftraj: np.ndarray
+
+
+def sample(
+    model: Generator,
+    data: WindowSet,
+    k: int = 20,
+    method: Method = "direct",
+    *,
+    generator: torch.Generator | None = None,
+    rng: np.random.Generator | None = None,
+    n_candidates: int = N_CANDIDATES,
+    rows_per_chunk: int = 4096,
+    kmeans_chunk: int = 128,
+    candidate_dtype: torch.dtype | None = None,
+    device: torch.device | str = "cpu",
+    kmeans_mode: KmeansMode | None = None,
+    goal_source: GoalSource = "prior",
+    path: PathKind = "generator",
+) -> Samples:
+    """k samples for every pedestrian of ``data``.
+
+    Args:
+        model: a generator (put in eval mode here; restored afterwards).
+        data: the pedestrians.
+        k: samples (or clusters) per pedestrian.
+        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
+        generator: torch source of latents and noise.
+        rng: NumPy source of the k-means seeding (default: seeded from ``generator``).
+        n_candidates: candidates clustered by ``kmeans``.
+        rows_per_chunk: generator rows per forward pass (direct sampling, and trajectory candidates);
+            bounds the memory.
+        kmeans_chunk: pedestrians whose CVAE goal candidates are clustered together (``kmeans`` with a CVAE).
+        candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
+            ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
+        device: where the model runs.
+        kmeans_mode: how ``kmeans`` clusters CVAE goal candidates (None: ``"joint"`` for a model that shares
+            latents per window, else ``"pedestrian"``): ``"pedestrian"``, each pedestrian's own candidates
+            (independent latents); ``"joint"``, a window's candidates drawn from shared latents and
+            clustered as one point per draw; ``"matched"``, shared latents, each pedestrian's own centres
+            numbered after the joint ones (`cluster_matched`). The generator noise is shared per window
+            with ``"joint"`` and ``"matched"``.
+        goal_source: ``"prior"`` (the model at test time), or the labelled oracles ``"posterior"`` (goals
+            from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
+            goal).
+        path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
+            (`learned.model.goal_path_baseline`; both trajectories are that path).
+    """
+    if kmeans_mode is not None and kmeans_mode not in KMEANS_MODES:
+        raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {kmeans_mode!r}")
+    if goal_source not in GOAL_SOURCES:
+        raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {goal_source!r}")
+    if path not in PATH_KINDS:
+        raise ValueError(f"path must be one of {PATH_KINDS}, got {path!r}")
+    if (goal_source != "prior" or path != "generator") and model.cvae is None:
+        raise ValueError("oracle goals and the goal baseline path need a model with a CVAE")
+    if method not in SAMPLING_METHODS:
+        raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if method == "kmeans" and n_candidates < k:
+        raise ValueError(f"n_candidates ({n_candidates}) must be >= k ({k})")
+    if rng is None:
+        rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,), generator=generator)))
+    P = data.num_peds
+    L = model.config.pred_len
+    traj = np.empty((k, P, L, 2))
+    ftraj = np.empty((k, P, L, 2))
+    if method == "direct":
+        chunk = max(1, rows_per_chunk // k)
+    elif model.cvae is not None:
+        chunk = kmeans_chunk
+    else:
+        chunk = max(1, rows_per_chunk // n_candidates)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for start, stop in window_chunks(data.seq_start_end, chunk):
+                batch = data.peds(start, stop).to(device)
+                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
+                                     kmeans_mode, goal_source, path)
+                traj[:, start:stop] = t
+                ftraj[:, start:stop] = f
+    finally:
+        model.train(was_training)
+    return Samples(traj=traj, ftraj=ftraj)
+
+
+def window_chunks(seq_start_end: np.ndarray, max_peds: int) -> list[tuple[int, int]]:
+    """Pedestrian ranges ``(start, stop)`` of whole consecutive windows, each at most ``max_peds`` pedestrians
+    (a larger window is a range of its own): chunks never split a window, so latents shared per window stay
+    shared, and the result does not depend on the chunk size but through the random stream."""
+    sse = np.asarray(seq_start_end)
+    out: list[tuple[int, int]] = []
+    start = stop = int(sse[0, 0]) if len(sse) else 0
+    for a, b in sse.tolist():
+        if stop > start and b - start > max_peds:
+            out.append((start, stop))
+            start = a
+        stop = b
+    if stop > start:
+        out.append((start, stop))
+    return out
+
+
+def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray | None = None
+            ) -> np.ndarray:
+    """k-means centres ``[k, n, d]`` of ``candidates [N, n, d]`` (N draws for each of n pedestrians).
+
+    Without ``window_of``, each pedestrian's N points are clustered alone. With ``window_of [n]`` (draws
+    shared per window), a window's pedestrians are clustered jointly: draw j of a window is one point of
+    dimension ``d · size``, so centre j is a joint configuration of the whole window, as its samples are
+    (windows are zero-padded to the largest one: padding adds the same zeros to every point and centre and
+    changes no distance).
+    """
+    N, n, d = candidates.shape
+    if window_of is None:
+        return kmeans(candidates.transpose(1, 0, 2), k, rng).transpose(1, 0, 2)
+    window_of = np.asarray(window_of, dtype=np.int64)
+    W = int(window_of.max()) + 1
+    first = np.full(W, n, dtype=np.int64)
+    np.minimum.at(first, window_of, np.arange(n))
+    pos = np.arange(n) - first[window_of]  # index of each pedestrian inside its window
+    size = int(pos.max()) + 1
+    joint = np.zeros((W, size, N, d), dtype=candidates.dtype)
+    joint[window_of, pos] = candidates.transpose(1, 0, 2)
+    centres = kmeans(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng)  # [W, k, size*d]
+    centres = centres.reshape(W, k, size, d)[window_of, :, pos]  # [n, k, d]
+    return centres.transpose(1, 0, 2)
+
+
+def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray) -> np.ndarray:
+    """Per-pedestrian k-means centres ``[k, n, d]``, ordered so that centre j of a window's pedestrians is one
+    coherent configuration of the window.
+
+    The candidates must be drawn with latents shared per window (draw i of every pedestrian of a window
+    comes from the same latent). Each pedestrian's own k-means centres (the best set of k for it alone, as
+    in agent mode) are assigned one-to-one to the k joint centres of its window (`cluster` with
+    ``window_of``) by the smallest total squared distance between its centre and its part of the joint
+    centre (Hungarian algorithm), and renumbered by that assignment. The set of each pedestrian's centres
+    is exactly its own k-means'; only their numbering, which scene mode scores, follows the joint solution.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    own = cluster(candidates, k, rng)  # [k, n, d]
+    joint = cluster(candidates, k, rng, window_of)  # [k, n, d]
+    cost = ((own.transpose(1, 0, 2)[:, :, None] - joint.transpose(1, 0, 2)[:, None]) ** 2).sum(-1)  # [n, k, k]
+    out = np.empty_like(own)
+    for p in range(own.shape[1]):
+        rows, cols = linear_sum_assignment(cost[p])
+        out[cols, p] = own[rows, p]
+    return out
+
+
+def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
+                  candidate_dtype: torch.dtype | None, kmeans_mode: str | None = None, goal_source: str = "prior",
+                  path: str = "generator"):
+    n = batch.num_peds
+    if kmeans_mode is not None or goal_source != "prior" or path != "generator":
+        return _sample_goals_then_paths(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
+                                        kmeans_mode, goal_source, path)
+    if method == "direct":
+        out = model(batch, k, generator, posterior=False)
+        return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+    share = model.shared_windows(batch)
+    share_np = None if share is None else share.cpu().numpy()
+    if model.cvae is not None:
+        cand = model.cvae.sample_prior(batch.X_r, n_candidates, generator, dtype=candidate_dtype,
+                                       window_of=share)  # [N_c, n, 2]
+        goals = torch.from_numpy(cluster(cand.double().cpu().numpy(), k, rng, share_np)).to(batch.X_r)
+        out = model.run(batch, goals, model.noise(k, n, generator, batch.X_rel, batch.window_of))
+        return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+    out = model(batch, n_candidates, generator, posterior=False)
+    res = []
+    for tr in (out.traj, out.ftraj):
+        pts = tr.reshape(n_candidates, n, -1).double().cpu().numpy()
+        res.append(cluster(pts, k, rng, share_np).reshape(k, n, -1, 2))  # [k, n, L, 2]
+    return res[0], res[1]
+
+
+def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
+                             candidate_dtype, kmeans_mode: str | None, goal_source: str, path: str):
+    """CVAE models with an explicit k-means mode, oracle goals or the baseline path (see `sample`)."""
+    n = batch.num_peds
+    mode = kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
+    share = batch.window_of if mode in ("joint", "matched") else None
+    cvae = model.cvae
+    draws = n_candidates if method == "kmeans" else k
+    if goal_source == "truth":
+        goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
+    else:
+        if goal_source == "posterior":
+            mu, logvar = cvae.encode(batch.X_r, batch.g_r_GT)
+            eps = shared_randn(draws, n, mu.shape[1], generator, mu, share)
+            cand = cvae.decode(batch.X_r, mu.unsqueeze(0) + torch.exp(0.5 * logvar).unsqueeze(0) * eps)
+        else:
+            cand = cvae.sample_prior(batch.X_r, draws, generator, dtype=candidate_dtype, window_of=share)
+        if method == "kmeans":
+            c = cand.double().cpu().numpy()
+            w = None if share is None else share.cpu().numpy()
+            centres = (cluster_matched(c, k, rng, w) if mode == "matched" else cluster(c, k, rng, w))
+            goals = torch.from_numpy(centres).to(batch.X_r)
+        else:
+            goals = cand
+    if path == "baseline":
+        base, _ = goal_path_baseline(batch.X_rel[:, -1], goals - batch.X_r[None, :, -1], model.config.pred_len)
+        b = base.double().cpu().numpy()
+        return b, b.copy()
+    noise = shared_randn(k, n, model.config.noise_dim, generator, batch.X_rel, share)
+    out = model.run(batch, goals, noise)
+    return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+
+
+# -------------------------------------------------------------------------------------------- predictors
+def scene_of(windows) -> str:
+    """The leave-one-out scene of windows read by `learned.data.load_split` (``<root>/<scene>/<split>/``)."""
+    scenes = {Path(f).parent.parent.name for f in windows.files}
+    if len(scenes) != 1:
+        raise ValueError(f"windows come from several scene folders {sorted(scenes)}; pass weights explicitly")
+    return scenes.pop()
+
+
+def features_for(windows, obstacles: str = "mask"):
+    """`learned.features.Features` of ``windows``: the cached split when it is exactly these windows, else
+    computed (seconds)."""
+    import sfm
+    from learned.features.dataset import compute_features, obstacle_paths, split_features
+    from learned.protocol.scenes import read_wkt
+
+    split = {Path(f).parent.name for f in windows.files}
+    try:
+        if len(split) == 1:
+            f = split_features(scene_of(windows), split.pop(), obstacles=obstacles)
+            if np.array_equal(f.ped_ids, windows.ped_ids) and np.array_equal(f.frames, windows.frames):
+                return f
+    except ValueError:
+        pass  # not a split under the data root: compute from the windows themselves
+    paths = obstacle_paths(windows.files, obstacles)
+    loaded: dict[Path, sfm.Obstacles] = {}
+    obst = []
+    for p in paths:
+        if p is not None and p not in loaded:
+            loaded[p] = sfm.Obstacles.from_geometries(read_wkt(p))
+        obst.append(None if p is None else loaded[p])
+    return compute_features(windows, obst)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_generator(path: str) -> Generator:
+    from learned.model.checkpoint import load_generator
+
+    return load_generator(path)
+
+
+def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
+                   method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
+                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                   goal_source: GoalSource = "prior", path: PathKind = "generator"):
+    """A `learned.evaluate.Predictor` for a trained generator.
+
+    Args:
+        output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
+        weights: a generator file, or a folder holding ``<scene>/generator.safetensors`` (the test scene is
+            read from the windows' file paths); default `WEIGHTS_ROOT` (``learned/weights``).
+        method: ``"kmeans"`` or ``"direct"``.
+        n_candidates: for ``kmeans``.
+        threads: ``torch.set_num_threads`` before predicting (None: leave it).
+        bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
+        kmeans_mode, goal_source, path: as `sample` (None: the mode stored in the weights' metadata
+            ``sampling.kmeans_mode`` when there is one, else `sample`'s default).
+    """
+    from learned.model.checkpoint import GENERATOR_FILE
+
+    if output not in ("traj", "ftraj"):
+        raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
+    root = Path(weights) if weights is not None else WEIGHTS_ROOT
+
+    def predict(windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+        path = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
+        if not path.is_file():
+            raise ValueError(f"no SoFGAN weights at {path}; train them with `sofgan train --scene "
+                             f"{scene_of(windows)}` or pass --weights")
+        if threads is not None:
+            torch.set_num_threads(threads)
+        model = _cached_generator(str(path))
+        obstacles = model.metadata.get("obstacles", "mask")
+        data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
+        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+        mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
+        s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
+                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
+                   goal_source=goal_source, path=path)
+        rel = s.traj if output == "traj" else s.ftraj
+        return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
+
+    return predict
+
+
+def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
+                        n_candidates: int = N_CANDIDATES, threads: int | None = None,
+                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                        goal_source: GoalSource = "prior") -> None:
+    """Register ``sofgan``, ``fsofgan`` and ``goal-ca`` (the constant-acceleration path to the model's goals)
+    with `learned.protocol.evaluate` (replacing earlier registrations); the arguments are `make_predictor`'s."""
+    from learned.protocol.evaluate import register_predictor
+
+    for name, output, path in (("sofgan", "traj", "generator"), ("fsofgan", "ftraj", "generator"),
+                               ("goal-ca", "traj", "baseline")):
+        register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,
+                                                threads=threads, bf16_candidates=bf16_candidates,
+                                                kmeans_mode=kmeans_mode, goal_source=goal_source, path=path),
+                           replace=True)
