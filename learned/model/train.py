@@ -177,7 +177,10 @@ def two_stage_config() -> TrainConfig:
     best of k chosen per pedestrian, and keeps the epoch with the best mean of the scene- and agent-mode
     validation mADE (goals from the trained prior, as at test time)."""
     base = TrainConfig()
-    g = replace(base.generator, goal_path="pinned", cvae=replace(base.generator.cvae, frame="heading"))
+    # θ_d (256, 256) instead of the paper's (1024, 512, 1024): 8x cheaper per goal (k-means decodes 1000 goals
+    # per pedestrian), and as good on validation (zara1 best-of-20 goal FDE 0.425 m vs 0.430 m).
+    cvae = replace(base.generator.cvae, frame="heading", decoder_dims=(256, 256))
+    g = replace(base.generator, goal_path="pinned", cvae=cvae)
     return replace(base, generator=g, goal_stage="separate", generator_goals="truth", variety_mode="agent",
                    select_on="mean", epochs=14, patience=4)
 
