@@ -210,9 +210,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=2, help="sofgan/fsofgan: torch threads (default: 2)")
     ev.add_argument("--bf16-candidates", action="store_true",
                     help="sofgan/fsofgan with kmeans: CVAE goal candidates in bfloat16 (~2.5x faster on AMX CPUs)")
-    ev.add_argument("--kmeans-mode", choices=("pedestrian", "joint", "matched"),
-                    help="sofgan/fsofgan/goal-ca with kmeans: cluster each pedestrian's goals alone, a window's "
-                         "jointly, or each alone numbered after the joint centres (default: the weights' own)")
+    ev.add_argument("--kmeans-mode", choices=("pedestrian", "joint", "matched"), default="joint",
+                    help="sofgan/fsofgan/goal-ca: 'joint' (default): latents and noise shared per window, k-means "
+                         "of a window's goals as one point per draw; 'pedestrian': independent draws, each "
+                         "pedestrian's goals clustered alone; 'matched': shared draws, each pedestrian's own "
+                         "centres numbered after the joint ones")
     ev.add_argument("--goals", choices=("prior", "posterior", "truth"), default="prior",
                     help="sofgan/fsofgan/goal-ca: goals from the prior (the model, default) or the ORACLES "
                          "posterior q(z|X, g_GT) and the true goal (labelled in the output)")

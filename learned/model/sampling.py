@@ -32,6 +32,11 @@ PATH_KINDS = ("generator", "baseline")
 KmeansMode = Literal["pedestrian", "joint", "matched"]
 GoalSource = Literal["prior", "posterior", "truth"]
 PathKind = Literal["generator", "baseline"]
+# The evaluation's default: one latent and noise draw per window and sample, k-means of a window's goal
+# candidates as one point per draw. Chosen on zara1 validation (two-stage model, 1000 -> 20): scene mode
+# 0.417/0.899 m against 0.549/1.275 per pedestrian and 0.444/0.972 matched; agent mode 0.195/0.348 against
+# 0.194/0.346 and 0.195/0.346 (docs/results.md).
+EVALUATION_KMEANS_MODE: KmeansMode = "joint"
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
 WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 Method = Literal["kmeans", "direct"]
@@ -153,12 +158,13 @@ def sample(
         candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
             ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
         device: where the model runs.
-        kmeans_mode: how ``kmeans`` clusters CVAE goal candidates (None: ``"joint"`` for a model that shares
-            latents per window, else ``"pedestrian"``): ``"pedestrian"``, each pedestrian's own candidates
-            (independent latents); ``"joint"``, a window's candidates drawn from shared latents and
-            clustered as one point per draw; ``"matched"``, shared latents, each pedestrian's own centres
-            numbered after the joint ones (`cluster_matched`). The generator noise is shared per window
-            with ``"joint"`` and ``"matched"``.
+        kmeans_mode: how the samples of a window's pedestrians relate, for CVAE models (ignored without a
+            CVAE; None: as the model was trained, ``"joint"`` when it shares latents per window, else
+            ``"pedestrian"``). ``"pedestrian"``: independent latents and noise, and ``kmeans`` clusters each
+            pedestrian's candidates alone; ``"joint"``: latents and noise shared per window (in ``direct``
+            sampling too), and ``kmeans`` clusters a window's candidates as one point per draw;
+            ``"matched"``: shared latents, each pedestrian's own k-means centres numbered after the joint ones
+            (`cluster_matched`).
         goal_source: ``"prior"`` (the model at test time), or the labelled oracles ``"posterior"`` (goals
             from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
             goal).
@@ -276,7 +282,7 @@ def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, 
                   candidate_dtype: torch.dtype | None, kmeans_mode: str | None = None, goal_source: str = "prior",
                   path: str = "generator"):
     n = batch.num_peds
-    if kmeans_mode is not None or goal_source != "prior" or path != "generator":
+    if model.cvae is not None and (kmeans_mode is not None or goal_source != "prior" or path != "generator"):
         return _sample_goals_then_paths(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
                                         kmeans_mode, goal_source, path)
     if method == "direct":
@@ -374,7 +380,7 @@ def _cached_generator(path: str) -> Generator:
 
 def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
                    method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = EVALUATION_KMEANS_MODE,
                    goal_source: GoalSource = "prior", path: PathKind = "generator"):
     """A `learned.evaluate.Predictor` for a trained generator.
 
@@ -386,8 +392,7 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         n_candidates: for ``kmeans``.
         threads: ``torch.set_num_threads`` before predicting (None: leave it).
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
-        kmeans_mode, goal_source, path: as `sample` (None: the mode stored in the weights' metadata
-            ``sampling.kmeans_mode`` when there is one, else `sample`'s default).
+        kmeans_mode, goal_source, path: as `sample`; the benchmark's default is `EVALUATION_KMEANS_MODE`.
     """
     from learned.model.checkpoint import GENERATOR_FILE
 
@@ -406,9 +411,8 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         obstacles = model.metadata.get("obstacles", "mask")
         data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
         gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
-        mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
         s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
-                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
+                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=kmeans_mode,
                    goal_source=goal_source, path=path)
         rel = s.traj if output == "traj" else s.ftraj
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
@@ -418,7 +422,7 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
 
 def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
                         n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
+                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = EVALUATION_KMEANS_MODE,
                         goal_source: GoalSource = "prior") -> None:
     """Register ``sofgan``, ``fsofgan`` and ``goal-ca`` (the constant-acceleration path to the model's goals)
     with `learned.protocol.evaluate` (replacing earlier registrations); the arguments are `make_predictor`'s."""

@@ -181,8 +181,15 @@ def two_stage_config() -> TrainConfig:
     # per pedestrian), and as good on validation (zara1 best-of-20 goal FDE 0.425 m vs 0.430 m).
     cvae = replace(base.generator.cvae, frame="heading", decoder_dims=(256, 256))
     g = replace(base.generator, goal_path="pinned", cvae=cvae)
+    # samples=1: with the true goal and the best of 20 noise draws the generator learns corrections that
+    # spread around the truth; at test time, paired with 20 imperfect goals, they only add error (zara1 and
+    # eth validation mADE rose from 0.460/0.411 at epoch 0, the bare path, to 0.512/0.452 after one epoch).
+    # One draw makes the variety loss the plain error of the path to the true goal: the expected correction.
+    # lambda_adv=0.05: with the paper's 1 the discriminator wins (its loss fell to 0.67 within 3 epochs) and
+    # the generator trades path error for realism: its training error with the true goal rose from 0.136 to
+    # 0.180 m on zara1 while validation stayed at the bare path's. The path error now dominates ~100:1.
     return replace(base, generator=g, goal_stage="separate", generator_goals="truth", variety_mode="agent",
-                   select_on="mean", epochs=14, patience=4)
+                   select_on="mean", samples=1, lambda_adv=0.05, epochs=14, patience=4)
 
 
 def default_out_dir(scene: str, variant: str = "sofgan") -> Path:
