@@ -19,9 +19,12 @@ from learned.protocol.evaluate import _average
 
 
 def merge(files: Sequence[Path]) -> dict[str, dict]:
-    """Per-scene results of several `sofgan evaluate` JSON files (a scene in two files is an error)."""
+    """Per-scene results of several `sofgan evaluate` JSON files (a missing file is a scene not measured;
+    a scene in two files is an error)."""
     out: dict[str, dict] = {}
     for f in files:
+        if not Path(f).is_file():  # not measured: "—"
+            continue
         for scene, r in json.loads(Path(f).read_text(encoding="utf-8"))["results"].items():
             if scene == "avg":
                 continue
