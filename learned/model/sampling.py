@@ -396,13 +396,13 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
     root = Path(weights) if weights is not None else WEIGHTS_ROOT
 
     def predict(windows, samples: int, rng: np.random.Generator) -> np.ndarray:
-        path = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
-        if not path.is_file():
-            raise ValueError(f"no SoFGAN weights at {path}; train them with `sofgan train --scene "
+        file = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
+        if not file.is_file():
+            raise ValueError(f"no SoFGAN weights at {file}; train them with `sofgan train --scene "
                              f"{scene_of(windows)}` or pass --weights")
         if threads is not None:
             torch.set_num_threads(threads)
-        model = _cached_generator(str(path))
+        model = _cached_generator(str(file))
         obstacles = model.metadata.get("obstacles", "mask")
         data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
         gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
