@@ -3,8 +3,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING, Callable
 
 from learned.protocol.data import SCENES  # pure NumPy and cheap; the evaluation stack loads only when run
+
+if TYPE_CHECKING:
+    from learned.protocol.evaluate import ForecastFn
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -31,6 +35,48 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cvm_s(args: argparse.Namespace) -> ForecastFn:
+    from learned.protocol.evaluate import cvm_s_forecast
+
+    return cvm_s_forecast
+
+
+def _cvm(args: argparse.Namespace) -> ForecastFn:
+    from learned.protocol.evaluate import cvm_forecast
+
+    return cvm_forecast
+
+
+def _gt(args: argparse.Namespace) -> ForecastFn:
+    from learned.protocol.evaluate import ground_truth_forecast
+
+    return ground_truth_forecast
+
+
+def _trained(output: str, path: str) -> Callable[[argparse.Namespace], ForecastFn]:
+    def factory(args: argparse.Namespace) -> ForecastFn:
+        from learned.model.sampling import make_predictor  # torch: only when a trained model is chosen
+
+        return make_predictor(output, weights=args.weights, method=args.sampling, n_candidates=args.candidates,
+                              threads=args.threads, bf16_candidates=args.bf16_candidates,
+                              kmeans_mode=args.kmeans_mode, goal_source=args.goals, path=path)
+
+    return factory
+
+
+EVALUATION_MODELS: dict[str, Callable[[argparse.Namespace], ForecastFn]] = {
+    "cvm-s": _cvm_s,
+    "cvm": _cvm,
+    "gt": _gt,
+    "sofgan": _trained("traj", "generator"),
+    "fsofgan": _trained("ftraj", "generator"),
+    "goal-ca": _trained("traj", "baseline"),  # the constant-acceleration path to the model's goals
+}
+"""``sofgan evaluate --model NAME``: the factory of each name's forecast function, called only for the chosen
+one (the trained models need torch)."""
+TRAINED_MODELS = ("sofgan", "fsofgan", "goal-ca")
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     import time
@@ -38,30 +84,31 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from learned.protocol.evaluate import evaluate, format_tables
 
     t0 = time.perf_counter()
-    if args.model in ("sofgan", "fsofgan", "goal-ca"):
-        try:
-            from learned.model.sampling import register_predictors
-        except ImportError as exc:
-            print(f"sofgan evaluate: error: the SoFGAN predictors need torch ({exc}); "
-                  "install the 'learned' extra: pip install -e '.[learned]'", file=sys.stderr)
-            return 2
-        register_predictors(weights=args.weights, method=args.sampling, n_candidates=args.candidates,
-                            threads=args.threads, bf16_candidates=args.bf16_candidates,
-                            kmeans_mode=args.kmeans_mode, goal_source=args.goals)
+    if args.model not in EVALUATION_MODELS:
+        print(f"sofgan evaluate: error: unknown model {args.model!r}; choose from {', '.join(EVALUATION_MODELS)}",
+              file=sys.stderr)
+        return 2
+    try:
+        forecast = EVALUATION_MODELS[args.model](args)
+    except ImportError as exc:
+        print(f"sofgan evaluate: error: the SoFGAN predictors need torch ({exc}); "
+              "install the 'learned' extra: pip install -e '.[learned]'", file=sys.stderr)
+        return 2
     try:
         result = evaluate(
-            model=args.model,
+            forecast,
             samples=args.samples,
             scenes=tuple(args.scenes),
             min_peds=args.min_peds,
             seed=args.seed,
             progress=not args.no_progress,
             save_trajectories=args.save_trajectories,
+            name=args.model,
         )
     except ValueError as exc:
         print(f"sofgan evaluate: error: {exc}", file=sys.stderr)
         return 2
-    if args.model in ("sofgan", "fsofgan", "goal-ca"):
+    if args.model in TRAINED_MODELS:
         result["sampling"] = {"method": args.sampling, "candidates": args.candidates,
                               "kmeans_mode": args.kmeans_mode, "goals": args.goals}
         if args.goals != "prior":

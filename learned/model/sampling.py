@@ -376,7 +376,7 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
                    method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
                    bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
                    goal_source: GoalSource = "prior", path: PathKind = "generator"):
-    """A `learned.evaluate.Predictor` for a trained generator.
+    """A `learned.protocol.evaluate.ForecastFn` for a trained generator.
 
     Args:
         output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
@@ -414,19 +414,3 @@ def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | 
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
 
     return predict
-
-
-def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
-                        n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
-                        goal_source: GoalSource = "prior") -> None:
-    """Register ``sofgan``, ``fsofgan`` and ``goal-ca`` (the constant-acceleration path to the model's goals)
-    with `learned.protocol.evaluate` (replacing earlier registrations); the arguments are `make_predictor`'s."""
-    from learned.protocol.evaluate import register_predictor
-
-    for name, output, path in (("sofgan", "traj", "generator"), ("fsofgan", "ftraj", "generator"),
-                               ("goal-ca", "traj", "baseline")):
-        register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,
-                                                threads=threads, bf16_candidates=bf16_candidates,
-                                                kmeans_mode=kmeans_mode, goal_source=goal_source, path=path),
-                           replace=True)

@@ -1,8 +1,10 @@
 """Leave-one-out evaluation on the five ETH/UCY test sets (SPEC 4, 5, 7) and the paper's table layout.
 
-A model is a *predictor*: ``predict(windows, samples, rng) -> (k, P, pred_len, 2)`` absolute positions in
-metres. Register new ones with `register_predictor` (e.g. the SoFGAN head, once trained); `evaluate`
-looks them up by name.
+A model enters as a *forecast function* (`ForecastFn`): ``forecast(windows, samples, rng) -> (k, P,
+pred_len, 2)`` absolute positions in metres. `evaluate` and `evaluate_windows` take the function itself;
+the baselines are `cvm_s_forecast`, `cvm_forecast` and `ground_truth_forecast`, and a trained SoFGAN becomes
+one through `learned.model.sampling.make_predictor`. Which name means which function is the command line's
+business (``sofgan evaluate --model``), not a registry here.
 """
 from __future__ import annotations
 
@@ -18,40 +20,30 @@ from learned.protocol.data import SCENES, Windows, load_split
 from learned.protocol.formats import write_jmm
 from learned.protocol.metrics import ade_fde, collision_pct
 
-Predictor = Callable[[Windows, int, np.random.Generator], np.ndarray]
-"""(windows, samples, rng) -> (k, P, pred_len, 2). A deterministic predictor may return k = 1."""
-
-_PREDICTORS: dict[str, Predictor] = {}
+ForecastFn = Callable[[Windows, int, np.random.Generator], np.ndarray]
+"""(windows, samples, rng) -> (k, P, pred_len, 2) absolute positions (m). A deterministic one may return k = 1."""
 
 
-def register_predictor(name: str, predictor: Predictor, *, replace: bool = False) -> None:
-    """Make ``predictor`` available to `evaluate` as ``model=name``."""
-    if name in _PREDICTORS and not replace:
-        raise ValueError(f"a predictor named {name!r} is already registered (pass replace=True)")
-    _PREDICTORS[name] = predictor
-
-
-def predictors() -> tuple[str, ...]:
-    """Names of the registered predictors."""
-    return tuple(_PREDICTORS)
-
-
-def _predict_cvm_s(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+def cvm_s_forecast(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """CVM-S (`learned.protocol.baselines.cvm_s`): ``samples`` noisy constant-velocity forecasts."""
     return cvm_s(windows.obs, samples, rng, pred_len=windows.pred_len)
 
 
-def _predict_cvm(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
-    return cvm(windows.obs, pred_len=windows.pred_len)[None]  # deterministic: k = 1
+def cvm_forecast(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """CVM (`learned.protocol.baselines.cvm`): one deterministic forecast (k = 1)."""
+    return cvm(windows.obs, pred_len=windows.pred_len)[None]
 
 
-def _predict_gt(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
-    # The ground truth itself: mADE = mFDE = 0, and %c is the data's own collision rate.
+def ground_truth_forecast(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """The ground truth itself (k = 1): mADE = mFDE = 0, and %c is the data's own collision rate."""
     return np.asarray(windows.pred)[None]
 
 
-register_predictor("cvm-s", _predict_cvm_s)
-register_predictor("cvm", _predict_cvm)
-register_predictor("gt", _predict_gt)
+def _name(forecast: ForecastFn, name: str | None) -> str:
+    if not callable(forecast):
+        raise ValueError(f"forecast must be a function (windows, samples, rng) -> (k, P, L, 2), got "
+                         f"{type(forecast).__name__}")
+    return name if name is not None else getattr(forecast, "__name__", "forecast")
 
 
 def _scene_rng(seed: int, scene: str) -> np.random.Generator:
@@ -60,27 +52,27 @@ def _scene_rng(seed: int, scene: str) -> np.random.Generator:
 
 
 def evaluate_windows(
-    windows: Windows, model: str = "cvm-s", samples: int = 20, rng: np.random.Generator | None = None,
-    *, save_to: str | Path | None = None, scene: str = "scene",
+    windows: Windows, forecast: ForecastFn, samples: int = 20, rng: np.random.Generator | None = None,
+    *, save_to: str | Path | None = None, scene: str = "scene", name: str | None = None,
 ) -> dict:
-    """Evaluate one predictor on one set of windows (``save_to``: also write the predictions there in the
-    Joint-Metrics-Matter layout, under ``scene``, `learned.formats.write_jmm`).
+    """Evaluate one forecast function on one set of windows (``save_to``: also write the forecasts there in
+    the Joint-Metrics-Matter layout, under ``scene``, `learned.protocol.formats.write_jmm`; ``name``: the
+    model's name in error messages, default the function's).
 
     Returns:
         ``{"scene_mode": {"ade", "fde"}, "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians",
-        "num_windows", "samples"}`` (metres, percent; ``samples`` is the k the predictor returned).
+        "num_windows", "samples"}`` (metres, percent; ``samples`` is the k the forecast returned).
     """
-    if model not in _PREDICTORS:
-        raise ValueError(f"unknown model {model!r}; registered: {sorted(_PREDICTORS)}")
+    name = _name(forecast, name)
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
     if windows.num_peds == 0:
         raise ValueError("no windows to evaluate")
     rng = rng if rng is not None else np.random.default_rng(0)
-    pred = np.asarray(_PREDICTORS[model](windows, samples, rng), dtype=np.float64)
+    pred = np.asarray(forecast(windows, samples, rng), dtype=np.float64)
     expected = (windows.num_peds, windows.pred_len, 2)
     if pred.ndim != 4 or pred.shape[1:] != expected:
-        raise ValueError(f"predictor {model!r} returned shape {pred.shape}, expected (k, *{expected})")
+        raise ValueError(f"forecast {name!r} returned shape {pred.shape}, expected (k, *{expected})")
     if save_to is not None:
         write_jmm(save_to, scene, windows, pred)
     gt, sse = windows.pred, windows.seq_start_end
@@ -97,7 +89,7 @@ def evaluate_windows(
 
 
 def evaluate(
-    model: str = "cvm-s",
+    forecast: ForecastFn,
     samples: int = 20,
     scenes: Sequence[str] = SCENES,
     min_peds: int = 1,
@@ -105,19 +97,24 @@ def evaluate(
     progress: bool = True,
     root: str | None = None,
     save_trajectories: str | Path | None = None,
+    *,
+    name: str | None = None,
 ) -> dict:
-    """Evaluate a registered predictor on the test split of each scene.
+    """Evaluate a forecast function on the test split of each scene.
 
     Args:
-        model: a registered predictor name (``cvm-s``, ``cvm``, ``gt``, ...).
-        samples: k, samples asked of the predictor (deterministic ones return 1).
+        forecast: the model (`ForecastFn`), e.g. `cvm_s_forecast`.
+        samples: k, samples asked of the forecast (deterministic ones return 1).
         scenes: scene names; results keep this order, followed by ``avg``.
         min_peds: minimum complete pedestrians per window (1 = default; 2 = Social GAN's loader).
         seed: seeds one generator per scene (keyed by scene name).
         progress: show a tqdm bar over scenes (on stderr).
         root: data folder; defaults to the repository's ``data/eth_ucy``.
         save_trajectories: a folder: every test window's observation, ground truth and samples are written
-            there in the Joint-Metrics-Matter layout (`learned.formats.write_jmm`), one subfolder per scene.
+            there in the Joint-Metrics-Matter layout (`learned.protocol.formats.write_jmm`), one subfolder per
+            scene.
+        name: the model's name in the result (``"model"``) and the progress bar; default the function's
+            ``__name__``.
 
     Returns:
         ``{"model", "samples", "min_peds", "results": {scene: {"scene_mode": {"ade", "fde"},
@@ -131,19 +128,19 @@ def evaluate(
         raise ValueError("no scenes given")
     if len(set(scenes)) != len(scenes):
         raise ValueError(f"scenes repeat: {scenes}")
-    if model not in _PREDICTORS:
-        raise ValueError(f"unknown model {model!r}; registered: {sorted(_PREDICTORS)}")
+    name = _name(forecast, name)
     results: dict[str, dict] = {}
     ks: set[int] = set()
-    bar = tqdm(scenes, desc=f"evaluate {model}", unit="scene", disable=not progress)
+    bar = tqdm(scenes, desc=f"evaluate {name}", unit="scene", disable=not progress)
     for scene in bar:
         bar.set_postfix_str(scene)
         w = load_split(scene, "test", min_peds=min_peds, root=root)
-        r = evaluate_windows(w, model, samples, _scene_rng(seed, scene), save_to=save_trajectories, scene=scene)
+        r = evaluate_windows(w, forecast, samples, _scene_rng(seed, scene), save_to=save_trajectories, scene=scene,
+                             name=name)
         ks.add(r.pop("samples"))
         results[scene] = r
     results["avg"] = _average([results[s] for s in scenes])
-    return {"model": model, "samples": max(ks), "min_peds": min_peds, "results": results}
+    return {"model": name, "samples": max(ks), "min_peds": min_peds, "results": results}
 
 
 def _average(rows: Sequence[Mapping]) -> dict:

@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch")
 
 from learned.model.checkpoint import save_generator
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
-from learned.model.sampling import kmeans, make_predictor, register_predictors, sample
+from learned.model.sampling import kmeans, make_predictor, sample
 from tests.learned_fixtures import synthetic_set
 
 SMALL = GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)))
@@ -112,7 +112,8 @@ def test_predictions_do_not_read_the_future() -> None:
 
 def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
     from learned.protocol.data import load_split
-    from learned.protocol.evaluate import evaluate_windows, predictors
+    from learned.cli import EVALUATION_MODELS
+    from learned.protocol.evaluate import evaluate_windows
 
     G = _model()
     save_generator(tmp_path / "eth", G, {"obstacles": "mask"})
@@ -122,9 +123,8 @@ def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
     assert pred.shape == (20, w.num_peds, 12, 2)
     # absolute positions: an untrained generator still starts near the last observed position
     assert np.median(np.linalg.norm(pred[:, :, 0] - np.asarray(w.obs)[None, :, -1], axis=-1)) < 2.0
-    register_predictors(weights=tmp_path, method="direct")
-    assert {"sofgan", "fsofgan"} <= set(predictors())
-    r = evaluate_windows(w, "fsofgan", 20, np.random.default_rng(0))
+    assert {"sofgan", "fsofgan"} <= set(EVALUATION_MODELS)
+    r = evaluate_windows(w, make_predictor("ftraj", weights=tmp_path, method="direct"), 20, np.random.default_rng(0))
     assert r["num_pedestrians"] == 364 and np.isfinite(r["scene_mode"]["ade"])
     with pytest.raises(ValueError, match="no SoFGAN weights"):
         make_predictor(weights=tmp_path / "nowhere")(w, 20, np.random.default_rng(0))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from learned.protocol.baselines import cvm, cvm_s
-from learned.protocol.evaluate import evaluate
+from learned.protocol.evaluate import cvm_s_forecast, evaluate
 
 
 def _line(p: int = 3) -> np.ndarray:
@@ -92,5 +92,5 @@ def test_cvm_input_errors() -> None:
 
 def test_cvm_s_20_lands_near_the_papers_cvm_20_row() -> None:
     # SPEC 7: CVM-20 scene-mode AVG 0.54/1.12. Seeds move our AVG by about 0.002/0.003 m.
-    avg = evaluate("cvm-s", samples=20, seed=0, progress=False)["results"]["avg"]["scene_mode"]
+    avg = evaluate(cvm_s_forecast, samples=20, seed=0, progress=False)["results"]["avg"]["scene_mode"]
     assert abs(avg["ade"] - 0.54) < 0.03 and abs(avg["fde"] - 1.12) < 0.05

@@ -132,7 +132,7 @@ def test_ground_truth_collision_pct_matches_spec(scene: str, expected: float) ->
 
 # -------------------------------------------------------------------------------- evaluation
 def test_evaluate_json_shape_and_counts() -> None:
-    out = E.evaluate("gt", samples=20, scenes=("eth", "hotel"), progress=False)
+    out = E.evaluate(E.ground_truth_forecast, samples=20, scenes=("eth", "hotel"), progress=False, name="gt")
     assert out["model"] == "gt" and out["samples"] == 1 and out["min_peds"] == 1
     assert list(out["results"]) == ["eth", "hotel", "avg"]
     eth, hotel, avg = (out["results"][k] for k in ("eth", "hotel", "avg"))
@@ -146,34 +146,35 @@ def test_evaluate_json_shape_and_counts() -> None:
 
 
 def test_evaluate_average_is_plain_mean_and_seeding_is_per_scene() -> None:
-    a = E.evaluate("cvm-s", samples=5, scenes=("eth", "zara1"), seed=3, progress=False)
-    b = E.evaluate("cvm-s", samples=5, scenes=("zara1",), seed=3, progress=False)
+    a = E.evaluate(E.cvm_s_forecast, samples=5, scenes=("eth", "zara1"), seed=3, progress=False)
+    b = E.evaluate(E.cvm_s_forecast, samples=5, scenes=("zara1",), seed=3, progress=False)
     assert a["samples"] == 5
     assert a["results"]["zara1"] == b["results"]["zara1"]  # independent of the other scenes
     r = a["results"]
     assert r["avg"]["scene_mode"]["ade"] == pytest.approx(
         (r["eth"]["scene_mode"]["ade"] + r["zara1"]["scene_mode"]["ade"]) / 2, abs=1e-15
     )
-    c = E.evaluate("cvm-s", samples=5, scenes=("zara1",), seed=4, progress=False)
+    c = E.evaluate(E.cvm_s_forecast, samples=5, scenes=("zara1",), seed=4, progress=False)
     assert c["results"]["zara1"]["scene_mode"] != b["results"]["zara1"]["scene_mode"]
 
 
 def test_evaluate_min_peds_two_uses_social_gan_counts() -> None:
-    out = E.evaluate("cvm", scenes=("eth",), min_peds=2, progress=False)
+    out = E.evaluate(E.cvm_forecast, scenes=("eth",), min_peds=2, progress=False)
     assert out["results"]["eth"]["num_pedestrians"] == 181 and out["results"]["eth"]["num_windows"] == 70
 
 
-def test_registered_predictor_plugs_in() -> None:
+def test_a_forecast_function_plugs_in() -> None:
     def shifted_gt(windows: D.Windows, samples: int, rng: np.random.Generator) -> np.ndarray:
         return np.asarray(windows.pred)[None] + np.array([0.3, 0.4])  # 0.5 m off everywhere
 
-    E.register_predictor("test-shifted-gt", shifted_gt, replace=True)
-    out = E.evaluate("test-shifted-gt", scenes=("hotel",), progress=False)["results"]["hotel"]
+    result = E.evaluate(shifted_gt, scenes=("hotel",), progress=False)
+    out = result["results"]["hotel"]
     assert out["scene_mode"]["ade"] == pytest.approx(0.5) and out["agent_mode"]["fde"] == pytest.approx(0.5)
-    with pytest.raises(ValueError, match="already registered"):
-        E.register_predictor("cvm", shifted_gt)
-    with pytest.raises(ValueError, match="unknown model 'nope'"):
-        E.evaluate("nope", progress=False)
+    assert result["model"] == "shifted_gt"  # the function's name unless one is given
+    with pytest.raises(ValueError, match="returned shape"):
+        E.evaluate(lambda w, k, rng: np.zeros((1, 3, 2)), scenes=("hotel",), progress=False)
+    with pytest.raises(ValueError, match="forecast must be a function"):
+        E.evaluate("nope", progress=False)  # type: ignore[arg-type]
 
 
 def test_format_tables_layout() -> None:
@@ -205,3 +206,4 @@ def test_cli_evaluate_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert list(saved["results"]) == ["eth", "univ", "avg"]
     assert saved["results"]["univ"]["num_pedestrians"] == 24334
     assert cli.main(["evaluate", "--model", "nope", "--scenes", "eth", "--no-progress"]) == 2
+    assert "unknown model 'nope'" in capsys.readouterr().err
