@@ -20,7 +20,7 @@ from bench._common import RESULTS
 def main() -> None:
     import torch
 
-    from learned.features.dataset import _load_obstacles, obstacle_paths
+    from learned.features.dataset import load_obstacles, obstacle_paths
     from learned.features.tracks import scene_features
     from learned.protocol.data import load_split
     from learned.protocol.metrics import ade_fde
@@ -29,7 +29,7 @@ def main() -> None:
 
     torch.set_num_threads(1)
     w = load_split("zara1", "test")
-    obstacles = _load_obstacles(obstacle_paths(w.files, "mask"))[0]
+    obstacles = load_obstacles(obstacle_paths(w.files, "mask"))[0]
     model = Predictor.from_pretrained("zara1").model
     fast = FastGenerator(model, "fp32")
     table = w.tables[0]

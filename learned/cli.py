@@ -55,11 +55,11 @@ def _gt(args: argparse.Namespace) -> ForecastFn:
 
 def _trained(output: str, path: str) -> Callable[[argparse.Namespace], ForecastFn]:
     def factory(args: argparse.Namespace) -> ForecastFn:
-        from learned.model.sampling import make_predictor  # torch: only when a trained model is chosen
+        from learned.model.forecast import make_forecast  # torch: only when a trained model is chosen
 
-        return make_predictor(output, weights=args.weights, method=args.sampling, n_candidates=args.candidates,
-                              threads=args.threads, bf16_candidates=args.bf16_candidates,
-                              kmeans_mode=args.kmeans_mode, goal_source=args.goals, path=path)
+        return make_forecast(output, weights=args.weights, method=args.sampling, n_candidates=args.candidates,
+                             threads=args.threads, bf16_candidates=args.bf16_candidates,
+                             kmeans_mode=args.kmeans_mode, goal_source=args.goals, path=path)
 
     return factory
 

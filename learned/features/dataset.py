@@ -297,7 +297,7 @@ def obstacle_paths(files: Sequence[str | Path], obstacles: ObstacleChoice,
     return out
 
 
-def _load_obstacles(paths: Sequence[Path | None]) -> list[sfm.Obstacles | None]:
+def load_obstacles(paths: Sequence[Path | None]) -> list[sfm.Obstacles | None]:
     """Each WKT file read once, however many trajectory files share it."""
     loaded: dict[Path, sfm.Obstacles] = {}
     for p in paths:
@@ -404,7 +404,7 @@ def split_features(
         if cached is not None:
             return cached
     windows = load_split(scene, split, min_peds=min_peds, root=data_root)
-    features = compute_features(windows, _load_obstacles(obstacle_files), params, n_bins)
+    features = compute_features(windows, load_obstacles(obstacle_files), params, n_bins)
     features = Features(**features.arrays(), key=key)
     if use_cache:
         _write_cache(path, features)

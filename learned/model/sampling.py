@@ -1,4 +1,5 @@
-"""Test-time sampling of a trained generator (SPEC 6) and the ``sofgan`` / ``fsofgan`` predictors.
+"""Test-time sampling of a trained generator (SPEC 6); the evaluation's ``sofgan`` / ``fsofgan`` forecasts
+built on it are in `learned.model.forecast`.
 
 * ``direct``: k generator samples per pedestrian (CVAE goals from the prior z ~ N(0, α I)).
 * ``kmeans`` (Y-Net's test-time sampling, which the paper uses): with a CVAE, draw ``n_candidates`` = 1000
@@ -14,7 +15,6 @@ window, as a direct sample is.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -329,88 +329,3 @@ def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, gener
     noise = shared_randn(k, n, model.config.noise_dim, generator, batch.X_rel, share)
     out = model.run(batch, goals, noise)
     return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
-
-
-# -------------------------------------------------------------------------------------------- predictors
-def scene_of(windows) -> str:
-    """The leave-one-out scene of windows read by `learned.data.load_split` (``<root>/<scene>/<split>/``)."""
-    scenes = {Path(f).parent.parent.name for f in windows.files}
-    if len(scenes) != 1:
-        raise ValueError(f"windows come from several scene folders {sorted(scenes)}; pass weights explicitly")
-    return scenes.pop()
-
-
-def features_for(windows, obstacles: str = "mask"):
-    """`learned.features.Features` of ``windows``: the cached split when it is exactly these windows, else
-    computed (seconds)."""
-    import sfm
-    from learned.features.dataset import compute_features, obstacle_paths, split_features
-    from learned.protocol.scenes import read_wkt
-
-    split = {Path(f).parent.name for f in windows.files}
-    try:
-        if len(split) == 1:
-            f = split_features(scene_of(windows), split.pop(), obstacles=obstacles)
-            if np.array_equal(f.ped_ids, windows.ped_ids) and np.array_equal(f.frames, windows.frames):
-                return f
-    except ValueError:
-        pass  # not a split under the data root: compute from the windows themselves
-    paths = obstacle_paths(windows.files, obstacles)
-    loaded: dict[Path, sfm.Obstacles] = {}
-    obst = []
-    for p in paths:
-        if p is not None and p not in loaded:
-            loaded[p] = sfm.Obstacles.from_geometries(read_wkt(p))
-        obst.append(None if p is None else loaded[p])
-    return compute_features(windows, obst)
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_generator(path: str) -> Generator:
-    from learned.model.checkpoint import load_generator
-
-    return load_generator(path)
-
-
-def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
-                   method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = None,
-                   goal_source: GoalSource = "prior", path: PathKind = "generator"):
-    """A `learned.protocol.evaluate.ForecastFn` for a trained generator.
-
-    Args:
-        output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
-        weights: a generator file, or a folder holding ``<scene>/generator.safetensors`` (the test scene is
-            read from the windows' file paths); default `WEIGHTS_ROOT` (``learned/weights``).
-        method: ``"kmeans"`` or ``"direct"``.
-        n_candidates: for ``kmeans``.
-        threads: ``torch.set_num_threads`` before predicting (None: leave it).
-        bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
-        kmeans_mode, goal_source, path: as `sample` (None: the mode stored in the weights' metadata
-            ``sampling.kmeans_mode`` when there is one, else `sample`'s default).
-    """
-    from learned.model.checkpoint import GENERATOR_FILE
-
-    if output not in ("traj", "ftraj"):
-        raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
-    root = Path(weights) if weights is not None else WEIGHTS_ROOT
-
-    def predict(windows, samples: int, rng: np.random.Generator) -> np.ndarray:
-        file = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
-        if not file.is_file():
-            raise ValueError(f"no SoFGAN weights at {file}; train them with `sofgan train --scene "
-                             f"{scene_of(windows)}` or pass --weights")
-        if threads is not None:
-            torch.set_num_threads(threads)
-        model = _cached_generator(str(file))
-        obstacles = model.metadata.get("obstacles", "mask")
-        data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
-        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
-        mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
-        s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
-                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
-                   goal_source=goal_source, path=path)
-        rel = s.traj if output == "traj" else s.ftraj
-        return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
-
-    return predict

@@ -3,7 +3,7 @@
 A model enters as a *forecast function* (`ForecastFn`): ``forecast(windows, samples, rng) -> (k, P,
 pred_len, 2)`` absolute positions in metres. `evaluate` and `evaluate_windows` take the function itself;
 the baselines are `cvm_s_forecast`, `cvm_forecast` and `ground_truth_forecast`, and a trained SoFGAN becomes
-one through `learned.model.sampling.make_predictor`. Which name means which function is the command line's
+one through `learned.model.forecast.make_forecast`. Which name means which function is the command line's
 business (``sofgan evaluate --model``), not a registry here.
 """
 from __future__ import annotations

@@ -1,17 +1,13 @@
-"""Test-time sampling (learned/model/sampling.py): batched k-means, direct and k-means sampling, and the
-``sofgan``/``fsofgan`` predictors in the evaluation registry."""
+"""Test-time sampling (learned/model/sampling.py): batched k-means, direct and k-means sampling."""
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from learned.model.checkpoint import save_generator
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
-from learned.model.sampling import kmeans, make_predictor, sample
+from learned.model.sampling import kmeans, sample
 from tests.learned_fixtures import synthetic_set
 
 SMALL = GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)))
@@ -108,26 +104,6 @@ def test_predictions_do_not_read_the_future() -> None:
         a = sample(G, data, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=50)
         b = sample(G, changed, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=50)
         np.testing.assert_array_equal(a.traj, b.traj)
-
-
-def test_predictor_on_a_real_test_split(tmp_path: Path) -> None:
-    from learned.protocol.data import load_split
-    from learned.cli import EVALUATION_MODELS
-    from learned.protocol.evaluate import evaluate_windows
-
-    G = _model()
-    save_generator(tmp_path / "eth", G, {"obstacles": "mask"})
-    w = load_split("eth", "test")
-    predict = make_predictor("traj", weights=tmp_path, method="direct")
-    pred = predict(w, 20, np.random.default_rng(0))
-    assert pred.shape == (20, w.num_peds, 12, 2)
-    # absolute positions: an untrained generator still starts near the last observed position
-    assert np.median(np.linalg.norm(pred[:, :, 0] - np.asarray(w.obs)[None, :, -1], axis=-1)) < 2.0
-    assert {"sofgan", "fsofgan"} <= set(EVALUATION_MODELS)
-    r = evaluate_windows(w, make_predictor("ftraj", weights=tmp_path, method="direct"), 20, np.random.default_rng(0))
-    assert r["num_pedestrians"] == 364 and np.isfinite(r["scene_mode"]["ade"])
-    with pytest.raises(ValueError, match="no SoFGAN weights"):
-        make_predictor(weights=tmp_path / "nowhere")(w, 20, np.random.default_rng(0))
 
 
 def test_window_chunks_cover_every_pedestrian_and_never_split_a_window() -> None:

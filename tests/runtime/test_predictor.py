@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch")
 
 import sfm
 from learned import Predictor
-from learned.features.dataset import _load_obstacles, obstacle_paths, split_features
+from learned.features.dataset import load_obstacles, obstacle_paths, split_features
 from learned.features.tracks import fill_gaps, scene_features
 from learned.model.batching import WindowSet
 from learned.model.sampling import sample
@@ -25,7 +25,7 @@ INPUTS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_s
 @pytest.fixture(scope="module")
 def zara1():
     w = load_split("zara1", "test")
-    return w, split_features("zara1", "test"), _load_obstacles(obstacle_paths(w.files, "mask"))[0]
+    return w, split_features("zara1", "test"), load_obstacles(obstacle_paths(w.files, "mask"))[0]
 
 
 @pytest.fixture(scope="module")
