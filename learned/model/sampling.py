@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from learned.model.batching import WindowSet
+from learned.model.batching import Batch, WindowSet
 from learned.model.networks import Generator, goal_path_baseline, shared_randn
 
 SAMPLING_METHODS = ("kmeans", "direct")
@@ -120,6 +120,49 @@ class Samples:
     ftraj: np.ndarray
 
 
+@dataclass(frozen=True)
+class SamplingOptions:
+    """What test-time sampling draws, checked once when made (`sample`, `learned.runtime.inference.sample_fast`,
+    `learned.runtime.predictor.Predictor` and `learned.runtime.online.OnlinePredictor` all take their options
+    through it, so they reject the same values with the same messages; the messages use the predictors'
+    names, ``samples`` for k and ``sampling`` for the method).
+
+    Attributes:
+        k: samples (or clusters) per pedestrian.
+        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
+        n_candidates: candidates clustered by ``"kmeans"`` (at least k).
+        kmeans_mode: how ``"kmeans"`` clusters CVAE goal candidates (None: the model's default; see `sample`).
+        goal_source: ``"prior"``, or the labelled oracles ``"posterior"`` and ``"truth"`` (see `sample`).
+        path: ``"generator"``, or ``"baseline"``: the constant-acceleration path to each goal (see `sample`).
+    """
+
+    k: int = 20
+    method: Method = "direct"
+    n_candidates: int = N_CANDIDATES
+    kmeans_mode: KmeansMode | None = None
+    goal_source: GoalSource = "prior"
+    path: PathKind = "generator"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.k, (bool, np.bool_)) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise ValueError(f"samples must be a positive integer, got {self.k!r}")
+        if self.method not in SAMPLING_METHODS:
+            raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {self.method!r}")
+        if self.method == "kmeans" and self.n_candidates < self.k:
+            raise ValueError(f"n_candidates ({self.n_candidates}) must be >= samples ({self.k})")
+        if self.kmeans_mode is not None and self.kmeans_mode not in KMEANS_MODES:
+            raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {self.kmeans_mode!r}")
+        if self.goal_source not in GOAL_SOURCES:
+            raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
+        if self.path not in PATH_KINDS:
+            raise ValueError(f"path must be one of {PATH_KINDS}, got {self.path!r}")
+
+    @property
+    def plain(self) -> bool:
+        """No explicit k-means mode, no oracle goals, no baseline path: the model's own test-time sampling."""
+        return self.kmeans_mode is None and self.goal_source == "prior" and self.path == "generator"
+
+
 def sample(
     model: Generator,
     data: WindowSet,
@@ -165,20 +208,9 @@ def sample(
         path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
             (`learned.model.goal_path_baseline`; both trajectories are that path).
     """
-    if kmeans_mode is not None and kmeans_mode not in KMEANS_MODES:
-        raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {kmeans_mode!r}")
-    if goal_source not in GOAL_SOURCES:
-        raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {goal_source!r}")
-    if path not in PATH_KINDS:
-        raise ValueError(f"path must be one of {PATH_KINDS}, got {path!r}")
-    if (goal_source != "prior" or path != "generator") and model.cvae is None:
+    opts = SamplingOptions(k, method, n_candidates, kmeans_mode, goal_source, path)
+    if (opts.goal_source != "prior" or opts.path != "generator") and model.cvae is None:
         raise ValueError("oracle goals and the goal baseline path need a model with a CVAE")
-    if method not in SAMPLING_METHODS:
-        raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    if method == "kmeans" and n_candidates < k:
-        raise ValueError(f"n_candidates ({n_candidates}) must be >= k ({k})")
     if rng is None:
         rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,), generator=generator)))
     P = data.num_peds
@@ -197,8 +229,7 @@ def sample(
         with torch.no_grad():
             for start, stop in window_chunks(data.seq_start_end, chunk):
                 batch = data.peds(start, stop).to(device)
-                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
-                                     kmeans_mode, goal_source, path)
+                t, f = _sample_chunk(model, batch, opts, generator, rng, candidate_dtype)
                 traj[:, start:stop] = t
                 ftraj[:, start:stop] = f
     finally:
@@ -272,14 +303,12 @@ def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, wi
     return out
 
 
-def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
-                  candidate_dtype: torch.dtype | None, kmeans_mode: str | None = None, goal_source: str = "prior",
-                  path: str = "generator"):
-    n = batch.num_peds
-    if kmeans_mode is not None or goal_source != "prior" or path != "generator":
-        return _sample_goals_then_paths(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
-                                        kmeans_mode, goal_source, path)
-    if method == "direct":
+def _sample_chunk(model: Generator, batch: Batch, opts: SamplingOptions, generator: torch.Generator | None,
+                  rng: np.random.Generator, candidate_dtype: torch.dtype | None) -> tuple[np.ndarray, np.ndarray]:
+    if not opts.plain:
+        return _sample_goals_then_paths(model, batch, opts, generator, rng, candidate_dtype)
+    n, k, n_candidates = batch.num_peds, opts.k, opts.n_candidates
+    if opts.method == "direct":
         out = model(batch, k, generator, posterior=False)
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
     share = model.shared_windows(batch)
@@ -298,14 +327,15 @@ def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, 
     return res[0], res[1]
 
 
-def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
-                             candidate_dtype, kmeans_mode: str | None, goal_source: str, path: str):
+def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptions,
+                             generator: torch.Generator | None, rng: np.random.Generator,
+                             candidate_dtype: torch.dtype | None) -> tuple[np.ndarray, np.ndarray]:
     """CVAE models with an explicit k-means mode, oracle goals or the baseline path (see `sample`)."""
-    n = batch.num_peds
-    mode = kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
+    n, k, method, goal_source = batch.num_peds, opts.k, opts.method, opts.goal_source
+    mode = opts.kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
     share = batch.window_of if mode in ("joint", "matched") else None
     cvae = model.cvae
-    draws = n_candidates if method == "kmeans" else k
+    draws = opts.n_candidates if method == "kmeans" else k
     if goal_source == "truth":
         goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
     else:
@@ -322,7 +352,7 @@ def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, gener
             goals = torch.from_numpy(centres).to(batch.X_r)
         else:
             goals = cand
-    if path == "baseline":
+    if opts.path == "baseline":
         base, _ = goal_path_baseline(batch.X_rel[:, -1], goals - batch.X_r[None, :, -1], model.config.pred_len)
         b = base.double().cpu().numpy()
         return b, b.copy()

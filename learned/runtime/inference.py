@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, SAMPLING_METHODS, cluster
+from learned.model.sampling import N_CANDIDATES, SamplingOptions, cluster
 from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 
 Precision = Literal["auto", "bf16", "fp32", "exact"]
@@ -424,12 +424,7 @@ def sample_fast(
     """
     model = fast.model
     c = model.config
-    if method not in SAMPLING_METHODS:
-        raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    if method == "kmeans" and n_candidates < k:
-        raise ValueError(f"n_candidates ({n_candidates}) must be >= k ({k})")
+    SamplingOptions(k, method, n_candidates)  # ValueError on a bad k, method or n_candidates
     timings = Timings()
     t0 = time.perf_counter()
     if rng is None:

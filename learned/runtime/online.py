@@ -35,6 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from learned.model.sampling import N_CANDIDATES, SamplingOptions
 from learned.protocol.data import DT
 from learned.runtime.predictor import ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id
 
@@ -140,22 +141,14 @@ class OnlinePredictor:
 
     def __init__(self, predictor: Predictor, *, obstacles: ObstaclesLike = None, samples: int = 20,
                  sampling: str = "direct", seed: int | None = None, forget_after: float = 1.0,
-                 n_candidates: int = 1000) -> None:
+                 n_candidates: int = N_CANDIDATES) -> None:
         if not isinstance(predictor, Predictor):
             raise ValueError(f"predictor must be a learned.Predictor, got {type(predictor).__name__}")
         if not (isinstance(forget_after, (int, float)) and math.isfinite(forget_after) and forget_after > 0):
             raise ValueError(f"forget_after must be a positive number of seconds, got {forget_after!r}")
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples!r}")
-        if sampling not in ("direct", "kmeans"):
-            raise ValueError(f"sampling must be 'direct' or 'kmeans', got {sampling!r}")
-        if sampling == "kmeans" and n_candidates < samples:
-            raise ValueError(f"n_candidates ({n_candidates}) must be >= samples ({samples})")
+        self.options = SamplingOptions(samples, sampling, n_candidates)  # checked before any frame
         self.predictor = predictor
         self.obstacles = predictor.obstacles if obstacles is None else as_obstacles(obstacles)
-        self.samples = samples
-        self.sampling = sampling
-        self.n_candidates = n_candidates
         self.forget_after = float(forget_after)
         self.steps = predictor.obs_len + 1
         self._entropy = np.random.SeedSequence(seed).entropy
@@ -264,6 +257,7 @@ class OnlinePredictor:
         seed = int(np.random.SeedSequence([self._entropy, n]).generate_state(1, np.uint64)[0] >> np.uint64(1))
         result = self.predictor.predict(
             people.pos, mask=people.valid, robots=robots.pos, robot_mask=robots.valid, obstacles=self.obstacles,
-            samples=self.samples, sampling=self.sampling, seed=seed, time=tau, n_candidates=self.n_candidates)
+            samples=self.options.k, sampling=self.options.method, seed=seed, time=tau,
+            n_candidates=self.options.n_candidates)
         return replace(result, ids=tuple(people.ids[r] for r in result.ids),
                        skipped=tuple(people.ids[r] for r in result.skipped))

@@ -36,7 +36,7 @@ from learned.features.tracks import PADDINGS, Padding, scene_features
 from learned.model.batching import Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, load_generator
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, SAMPLING_METHODS, WEIGHTS_ROOT, sample
+from learned.model.sampling import N_CANDIDATES, WEIGHTS_ROOT, SamplingOptions, sample
 from learned.protocol.data import DT, OBS_LEN
 from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 
@@ -405,19 +405,13 @@ class Predictor:
             ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
                 an int or a str.
         """
+        opts = SamplingOptions(samples, sampling, n_candidates)
         with self._lock:
-            return self._predict(history, mask, obstacles, robots, robot_mask, samples, sampling, seed, time,
-                                 targets, n_candidates)
+            return self._predict(history, mask, obstacles, robots, robot_mask, opts, seed, time, targets)
 
-    def _predict(self, history, mask, obstacles, robots, robot_mask, samples, sampling, seed, time, targets,
-                 n_candidates) -> PredictionResult:
+    def _predict(self, history, mask, obstacles, robots, robot_mask, opts: SamplingOptions, seed, time, targets
+                 ) -> PredictionResult:
         t0 = perf_counter()
-        if sampling not in SAMPLING_METHODS:
-            raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {sampling!r}")
-        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples!r}")
-        if sampling == "kmeans" and n_candidates < samples:
-            raise ValueError(f"n_candidates ({n_candidates}) must be >= samples ({samples})")
         if not (isinstance(time, (int, float, np.floating, np.integer)) and math.isfinite(time)):
             raise ValueError(f"time must be a finite number, got {time!r}")
         if seed is None:
@@ -458,7 +452,7 @@ class Predictor:
             P, L = len(sf.rows), self.pred_len
             timings = {"features": t1 - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
             if P == 0:
-                traj = ftraj = np.zeros((samples, 0, L, 2))
+                traj = ftraj = np.zeros((opts.k, 0, L, 2))
             else:
                 batch = _batch(sf, L)
                 gen = torch.Generator().manual_seed(int(seed))
@@ -466,12 +460,12 @@ class Predictor:
                     ws = WindowSet(tensors={name: getattr(batch, name) for name in _TENSORS},
                                    seq_start_end=np.array([[0, P]], np.int64))
                     t2 = perf_counter()
-                    s = sample(self.model, ws, samples, sampling, generator=gen, n_candidates=n_candidates)
+                    s = sample(self.model, ws, opts.k, opts.method, generator=gen, n_candidates=opts.n_candidates)
                     timings["network"] = perf_counter() - t2
                     traj, ftraj = s.traj, s.ftraj
                 else:
-                    s = sample_fast(self._fast, batch, samples, sampling, generator=gen, n_candidates=n_candidates,
-                                    pool=pool)
+                    s = sample_fast(self._fast, batch, opts.k, opts.method, generator=gen,
+                                    n_candidates=opts.n_candidates, pool=pool)
                     timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
                     traj, ftraj = s.traj, s.ftraj
         t3 = perf_counter()
@@ -485,7 +479,7 @@ class Predictor:
             last_positions=last,
             observed=sf.observed,
             skipped=skipped,
-            sampling=sampling,
+            sampling=opts.method,
             seed=int(seed),
             precision=self.precision,
             timings=timings,
