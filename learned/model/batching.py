@@ -7,15 +7,13 @@ shuffled by a `torch.Generator`. Nothing here computes features: an epoch is a g
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
+from typing import Final
 
 import numpy as np
 import torch
 from torch import Tensor
-
-_PED_FIELDS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed", "g_r_GT",
-               "future", "last_pos")
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,11 +61,35 @@ class Batch:
         """``[P, L, 2]`` ground-truth displacements per predicted step, m per step."""
         return torch.diff(self.future, dim=1, prepend=torch.zeros_like(self.future[:, :1]))
 
+    @classmethod
+    def from_rows(cls, tensors: Mapping[str, Tensor], seq_start_end: np.ndarray) -> Batch:
+        """A batch of the per-pedestrian tensors ``tensors`` (one for each of `PED_FIELDS`, by name) in the
+        windows ``seq_start_end [W, 2]`` (contiguous ranges into their rows)."""
+        sse = np.asarray(seq_start_end, dtype=np.int64).reshape(-1, 2)
+        return cls(**{name: tensors[name] for name in PED_FIELDS}, seq_start_end=torch.from_numpy(sse),
+                   window_of=torch.from_numpy(_window_of(sse)))
+
+    def rows(self, start: int, stop: int) -> Batch:
+        """Pedestrians ``start:stop``, with the window ranges clipped to them (a window partly outside keeps
+        its pedestrians inside). For inference, where the generator treats pedestrians independently given
+        their draws."""
+        sse = np.clip(self.seq_start_end.cpu().numpy(), start, stop) - start
+        sse = sse[sse[:, 1] > sse[:, 0]]
+        return Batch.from_rows({name: getattr(self, name)[start:stop] for name in PED_FIELDS}, sse
+                               ).to(self.seq_start_end.device)
+
     def to(self, device: torch.device | str) -> Batch:
         return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
     def replace(self, **changes) -> Batch:
         return replace(self, **changes)
+
+
+WINDOW_FIELDS: Final = ("seq_start_end", "window_of")
+PED_FIELDS: Final = tuple(f.name for f in fields(Batch) if f.name not in WINDOW_FIELDS)
+"""The per-pedestrian fields of `Batch` (rows = pedestrians), in its order."""
+FEATURE_FIELDS: Final = tuple(name for name in PED_FIELDS if name not in ("future", "last_pos"))
+"""The fields a batch takes by name from `learned.features.dataset.Features` (the rest come from the track)."""
 
 
 def _window_of(seq_start_end: np.ndarray) -> np.ndarray:
@@ -76,11 +98,25 @@ def _window_of(seq_start_end: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class WindowSet:
-    """One split as tensors: every per-pedestrian field of `Batch` for all P pedestrians, plus
-    ``seq_start_end [W, 2]`` (numpy int64)."""
+    """One split as tensors: ``tensors`` holds each of `PED_FIELDS` for all P pedestrians (what a `Batch` of
+    them holds), ``seq_start_end [W, 2]`` (numpy int64) their windows."""
 
     tensors: dict
     seq_start_end: np.ndarray
+
+    def __post_init__(self) -> None:
+        if set(self.tensors) != set(PED_FIELDS):
+            raise ValueError(f"WindowSet tensors must be {PED_FIELDS}, got {tuple(self.tensors)}")
+
+    @classmethod
+    def from_batch(cls, batch: Batch) -> WindowSet:
+        """The pedestrians and windows of ``batch``."""
+        return cls(tensors={name: getattr(batch, name) for name in PED_FIELDS},
+                   seq_start_end=batch.seq_start_end.cpu().numpy().astype(np.int64))
+
+    def batch(self) -> Batch:
+        """All pedestrians as one `Batch` (no copy)."""
+        return Batch.from_rows(self.tensors, self.seq_start_end)
 
     @property
     def num_peds(self) -> int:
@@ -98,12 +134,8 @@ class WindowSet:
         if traj.shape[0] != features.num_peds or traj.ndim != 3 or traj.shape[1] <= T:
             raise ValueError(f"traj has shape {traj.shape}, expected ({features.num_peds}, > {T}, 2)")
         last = traj[:, T - 1]
-        arrays = {
-            "X_rel": features.X_rel, "f_goal": features.f_goal, "R_p": features.R_p,
-            "F_total_obs": features.F_total_obs, "X_r": features.X_r, "velocity": features.velocity,
-            "desired_speed": features.desired_speed, "g_r_GT": features.g_r_GT,
-            "future": traj[:, T:] - last[:, None],
-        }
+        arrays = {name: getattr(features, name) for name in FEATURE_FIELDS}
+        arrays["future"] = traj[:, T:] - last[:, None]
         for name, a in arrays.items():
             bad = ~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1)
             if bad.any():
@@ -136,9 +168,7 @@ class WindowSet:
         rows = np.repeat(sse[:, 0] - (ends - counts), counts) + np.arange(int(ends[-1]) if len(ends) else 0)
         idx = torch.from_numpy(rows)
         new_sse = np.column_stack([ends - counts, ends]).astype(np.int64)
-        data = {k: v.index_select(0, idx) for k, v in self.tensors.items()}
-        return Batch(**data, seq_start_end=torch.from_numpy(new_sse),
-                     window_of=torch.from_numpy(_window_of(new_sse)))
+        return Batch.from_rows({k: v.index_select(0, idx) for k, v in self.tensors.items()}, new_sse)
 
     def pack(self, order: np.ndarray, batch_size: int) -> list[np.ndarray]:
         """Group windows (in ``order``) greedily into batches of at most ``batch_size`` pedestrians (a
@@ -183,10 +213,5 @@ class WindowSet:
         return torch.randperm(self.num_windows, generator=generator).numpy().astype(np.int64)
 
     def peds(self, start: int, stop: int) -> Batch:
-        """Pedestrians ``start:stop`` as a batch (window ranges clipped to it; for inference, where the
-        generator treats pedestrians independently)."""
-        data = {k: v[start:stop] for k, v in self.tensors.items()}
-        sse = np.clip(self.seq_start_end, start, stop) - start
-        sse = sse[sse[:, 1] > sse[:, 0]]
-        return Batch(**data, seq_start_end=torch.from_numpy(sse.astype(np.int64)),
-                     window_of=torch.from_numpy(_window_of(sse)))
+        """Pedestrians ``start:stop`` as a batch (`Batch.rows`)."""
+        return self.batch().rows(start, stop)

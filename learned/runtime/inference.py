@@ -442,7 +442,7 @@ def sample_fast(
             # Cluster n_candidates whole trajectories per pedestrian (SoFGAN and fSoFGAN separately).
             t1 = time.perf_counter()
             noise = model.noise(n_candidates, P, generator, batch.X_rel, *share.values())
-            outs = _map(pool, lambda ab: fast.run(_rows(batch, *ab), None, noise[:, ab[0]:ab[1]]),
+            outs = _map(pool, lambda ab: fast.run(batch.rows(*ab), None, noise[:, ab[0]:ab[1]]),
                         _blocks(P, max(1, MAX_ROWS // n_candidates), workers))
             t2 = time.perf_counter()
             for tr, dest in ((torch.cat([o.traj for o in outs], 1), traj), (torch.cat([o.ftraj for o in outs], 1),
@@ -478,7 +478,7 @@ def sample_fast(
 
         def run_block(ab):
             a, b = ab
-            sub = _rows(batch, a, b)
+            sub = batch.rows(a, b)
             g = goals[:, a:b] if goals is not None else (fast.prior_goals(sub.X_r, z[:, a:b]) if cvae else None)
             out = fast.run(sub, g, noise[:, a:b])
             traj[:, a:b] = out.traj.numpy()
@@ -488,16 +488,3 @@ def sample_fast(
         _map(pool, run_block, _blocks(P, max(1, MAX_ROWS // k), workers))
         timings.network += time.perf_counter() - t4
     return FastSamples(traj=traj, ftraj=ftraj, timings=timings)
-
-
-def _rows(batch, a: int, b: int):
-    """Pedestrians ``a:b`` of a `learned.batching.Batch` (as one window: the generator treats pedestrians
-    independently given their draws)."""
-    if (a, b) == (0, batch.num_peds):
-        return batch
-    fields_ = {name: getattr(batch, name) for name in ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity",
-                                                       "desired_speed", "g_r_GT", "future", "last_pos")}
-    sub = {name: v[a:b] for name, v in fields_.items()}
-    n = b - a
-    return type(batch)(**sub, seq_start_end=torch.tensor([[0, n]], dtype=torch.int64),
-                       window_of=torch.zeros(n, dtype=torch.int64))

@@ -33,7 +33,7 @@ import torch
 
 import sfm
 from learned.features.tracks import PADDINGS, Padding, scene_features
-from learned.model.batching import Batch, WindowSet
+from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, load_generator
 from learned.model.networks import Generator
 from learned.model.sampling import N_CANDIDATES, WEIGHTS_ROOT, SamplingOptions, sample
@@ -457,8 +457,7 @@ class Predictor:
                 batch = _batch(sf, L)
                 gen = torch.Generator().manual_seed(int(seed))
                 if self._fast is None:
-                    ws = WindowSet(tensors={name: getattr(batch, name) for name in _TENSORS},
-                                   seq_start_end=np.array([[0, P]], np.int64))
+                    ws = WindowSet.from_batch(batch)
                     t2 = perf_counter()
                     s = sample(self.model, ws, opts.k, opts.method, generator=gen, n_candidates=opts.n_candidates)
                     timings["network"] = perf_counter() - t2
@@ -489,10 +488,6 @@ class Predictor:
         return result
 
 
-_TENSORS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed", "g_r_GT", "future",
-            "last_pos")
-
-
 def _visible(pos: np.ndarray, valid) -> np.ndarray:
     """``[N]`` whether each track is observed at the last step."""
     if valid is None:
@@ -504,7 +499,6 @@ def _batch(sf, L: int) -> Batch:
     """The float32 `learned.batching.Batch` of the tracks to predict (one window; no ground truth)."""
     f = sf.features
     P = len(sf.rows)
-    t = {name: torch.from_numpy(np.ascontiguousarray(getattr(f, name), dtype=np.float32))
-         for name in ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed", "g_r_GT")}
-    return Batch(**t, future=torch.zeros(P, L, 2), last_pos=torch.from_numpy(np.ascontiguousarray(sf.last_pos)),
-                 seq_start_end=torch.tensor([[0, P]], dtype=torch.int64), window_of=torch.zeros(P, dtype=torch.int64))
+    t = {name: torch.from_numpy(np.ascontiguousarray(getattr(f, name), dtype=np.float32)) for name in FEATURE_FIELDS}
+    t.update(future=torch.zeros(P, L, 2), last_pos=torch.from_numpy(np.ascontiguousarray(sf.last_pos)))
+    return Batch.from_rows(t, np.array([[0, P]]))
