@@ -91,12 +91,10 @@ def _lattice(n: int, x0: float, x1: float, rng: np.random.Generator) -> np.ndarr
 
 
 def _plot(traj: np.ndarray, kinds: np.ndarray, goals: np.ndarray, path: Path) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure  # not pyplot: no backend chosen for the whole process
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(10, 5.4))
+    fig = Figure(figsize=(10, 5.4))
+    ax = fig.subplots()
     for geom in hall_obstacles():
         if geom.geom_type == "Polygon":
             ax.fill(*geom.exterior.xy, color="0.4")
@@ -121,4 +119,3 @@ def _plot(traj: np.ndarray, kinds: np.ndarray, goals: np.ndarray, path: Path) ->
     ax.legend(loc="upper center", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)

@@ -265,10 +265,7 @@ def _draw(ax, scene_img, H, table, i: int, result, *, legend: bool) -> None:
 
 def draw_frames(scene: str, table, results: list, path: Path, n_frames: int, panels: int = 4) -> None:
     """Four frames of the replay (the busiest, spread over the sequence) in one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: no backend chosen for the whole process
 
     img, H = _background(scene)
     counts = np.array([len(r) if r is not None else 0 for r in results[:n_frames]])
@@ -279,30 +276,27 @@ def draw_frames(scene: str, table, results: list, path: Path, n_frames: int, pan
     rows = 2 if len(chosen) > 2 else 1
     cols = int(np.ceil(len(chosen) / rows))
     h, w = img.shape[:2]
-    fig, axes = plt.subplots(rows, cols, figsize=(cols * w / 100, rows * h / 100), dpi=100, squeeze=False)
+    fig = Figure(figsize=(cols * w / 100, rows * h / 100), dpi=100)
+    axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
     for k, (ax, i) in enumerate(zip(axes.ravel(), chosen)):
         _draw(ax, img, H, table, i, results[i], legend=k == 0)
     fig.subplots_adjust(0, 0, 1, 1, 0.01, 0.01)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def draw_gif(scene: str, table, results: list, path: Path, n: int, scale: float = 0.6) -> None:
     """``n`` consecutive frames of the replay, the busiest stretch, as an animated GIF at 2.5 Hz."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.animation import PillowWriter
+    from matplotlib.figure import Figure
 
     img, H = _background(scene)
     counts = np.array([len(r) if r is not None else 0 for r in results], dtype=float)
     busiest = np.convolve(counts, np.ones(n), mode="valid")
     start = int(np.argmax(busiest)) if len(busiest) else 0
     h, w = img.shape[:2]
-    fig = plt.figure(figsize=(scale * w / 100, scale * h / 100), dpi=100)
+    fig = Figure(figsize=(scale * w / 100, scale * h / 100), dpi=100)
     ax = fig.add_axes((0, 0, 1, 1))
     writer = PillowWriter(fps=1.0 / DT)
     with writer.saving(fig, str(path), dpi=100):
@@ -310,4 +304,3 @@ def draw_gif(scene: str, table, results: list, path: Path, n: int, scale: float 
             ax.clear()
             _draw(ax, img, H, table, i, results[i], legend=False)
             writer.grab_frame()
-    plt.close(fig)

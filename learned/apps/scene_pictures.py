@@ -51,10 +51,8 @@ def draw_scene(
     Returns:
         ``{"mask": pct, "map": pct}`` (map only for ETH/HOTEL): percent of test positions outside.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.figure import Figure  # not pyplot: no backend chosen for the whole process
     from matplotlib.patches import PathPatch
     from matplotlib.path import Path as MplPath
     from PIL import Image
@@ -67,7 +65,7 @@ def draw_scene(
     pct = {"mask": 100.0 * (1.0 - inside.mean())}
 
     dpi = 100
-    fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
     ax = fig.add_axes((0, 0, 1, 1))
     with Image.open(scene_dir(scene, scenes_root) / "reference.png") as img:
         ax.imshow(np.asarray(img.convert("RGB")), extent=(-0.5, width - 0.5, height - 0.5, -0.5))
@@ -93,7 +91,7 @@ def draw_scene(
         keys.extend((k, int(p)) for p in np.unique(read_sgan_txt(f)[:, 1]))
     chosen = rng.choice(len(keys), size=min(n_tracks, len(keys)), replace=False)
     file_rows = [read_sgan_txt(f) for f in split_files(scene, "test", data_root)]
-    colours = plt.get_cmap("tab20")
+    colours = colormaps["tab20"]
     for j, idx in enumerate(sorted(chosen)):
         k, ped = keys[idx]
         r = file_rows[k][file_rows[k][:, 1] == ped]
@@ -110,7 +108,6 @@ def draw_scene(
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
-    plt.close(fig)
     return pct
 
 

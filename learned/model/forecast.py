@@ -19,6 +19,7 @@ from learned.model.batching import WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, load_generator
 from learned.model.networks import Generator
 from learned.model.sampling import N_CANDIDATES, WEIGHTS_ROOT, GoalSource, KmeansMode, Method, PathKind, sample
+from learned.model.threads import torch_threads
 from learned.protocol.data import Windows
 from learned.protocol.evaluate import ForecastFn
 
@@ -64,7 +65,7 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
             (``learned/weights``).
         method: ``"kmeans"`` or ``"direct"``.
         n_candidates: for ``kmeans``.
-        threads: ``torch.set_num_threads`` before predicting (None: leave it).
+        threads: torch threads while sampling, restored afterwards (None: leave torch's setting).
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
         kmeans_mode, goal_source, path: as `sample` (None: the mode stored in the weights' metadata
             ``sampling.kmeans_mode`` when there is one, else `sample`'s default).
@@ -78,16 +79,15 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
         if not file.is_file():
             raise ValueError(f"no SoFGAN weights at {file}; train them with `sofgan train --scene "
                              f"{scene_of(windows)}` or pass --weights")
-        if threads is not None:
-            torch.set_num_threads(threads)
-        model = _cached_generator(str(file))
-        obstacles = model.metadata.get("obstacles", "mask")
-        data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
-        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
-        mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
-        s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
-                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
-                   goal_source=goal_source, path=path)
+        with torch_threads(threads):
+            model = _cached_generator(str(file))
+            obstacles = model.metadata.get("obstacles", "mask")
+            data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
+            gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+            mode = kmeans_mode or model.metadata.get("sampling", {}).get("kmeans_mode")
+            s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
+                       candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=mode,
+                       goal_source=goal_source, path=path)
         rel = s.traj if output == "traj" else s.ftraj
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
 

@@ -53,6 +53,7 @@ from learned.model.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_s
 from learned.model.goals import GoalTrainConfig, fit_goal_module, history_columns, set_test_scale
 from learned.model.networks import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
 from learned.model.sampling import sample
+from learned.model.threads import torch_threads
 from learned.protocol.metrics import ade_fde
 
 VARIANTS = ("sofgan", "paper", "wo1", "wo2", "noforce")
@@ -386,7 +387,7 @@ def train(
             ``state.safetensors`` (to resume), ``log.csv``, ``curves.png``.
         resume: continue from ``out_dir/state.safetensors`` (ValueError if the config differs).
         seed: seeds the one torch generator behind the batch order, augmentation, latents and noise.
-        threads: ``torch.set_num_threads``.
+        threads: torch threads during training (restored afterwards).
         progress: a tqdm bar on stderr.
         device: where the networks run.
         max_steps: stop (after saving the state) once this many optimizer steps are done in total, as an
@@ -398,10 +399,16 @@ def train(
             ``goal_stage.safetensors``, which a later run of both stages reuses instead of retraining it);
             ``"generator"`` requires that file and trains stage 2 only; ``"both"`` does what is missing.
     """
+    with torch_threads(threads):
+        return _train(scene, config, out_dir, resume, seed, progress, device, max_steps, data, overwrite, stage)
+
+
+def _train(scene: str, config: TrainConfig | None, out_dir: str | Path | None, resume: bool, seed: int,
+           progress: bool, device: torch.device | str, max_steps: int | None,
+           data: tuple[WindowSet, WindowSet] | None, overwrite: bool, stage: str) -> TrainResult:
     from tqdm import tqdm
 
     t_start = time.perf_counter()
-    torch.set_num_threads(threads)
     out = Path(out_dir) if out_dir is not None else default_out_dir(scene)
     state_path = out / STATE_FILE
     if resume and not state_path.is_file():
@@ -591,13 +598,11 @@ def _write_rows(path: Path, rows: list[dict], keys: list[str] | None = None) -> 
 
 
 def _plot(out: Path, history: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: no backend chosen for the whole process
 
     ep = [r["epoch"] for r in history]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    fig = Figure(figsize=(11, 4))
+    a, b = fig.subplots(1, 2)
     for key in ("d_loss", "g_adv", "g_variety", "kl", "goal"):
         if any(key in r for r in history):  # an epoch-0 row (before training) has no losses
             a.plot(ep, [r.get(key, math.nan) for r in history], marker=".", label=key)
@@ -613,7 +618,6 @@ def _plot(out: Path, history: list[dict]) -> None:
     fig.tight_layout()
     tmp = out / f".{CURVES_FILE}.tmp.png"
     fig.savefig(tmp, dpi=100)
-    plt.close(fig)
     tmp.replace(out / CURVES_FILE)
 
 
@@ -627,7 +631,12 @@ def profile_steps(scene: str, config: TrainConfig | None = None, steps: int = 30
         batches of one epoch, their product with the median, and one validation pass.
     """
     config = config if config is not None else TrainConfig()
-    torch.set_num_threads(threads)
+    with torch_threads(threads):
+        return _profile_steps(scene, config, steps, threads, seed, warmup, data)
+
+
+def _profile_steps(scene: str, config: TrainConfig, steps: int, threads: int, seed: int, warmup: int,
+                   data: tuple[WindowSet, WindowSet] | None) -> dict:
     train_set, val_set = data if data is not None else load_data(scene, config)
     nets = build_nets(config, "cpu", seed)
     gen = torch.Generator().manual_seed(seed)
