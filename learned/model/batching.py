@@ -65,7 +65,7 @@ class Batch:
     def from_rows(cls, tensors: Mapping[str, Tensor], seq_start_end: np.ndarray) -> Batch:
         """A batch of the per-pedestrian tensors ``tensors`` (one for each of `PED_FIELDS`, by name) in the
         windows ``seq_start_end [W, 2]`` (contiguous ranges into their rows)."""
-        sse = np.asarray(seq_start_end, dtype=np.int64).reshape(-1, 2)
+        sse = np.array(seq_start_end, dtype=np.int64).reshape(-1, 2)  # a copy: the caller's may be read-only
         return cls(**{name: tensors[name] for name in PED_FIELDS}, seq_start_end=torch.from_numpy(sse),
                    window_of=torch.from_numpy(_window_of(sse)))
 
