@@ -9,7 +9,6 @@ Force Representation of Gil & Sanfeliu, for thousands of agents, handed back as 
 """
 from sfm.forces import Forces, compute_forces, goal_force
 from sfm.geometry import Obstacles
-from sfm.neighbors import CellGrid, neighbor_pairs
 from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
 from sfm.simulate import State, integrate, rollout, step
 
@@ -17,7 +16,6 @@ __all__ = [
     "DEFAULT_PARAMS",
     "PERSON",
     "ROBOT",
-    "CellGrid",
     "Forces",
     "Interaction",
     "Obstacles",
@@ -26,7 +24,6 @@ __all__ = [
     "compute_forces",
     "goal_force",
     "integrate",
-    "neighbor_pairs",
     "rollout",
     "step",
 ]

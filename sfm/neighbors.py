@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -136,77 +136,6 @@ def row_range(cell_start, c, nx, ny, reach, dy):
     lo = max(ix - reach, 0)
     hi = min(ix + reach, nx - 1)
     return cell_start[iy * nx + lo], cell_start[iy * nx + hi + 1]
-
-
-@njit(cache=True, parallel=True)
-def _count_pairs(pos_s, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, counts):
-    n = pos_s.shape[0]
-    for i in prange(n):
-        c = cell_of[i]
-        m = 0
-        for dy in range(-reach, reach + 1):
-            start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
-            for j in range(max(start, i + 1), end):
-                dx = pos_s[i, 0] - pos_s[j, 0]
-                dy_ = pos_s[i, 1] - pos_s[j, 1]
-                if dx * dx + dy_ * dy_ < cutoff2:
-                    m += 1
-        counts[i] = m
-
-
-@njit(cache=True, parallel=True)
-def _fill_pairs(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, offsets, out):
-    n = pos_s.shape[0]
-    for i in prange(n):
-        c = cell_of[i]
-        k = offsets[i]
-        for dy in range(-reach, reach + 1):
-            start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
-            for j in range(max(start, i + 1), end):
-                dx = pos_s[i, 0] - pos_s[j, 0]
-                dy_ = pos_s[i, 1] - pos_s[j, 1]
-                if dx * dx + dy_ * dy_ < cutoff2:
-                    a, b = order[i], order[j]
-                    out[k, 0] = min(a, b)
-                    out[k, 1] = max(a, b)
-                    k += 1
-
-
-def neighbor_pairs(positions: np.ndarray, cutoff: float, *, method: str = "grid") -> np.ndarray:
-    """Every unordered pair of agents at distance ``< cutoff``.
-
-    Args:
-        positions: ``[N, 2]`` finite positions, m.
-        cutoff: m, > 0.
-        method: ``"grid"`` (O(N) at constant density) or ``"all_pairs"`` (the O(N²) reference).
-
-    Returns:
-        ``[P, 2]`` int64 rows ``(i, j)`` with ``i < j``, sorted lexicographically.
-    """
-    positions = np.ascontiguousarray(positions, dtype=np.float64)
-    if positions.ndim != 2 or positions.shape[1] != 2:
-        raise ValueError(f"positions must have shape (N, 2), got {positions.shape}")
-    if not np.all(np.isfinite(positions)):
-        row = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
-        raise ValueError(f"positions has NaN or inf at row {row}")
-    if not (cutoff > 0 and math.isfinite(cutoff)):
-        raise ValueError(f"cutoff must be a positive finite number, got {cutoff!r}")
-    if method == "grid":
-        grid = CellGrid.build(positions, cutoff)
-    elif method == "all_pairs":
-        grid = CellGrid.all_pairs(len(positions))
-    else:
-        raise ValueError(f"method must be 'grid' or 'all_pairs', got {method!r}")
-    pos_s = np.ascontiguousarray(positions[grid.order])
-    counts = np.zeros(len(positions), dtype=np.int64)
-    args = (grid.cell_of, grid.cell_start, grid.nx, grid.ny, grid.reach, grid.row_reach, cutoff * cutoff)
-    _count_pairs(pos_s, *args, counts)
-    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    out = np.empty((int(counts.sum()), 2), dtype=np.int64)
-    _fill_pairs(pos_s, grid.order, *args, offsets, out)
-    if len(out):
-        out = out[np.lexsort((out[:, 1], out[:, 0]))]
-    return out
 
 
 def default_chunks(n: int) -> int:

@@ -3,7 +3,9 @@
 It shares no code with ``sfm`` beyond the ``Params`` dataclass: obstacles are read straight from shapely
 geometries (inside tests and global nearest points by shapely itself), the approach cone is an angle from
 ``arccos``, and bins come from ``atan2``. Each function also returns, per agent, the summed magnitude of the
-individual contributions, so that comparisons can be relative to what was summed.
+individual contributions, so that comparisons can be relative to what was summed. `neighbor_pairs` is the
+exception: it lists the pairs an `sfm.neighbors.CellGrid` lets the kernels see, to hold the grid to brute
+force.
 """
 from __future__ import annotations
 
@@ -212,3 +214,24 @@ def forces(
         "obstacle_scale": scale(obst_c),
         "goal_scale": np.linalg.norm(g, axis=1),
     }
+
+
+def neighbor_pairs(positions, cutoff, grid):
+    """Every unordered pair ``(i, j)``, ``i < j``, at distance ``< cutoff`` among the candidates that the cell
+    grid ``grid`` (`sfm.neighbors.CellGrid`) hands the force kernels (``row_range`` over its rows), sorted:
+    equal to the brute-force pairs exactly when the grid misses no neighbour."""
+    from sfm.neighbors import row_range
+
+    pos_s = np.asarray(positions, dtype=np.float64)[grid.order]
+    pairs = []
+    for i in range(len(pos_s)):
+        c = int(grid.cell_of[i])
+        for dy in range(-grid.reach, grid.reach + 1):
+            start, end = row_range(grid.cell_start, c, grid.nx, grid.ny, int(grid.row_reach[dy + grid.reach]), dy)
+            j = np.arange(max(start, i + 1), end)
+            d = pos_s[j] - pos_s[i]
+            near = j[d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] < cutoff * cutoff]
+            a, b = grid.order[i], grid.order[near]
+            pairs.extend(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()))
+    out = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    return out[np.lexsort((out[:, 1], out[:, 0]))]

@@ -29,6 +29,7 @@ from learned.model.networks import Generator, config_dict
 
 GENERATOR_FORMAT = "sofgan-generator/1"
 STATE_FORMAT = "sofgan-train-state/1"
+WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"  # learned/weights: the shipped generators
 GENERATOR_FILE = "generator.safetensors"
 STATE_FILE = "state.safetensors"
 

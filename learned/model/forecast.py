@@ -16,9 +16,9 @@ import torch
 
 from learned.features.dataset import Features, compute_features, load_obstacles, obstacle_paths, split_features
 from learned.model.batching import WindowSet
-from learned.model.checkpoint import GENERATOR_FILE, load_generator
+from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, WEIGHTS_ROOT, GoalSource, KmeansMode, Method, PathKind, sample
+from learned.model.sampling import N_CANDIDATES, GoalSource, KmeansMode, Method, PathKind, sample
 from learned.model.threads import torch_threads
 from learned.protocol.data import Windows
 from learned.protocol.evaluate import ForecastFn
@@ -61,7 +61,7 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
     Args:
         output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
         weights: a generator file, or a folder holding ``<scene>/generator.safetensors`` (the test scene is
-            read from the windows' file paths); default `learned.model.sampling.WEIGHTS_ROOT`
+            read from the windows' file paths); default `learned.model.checkpoint.WEIGHTS_ROOT`
             (``learned/weights``).
         method: ``"kmeans"`` or ``"direct"``.
         n_candidates: for ``kmeans``.

@@ -74,9 +74,9 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
+import sfm
+from learned.features.dataset import N_BINS
 from learned.protocol.data import OBS_LEN, PRED_LEN
-
-N_BINS: int = 4  # M, as learned.features.N_BINS (not imported: that module loads the engine)
 
 GOAL_INPUTS = ("cvae", "force", "none")
 GOAL_ENCODINGS = ("offset", "force")
@@ -84,7 +84,7 @@ FORCE_TRANSFORMS = ("vlog", "symlog", "clip", "none")
 LATENT_SHARINGS = ("pedestrian", "window")
 CVAE_FRAMES = ("first", "heading")
 GOAL_PATHS = ("free", "pinned")
-K_PERSON: float = 1.52  # 1/s, sfm.Params().k_person (SPEC 2.4), for goal_encoding="force"
+K_PERSON: float = sfm.DEFAULT_PARAMS.k_person  # 1/s (SPEC 2.4): the goal force of goal_encoding="force"
 
 
 def _tuple(value) -> tuple[int, ...]:
@@ -586,30 +586,6 @@ class Generator(nn.Module):
         x = (gates.unsqueeze(0) + per_sample).reshape(k * P, T, -1)
         return _lstm_final(x, self.encoder.weight_hh_l0).reshape(k, P, -1)
 
-    def encode_reference(self, batch, goals: Tensor | None) -> Tensor:
-        """`encode` the obvious way: concatenated embeddings through ``nn.LSTM`` (the tests' reference)."""
-        c = self.config
-        P, T = batch.X_rel.shape[:2]
-        parts = [self.phi1(batch.X_rel)]  # each [P, T, E]
-        goal_slot = len(parts)
-        if c.goal_input == "force":
-            parts.append(self.phi2(self._tf(batch.f_goal)))
-        if c.use_bins:
-            parts.append(self.phi3(self._tf(batch.R_p).reshape(P, T, -1)))
-        if c.use_total_force:
-            parts.append(self.phi4(batch.F_total_obs))
-        if c.goal_input != "cvae":
-            return self.encoder(torch.cat(parts, dim=-1))[1][0][0]
-        k = goals.shape[0]
-        if c.goal_encoding == "offset":
-            g_in = goals.unsqueeze(2) - batch.X_r.unsqueeze(0)  # [k, P, T, 2]
-        else:
-            g_in = self._tf(self._goal_force_toward(goals, batch))
-        parts = [p.unsqueeze(0).expand(k, -1, -1, -1) for p in parts]
-        parts.insert(goal_slot, self.phi2(g_in))
-        x = torch.cat(parts, dim=-1).reshape(k * P, T, -1)
-        return self.encoder(x)[1][0][0].reshape(k, P, -1)
-
     # -- decoding
     def decode(self, batch, h_enc: Tensor, noise: Tensor, goals: Tensor | None = None) -> GeneratorOutput:
         """Decode ``h_enc [k, P, H_enc]`` (or ``[P, H_enc]``, shared by the samples) with ``noise
@@ -618,7 +594,7 @@ class Generator(nn.Module):
         The decoder feeds back the embedding of its own outputs, ``emb([rel, force])`` with ``[rel, force] =
         W_out h + b_out``: all linear. So from the second step on the LSTM gates are ``W_eff h + b_eff`` with
         ``W_eff = W_hh + W_ih W_emb W_out``, and the outputs are read from all hidden states at once after the
-        loop; `decode_reference` is the step-by-step form, and the tests hold the two equal.
+        loop. The tests hold this equal to the step-by-step form (``tests/network_reference.py``).
         """
         c = self.config
         k, P = noise.shape[:2]
@@ -634,18 +610,6 @@ class Generator(nn.Module):
         hs = lstm_scan(gates0, b_eff.expand(1, c.pred_len - 1, -1), w_eff)  # [kP, L, Hd]
         out = hs @ w_out.T + b_out  # [kP, L, 4]
         return self._outputs(batch, out.reshape(k, P, c.pred_len, 4), goals)
-
-    def decode_reference(self, batch, h_enc: Tensor, noise: Tensor, goals: Tensor | None = None) -> GeneratorOutput:
-        """`decode` written step by step with ``nn.LSTMCell`` (slow; the tests' reference)."""
-        c = self.config
-        k, P = noise.shape[:2]
-        h, cell, prev = self._decoder_start(batch, h_enc, noise)
-        outs = []
-        for _ in range(c.pred_len):
-            h, cell = self.decoder(self.dec_embedding(prev), (h, cell))
-            prev = torch.cat([self.hidden2rel(h), self.hidden2force(h)], dim=-1)
-            outs.append(prev)
-        return self._outputs(batch, torch.stack(outs, dim=1).reshape(k, P, c.pred_len, 4), goals)
 
     def _decoder_start(self, batch, h_enc: Tensor, noise: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         c = self.config

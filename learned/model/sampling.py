@@ -16,7 +16,6 @@ window, as a direct sample is.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -33,7 +32,6 @@ KmeansMode = Literal["pedestrian", "joint", "matched"]
 GoalSource = Literal["prior", "posterior", "truth"]
 PathKind = Literal["generator", "baseline"]
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
-WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 Method = Literal["kmeans", "direct"]
 
 

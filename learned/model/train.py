@@ -49,7 +49,8 @@ import torch
 from learned.model import losses
 from learned.model.augment import augment
 from learned.model.batching import Batch, WindowSet
-from learned.model.checkpoint import GENERATOR_FILE, STATE_FILE, load_training_state, save_generator, save_training_state
+from learned.model.checkpoint import (GENERATOR_FILE, STATE_FILE, WEIGHTS_ROOT, load_training_state, save_generator,
+                                      save_training_state)
 from learned.model.goals import GoalTrainConfig, fit_goal_module, history_columns, set_test_scale
 from learned.model.networks import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
 from learned.model.sampling import sample
@@ -62,7 +63,6 @@ GOAL_STAGE_FILE = "goal_stage.safetensors"  # stage 1's goal module (goal_stage=
 GOAL_LOG_FILE = "goal_log.csv"
 GOAL_REPORT_FILE = "goal_stage.json"  # its best epoch, latent scale and validation diagnostics
 CURVES_FILE = "curves.png"
-WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,9 @@ import torch
 import sfm
 from learned.features.tracks import PADDINGS, Padding, scene_features
 from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
-from learned.model.checkpoint import GENERATOR_FILE, load_generator
+from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, WEIGHTS_ROOT, SamplingOptions, sample
+from learned.model.sampling import N_CANDIDATES, SamplingOptions, sample
 from learned.protocol.data import DT, OBS_LEN
 from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import sfm
+from sfm.neighbors import CellGrid
 from tests import reference
 from tests.scenes import random_obstacles, random_scene
 
@@ -105,15 +106,16 @@ def test_neighbor_pairs_equal_brute_force(cutoff):
     d = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
     i, j = np.nonzero(np.triu(d < cutoff, k=1))
     brute = np.column_stack([i, j])
-    np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff), brute)
-    np.testing.assert_array_equal(sfm.neighbor_pairs(positions, cutoff, method="all_pairs"), brute)
+    np.testing.assert_array_equal(reference.neighbor_pairs(positions, cutoff, CellGrid.build(positions, cutoff)), brute)
+    np.testing.assert_array_equal(reference.neighbor_pairs(positions, cutoff, CellGrid.all_pairs(len(positions))),
+                                  brute)
 
 
 def test_grid_survives_far_spread_agents():
     """Two agents 1e7 m apart must not allocate a giant grid; forces stay those of all pairs."""
     positions = np.array([[0.0, 0.0], [1e7, 1e7], [1.0, 0.0], [1e7 + 1, 1e7]])
     velocities = np.array([[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
-    grid = sfm.CellGrid.build(positions, 6.0)
+    grid = CellGrid.build(positions, 6.0)
     assert grid.nx * grid.ny <= 4 * (4 * len(positions) + 16)
     a = sfm.compute_forces(positions, velocities, positions + 10)
     b = sfm.compute_forces(positions, velocities, positions + 10, neighbor_search="all_pairs")
@@ -135,7 +137,7 @@ def test_engine_equals_reference_through_the_cell_grid(delta):
     want = reference.forces(scene["positions"], scene["velocities"], scene["goals"], geometries=geometries,
                             params=params, kinds=scene["kinds"], desired_speed=scene["desired_speed"],
                             bin_frame="heading", headings=scene["headings"])
-    assert sfm.CellGrid.build(scene["positions"], params.agent_cutoff).nx > 1
+    assert CellGrid.build(scene["positions"], params.agent_cutoff).nx > 1
     assert_rows_close(got.agent, want["agent"], want["agent_scale"], "agent")
     assert_rows_close(got.agent_bins, want["agent_bins"], want["agent_scale"], "agent_bins")
     assert_rows_close(got.total, want["total"], want["agent_scale"] + want["obstacle_scale"] + want["goal_scale"], "total")

@@ -23,6 +23,7 @@ from learned.model.networks import (
     transform_forces,
 )
 from tests.learned_fixtures import synthetic_set
+from tests.network_reference import decode_reference, encode_reference
 
 SMALL_CVAE = CVAEConfig(decoder_dims=(32, 16, 32))
 VARIANTS = {
@@ -91,11 +92,11 @@ def test_fast_encoder_and_decoder_equal_the_step_by_step_reference(name: str) ->
                              ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed")})
     k, P = 3, batch.num_peds
     goals = _goals(k, P).double() if G.config.uses_cvae else None
-    h_fast, h_ref = G.encode(batch, goals), G.encode_reference(batch, goals)
+    h_fast, h_ref = G.encode(batch, goals), encode_reference(G, batch, goals)
     torch.testing.assert_close(h_fast, h_ref, rtol=1e-10, atol=1e-12)
     noise = torch.randn(k, P, G.config.noise_dim, dtype=torch.float64)
     h_enc = h_ref.detach().requires_grad_(True)
-    fast, ref = G.decode(batch, h_enc, noise), G.decode_reference(batch, h_enc, noise)
+    fast, ref = G.decode(batch, h_enc, noise), decode_reference(G, batch, h_enc, noise)
     for x, y in ((fast.rel, ref.rel), (fast.force, ref.force), (fast.traj, ref.traj), (fast.ftraj, ref.ftraj)):
         torch.testing.assert_close(x, y, rtol=1e-10, atol=1e-12)
     # gradients too, for every parameter

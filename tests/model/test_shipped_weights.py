@@ -8,8 +8,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from learned.model.batching import WindowSet
-from learned.model.checkpoint import load_generator, read_generator_header
-from learned.model.sampling import WEIGHTS_ROOT, sample
+from learned.model.checkpoint import WEIGHTS_ROOT, load_generator, read_generator_header
+from learned.model.sampling import sample
 from learned.protocol.data import SCENES
 from learned.protocol.metrics import ade_fde
 

@@ -20,6 +20,7 @@ from learned.model.networks import CVAEConfig, GeneratorConfig, Generator, GoalC
 from learned.model.sampling import cluster, cluster_matched, sample
 from learned.model.train import TrainConfig, train, two_stage_config
 from tests.learned_fixtures import synthetic_set
+from tests.network_reference import decode_reference
 
 SMALL_CVAE = CVAEConfig(decoder_dims=(64, 32, 64), frame="heading")
 SMALL_G = GeneratorConfig(embedding_dim=16, encoder_hidden=32, decoder_hidden=48, noise_dim=8, cvae=SMALL_CVAE,
@@ -70,7 +71,7 @@ def test_pinned_generator_starts_on_the_baseline_and_always_ends_on_its_goal() -
     torch.testing.assert_close(out.rel.cumsum(2), out.traj)  # rel are the path's displacements
     # decode_reference (step by step) is the same function
     with torch.no_grad():
-        ref = G.decode_reference(b, G.encode(b, goals), noise, goals)
+        ref = decode_reference(G, b, G.encode(b, goals), noise, goals)
     torch.testing.assert_close(ref.traj, out.traj, rtol=1e-4, atol=1e-5)
 
 
