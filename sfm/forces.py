@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 
 from sfm import _validate
@@ -12,7 +13,7 @@ from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
-from sfm.neighbors import CellGrid, default_chunks
+from sfm.neighbors import CellGrid
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
 
 BinFrame = Literal["world", "heading"]
@@ -117,7 +118,7 @@ def compute_forces(
 
     goal = goal_force(positions, velocities, goals, speed0, k_)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
-    heading_frame = bin_frame == "heading"
+    bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
     agent = np.zeros((n, 2))
     agent_bins = np.zeros((n, n_bins, 2))
     ttc = np.full(n, math.inf)
@@ -132,13 +133,7 @@ def compute_forces(
             np.ascontiguousarray(positions[order]),
             np.ascontiguousarray(velocities[order]),
             np.ascontiguousarray(kinds_[order]),
-            order,
-            grid.cell_of,
-            grid.cell_start,
-            grid.nx,
-            grid.ny,
-            grid.reach,
-            grid.row_reach,
+            *grid.kernel_args(),
             params.pair_table(),
             params.agent_model == "zanlungo",
             params.delta == "predicted",
@@ -146,11 +141,8 @@ def compute_forces(
             math.cos(params.cone_angle),
             params.agent_cutoff**2,
             params.max_exponent,
-            cos_h,
-            sin_h,
-            thresholds,
-            heading_frame,
-            default_chunks(n),
+            *bins,
+            _chunks(n),
             max(grid.max_candidates(), 1),
             agent,
             agent_bins,
@@ -159,32 +151,18 @@ def compute_forces(
     obstacle = np.zeros((n, 2))
     obstacle_bins = np.zeros((n, n_bins, 2))
     if obstacles is not None and obstacles.n_shapes and n:
-        og = obstacles.grid(params.obstacle_cutoff)
         o = params.obstacle
         obstacle_forces(
             positions,
-            obstacles.vertices,
-            obstacles.chain_start,
-            obstacles.chain_closed,
-            obstacles.shape_start,
-            obstacles.shape_solid,
-            obstacles.shape_bbox,
-            og.origin,
-            og.cell,
-            og.nx,
-            og.ny,
-            og.cell_start,
-            og.items,
+            *obstacles.kernel_args(),
+            *obstacles.grid(params.obstacle_cutoff).kernel_args(),
             o.A,
             o.B,
             o.d,
             params.obstacle_cutoff,
             params.max_exponent,
-            cos_h,
-            sin_h,
-            thresholds,
-            heading_frame,
-            default_chunks(n),
+            *bins,
+            _chunks(n),
             obstacle,
             obstacle_bins,
         )
@@ -200,6 +178,11 @@ def compute_forces(
         time_to_collision=ttc,
         bin_frame=bin_frame,
     )
+
+
+def _chunks(n: int) -> int:
+    """How many slices the kernels' ``prange`` splits N agents into: a few per thread, for load balance."""
+    return max(1, min(n, 8 * numba.get_num_threads()))
 
 
 def goal_force(

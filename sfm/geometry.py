@@ -51,6 +51,10 @@ class ObstacleGrid:
     cell_start: np.ndarray
     items: np.ndarray
 
+    def kernel_args(self) -> tuple:
+        """``(origin, cell, nx, ny, cell_start, items)``, as `sfm._obstacles.obstacle_forces` takes them."""
+        return self.origin, self.cell, self.nx, self.ny, self.cell_start, self.items
+
 
 @dataclass(frozen=True, eq=False)
 class Obstacles:
@@ -171,6 +175,12 @@ class Obstacles:
 
     def __repr__(self) -> str:
         return f"Obstacles(shapes={self.n_shapes}, segments={self.n_segments})"
+
+    def kernel_args(self) -> tuple:
+        """``(vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox)``, the layout of the
+        module docstring as `sfm._obstacles.obstacle_forces` takes it."""
+        return (self.vertices, self.chain_start, self.chain_closed, self.shape_start, self.shape_solid,
+                self.shape_bbox)
 
     def grid(self, cutoff: float) -> ObstacleGrid:
         """The shape grid for this cut-off, built on first use and cached."""

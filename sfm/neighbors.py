@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numba import njit
 
@@ -72,6 +71,11 @@ class CellGrid:
         row_reach = np.ceil(np.sqrt(np.maximum(cutoff**2 - gaps**2, 0.0)) / side).astype(np.int64)
         cell_start, order, cell_of = _counting_sort(positions, lo[0], lo[1], side, nx, ny)
         return cls(lo.astype(np.float64), side, nx, ny, reach, row_reach, cell_start, order, cell_of)
+
+    def kernel_args(self) -> tuple:
+        """``(order, cell_of, cell_start, nx, ny, reach, row_reach)``: the grid as `sfm._agents.agent_forces`
+        takes it, after the sorted positions, velocities and kinds."""
+        return self.order, self.cell_of, self.cell_start, self.nx, self.ny, self.reach, self.row_reach
 
     def max_candidates(self) -> int:
         """An upper bound on the agents any agent scans: window cells x the fullest cell, at most N."""
@@ -136,8 +140,3 @@ def row_range(cell_start, c, nx, ny, reach, dy):
     lo = max(ix - reach, 0)
     hi = min(ix + reach, nx - 1)
     return cell_start[iy * nx + lo], cell_start[iy * nx + hi + 1]
-
-
-def default_chunks(n: int) -> int:
-    """How many slices ``prange`` splits N agents into: a few per thread, for load balance."""
-    return max(1, min(n, 8 * numba.get_num_threads()))
