@@ -1,6 +1,6 @@
 """learned: ETH/UCY data protocol, metrics, baselines and the SoFGAN head (SPEC sections 4-7).
 
-``learned.Predictor`` and ``learned.OnlinePredictor`` (issue 5, docs/predictor.md) are loaded on first
+``learned.Predictor`` and ``learned.OnlinePredictor`` (docs/predictor.md) are loaded on first
 use, so that ``import learned`` stays light: neither torch nor the engine is imported until then.
 """
 from __future__ import annotations

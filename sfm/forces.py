@@ -119,53 +119,8 @@ def compute_forces(
     goal = goal_force(positions, velocities, goals, speed0, k_)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
     bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
-    agent = np.zeros((n, 2))
-    agent_bins = np.zeros((n, n_bins, 2))
-    ttc = np.full(n, math.inf)
-    if n > 1:
-        # Below a few dozen agents scanning everybody is cheaper than building a grid, and equal to it.
-        if neighbor_search == "grid" and n > _SMALL_SCENE:
-            grid = CellGrid.build(positions, params.agent_cutoff)
-        else:
-            grid = CellGrid.all_pairs(n)
-        order = grid.order
-        agent_forces(
-            np.ascontiguousarray(positions[order]),
-            np.ascontiguousarray(velocities[order]),
-            np.ascontiguousarray(kinds_[order]),
-            *grid.kernel_args(),
-            params.pair_table(),
-            params.agent_model == "zanlungo",
-            params.delta == "predicted",
-            params.t_min,
-            math.cos(params.cone_angle),
-            params.agent_cutoff**2,
-            params.max_exponent,
-            *bins,
-            _chunks(n),
-            max(grid.max_candidates(), 1),
-            agent,
-            agent_bins,
-            ttc,
-        )
-    obstacle = np.zeros((n, 2))
-    obstacle_bins = np.zeros((n, n_bins, 2))
-    if obstacles is not None and obstacles.n_shapes and n:
-        o = params.obstacle
-        obstacle_forces(
-            positions,
-            *obstacles.kernel_args(),
-            *obstacles.grid(params.obstacle_cutoff).kernel_args(),
-            o.A,
-            o.B,
-            o.d,
-            params.obstacle_cutoff,
-            params.max_exponent,
-            *bins,
-            _chunks(n),
-            obstacle,
-            obstacle_bins,
-        )
+    agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search)
+    obstacle, obstacle_bins = _obstacle_terms(positions, obstacles, params, bins)
     total = goal + agent + obstacle
     return Forces(
         goal=goal,
@@ -178,6 +133,70 @@ def compute_forces(
         time_to_collision=ttc,
         bin_frame=bin_frame,
     )
+
+
+def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarray, params: Params, bins: tuple,
+                  neighbor_search: NeighborSearch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Agent forces ``[N, 2]``, their bins ``[N, M, 2]`` and times to collision ``[N]`` (the `Forces` fields),
+    through the cell grid or all pairs. ``bins`` is ``(cos_h, sin_h, thresholds, heading_frame)``."""
+    n, n_bins = len(positions), len(bins[2])  # M: one threshold per bin
+    agent = np.zeros((n, 2))
+    agent_bins = np.zeros((n, n_bins, 2))
+    ttc = np.full(n, math.inf)
+    if n < 2:
+        return agent, agent_bins, ttc
+    # Below a few dozen agents scanning everybody is cheaper than building a grid, and equal to it.
+    if neighbor_search == "grid" and n > _SMALL_SCENE:
+        grid = CellGrid.build(positions, params.agent_cutoff)
+    else:
+        grid = CellGrid.all_pairs(n)
+    order = grid.order
+    agent_forces(
+        np.ascontiguousarray(positions[order]),
+        np.ascontiguousarray(velocities[order]),
+        np.ascontiguousarray(kinds[order]),
+        *grid.kernel_args(),
+        params.pair_table(),
+        params.agent_model == "zanlungo",
+        params.delta == "predicted",
+        params.t_min,
+        math.cos(params.cone_angle),
+        params.agent_cutoff**2,
+        params.max_exponent,
+        *bins,
+        _chunks(n),
+        max(grid.max_candidates(), 1),
+        agent,
+        agent_bins,
+        ttc,
+    )
+    return agent, agent_bins, ttc
+
+
+def _obstacle_terms(positions: np.ndarray, obstacles: Obstacles | None, params: Params, bins: tuple
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle forces ``[N, 2]`` and their bins ``[N, M, 2]`` (zero without obstacles)."""
+    n, n_bins = len(positions), len(bins[2])  # M: one threshold per bin
+    obstacle = np.zeros((n, 2))
+    obstacle_bins = np.zeros((n, n_bins, 2))
+    if obstacles is None or not obstacles.n_shapes or not n:
+        return obstacle, obstacle_bins
+    o = params.obstacle
+    obstacle_forces(
+        positions,
+        *obstacles.kernel_args(),
+        *obstacles.grid(params.obstacle_cutoff).kernel_args(),
+        o.A,
+        o.B,
+        o.d,
+        params.obstacle_cutoff,
+        params.max_exponent,
+        *bins,
+        _chunks(n),
+        obstacle,
+        obstacle_bins,
+    )
+    return obstacle, obstacle_bins
 
 
 def _chunks(n: int) -> int:

@@ -1,4 +1,4 @@
-"""The main job, ``make demo`` / ``sofgan demo`` (issue 5): a test sequence replayed through `OnlinePredictor`.
+"""The main job, ``make demo`` / ``sofgan demo``: a test sequence replayed through `OnlinePredictor`.
 
 With no arguments: the shipped ZARA1 weights, ZARA1's test sequence (``crowds_zara01.txt``, 872 frames) fed
 one frame at a time at its own rate, 2.5 Hz (frame i at ``t = 0.4 i`` s), with the scene's mask obstacles,

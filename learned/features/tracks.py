@@ -1,4 +1,4 @@
-"""SoFGAN inputs for tracked people (issue 5): the features of `learned.features.dataset`, for any scene.
+"""SoFGAN inputs for tracked people: the features of `learned.features.dataset`, for any scene.
 
 `scene_features` takes the recent positions of everybody in a scene on the dataset's 0.4 s grid (a position
 array with a validity mask; the last step is "now") plus, optionally, robots and static obstacles, and
@@ -154,6 +154,33 @@ def scene_features(
     if padding not in PADDINGS:
         raise ValueError(f"padding must be one of {PADDINGS}, got {padding!r}")
     params = sfm.DEFAULT_PARAMS if params is None else params
+    pos, mask, rpos, rmask, targets = _check_scene(positions, valid, targets, robots, robot_valid)
+    # Keep the last obs_len steps and the one before (its only use: the velocity of the first of them).
+    pos, mask = fill_gaps(*_last_steps(pos, mask, obs_len + 1))
+    rpos, rmask = fill_gaps(*_last_steps(rpos, rmask, obs_len + 1))
+    vel, rvel = _velocities(pos, mask), _velocities(rpos, rmask)
+    observed = mask[:, 1:].sum(axis=1)  # among the obs_len steps the network reads
+    chosen = mask[:, -1] & (observed >= MIN_OBSERVATIONS)
+    if targets is not None:
+        chosen &= targets
+    rows = np.flatnonzero(chosen)
+    R_p = _social_bins(rows, (pos, mask, vel), (rpos, rmask, rvel), obstacles, params, n_bins)
+    obs, velocity, R_p = _pad_short_tracks(pos[rows, 1:].copy(), vel[rows, 1:].copy(), R_p, observed[rows], padding)
+    # The dataset's definitions, from the dataset's code (a window object with the fields it reads).
+    P = len(rows)
+    traj = np.concatenate([obs, obs[:, -1:]], axis=1)  # the "future" column: g_r_GT = x_now - x_0, unused
+    window = SimpleNamespace(obs=obs, traj=traj, seq_start_end=np.array([[0, P]], np.int64),
+                             ped_ids=rows.astype(np.int64), frames=np.zeros((1, obs_len + 1), np.int64))
+    features = _assemble(window, velocity, R_p, params)
+    features = Features(**{**features.arrays(), "g_r_GT": np.zeros((P, 2))})
+    return SceneFeatures(features=features, rows=rows, last_pos=pos[rows, -1].copy(),
+                         observed=observed[rows].astype(np.int64))
+
+
+def _check_scene(positions, valid, targets, robots, robot_valid
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The checked history ``[N, S, 2]`` and mask, robots ``[R, S, 2]`` and mask (R = 0 without robots), and
+    targets ``[N]`` bool or None (see `scene_features`)."""
     pos, mask = _check("history", positions, valid)
     N, S = mask.shape
     if S < 1:
@@ -166,35 +193,36 @@ def scene_features(
         targets = np.asarray(targets)
         if targets.shape != (N,) or targets.dtype != bool:
             raise ValueError(f"targets must be a boolean array of shape ({N},), got {targets.dtype} {targets.shape}")
-    # Keep the last obs_len steps and the one before (its only use: the velocity of the first of them).
-    W = obs_len + 1
-    if S >= W:
-        pos, mask, rpos, rmask = pos[:, -W:], mask[:, -W:], rpos[:, -W:], rmask[:, -W:]
-    else:
-        pad = W - S
-        pos = np.concatenate([np.zeros((N, pad, 2)), pos], axis=1)
-        mask = np.concatenate([np.zeros((N, pad), bool), mask], axis=1)
-        rpos = np.concatenate([np.zeros((len(rpos), pad, 2)), rpos], axis=1)
-        rmask = np.concatenate([np.zeros((len(rmask), pad), bool), rmask], axis=1)
-    pos, mask = fill_gaps(pos, mask)
-    rpos, rmask = fill_gaps(rpos, rmask)
+    return pos, mask, rpos, rmask, targets
 
-    # Velocities of every agent at every step, observed ones only (SPEC 4: zero after an absence).
+
+def _last_steps(pos: np.ndarray, mask: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The last ``steps`` steps of ``pos [N, S, 2]`` and ``mask [N, S]``, unobserved steps prepended if S is
+    shorter."""
+    N, S = mask.shape
+    if S >= steps:
+        return pos[:, -steps:], mask[:, -steps:]
+    pad = steps - S
+    return (np.concatenate([np.zeros((N, pad, 2)), pos], axis=1),
+            np.concatenate([np.zeros((N, pad), bool), mask], axis=1))
+
+
+def _velocities(pos: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``[N, S, 2]`` m/s backward differences, zero at step 0 and where the step before is not observed
+    (SPEC 4: zero after an absence)."""
     vel = np.zeros_like(pos)
     both = mask[:, 1:] & mask[:, :-1]
     vel[:, 1:] = np.where(both[..., None], (pos[:, 1:] - pos[:, :-1]) / DT, 0.0)
-    rvel = np.zeros_like(rpos)
-    rboth = rmask[:, 1:] & rmask[:, :-1]
-    rvel[:, 1:] = np.where(rboth[..., None], (rpos[:, 1:] - rpos[:, :-1]) / DT, 0.0)
+    return vel
 
-    observed = mask[:, 1:].sum(axis=1)  # among the obs_len steps the network reads
-    chosen = mask[:, -1] & (observed >= MIN_OBSERVATIONS)
-    if targets is not None:
-        chosen &= targets
-    rows = np.flatnonzero(chosen)
-    P = len(rows)
 
-    # R_p of the chosen tracks, one engine call per observed step over everybody present then.
+def _social_bins(rows: np.ndarray, people: tuple, robots: tuple, obstacles: sfm.Obstacles | None,
+                 params: sfm.Params, n_bins: int) -> np.ndarray:
+    """``R_p [P, T, 2, M, 2]`` of the tracks ``rows``: one engine call per observed step over everybody present
+    then (``people`` and ``robots`` are ``(positions, mask, velocities)`` over the T + 1 kept steps)."""
+    pos, mask, vel = people
+    rpos, rmask, rvel = robots
+    N, P, obs_len = len(pos), len(rows), pos.shape[1] - 1
     R_p = np.zeros((P, obs_len, 2, n_bins, 2))  # rows in the order of `rows`
     kinds_all = np.concatenate([np.zeros(N, np.int64), np.ones(len(rpos), np.int64)])
     slot_of_row = np.full(N, -1)
@@ -215,33 +243,31 @@ def scene_features(
         where = np.searchsorted(present, wanted)
         R_p[slot_of_row[wanted], t, 0] = forces.agent_bins[where]
         R_p[slot_of_row[wanted], t, 1] = forces.obstacle_bins[where]
+    return R_p
 
-    # The chosen tracks' own inputs, padded to obs_len steps before their first observation.
-    obs = pos[rows, 1:].copy()  # [P, T, 2]
-    velocity = vel[rows, 1:].copy()
-    n_obs = observed[rows]
+
+def _pad_short_tracks(obs: np.ndarray, velocity: np.ndarray, R_p: np.ndarray, n_obs: np.ndarray, padding: Padding
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tracks' positions ``[P, T, 2]``, velocities and ``R_p``, padded (in place) before the first
+    observation of tracks with fewer than T (see the module docstring)."""
+    obs_len = obs.shape[1]
     first = obs_len - n_obs  # index of the first observed step (gaps are filled: observed = contiguous)
     short = np.flatnonzero(first > 0)
-    if len(short):
-        f = first[short]
-        x0 = obs[short, f]
-        idx = np.arange(obs_len)
-        before = idx[None, :] < f[:, None]  # [p, T]
-        if padding == "cv":
-            d = obs[short, f + 1] - x0  # displacement of the first two observations, m per step
-            back = (f[:, None] - idx[None, :])[..., None]  # steps before the first observation
-            filled = x0[:, None, :] - back * d[:, None, :]
-            velocity[short] = np.where(before[..., None], d[:, None, :] / DT, velocity[short])
-            velocity[short, f] = d / DT  # the first observation was reached walking, not from rest
-            R_p[short] = np.where(before[..., None, None, None], R_p[short, f][:, None], R_p[short])
-        else:
-            filled = np.broadcast_to(x0[:, None, :], (len(short), obs_len, 2))
-            velocity[short] = np.where(before[..., None], 0.0, velocity[short])
-        obs[short] = np.where(before[..., None], filled, obs[short])
-    # The dataset's definitions, from the dataset's code (a window object with the fields it reads).
-    traj = np.concatenate([obs, obs[:, -1:]], axis=1)  # the "future" column: g_r_GT = x_now - x_0, unused
-    window = SimpleNamespace(obs=obs, traj=traj, seq_start_end=np.array([[0, P]], np.int64),
-                             ped_ids=rows.astype(np.int64), frames=np.zeros((1, obs_len + 1), np.int64))
-    features = _assemble(window, velocity, R_p, params)
-    features = Features(**{**features.arrays(), "g_r_GT": np.zeros((P, 2))})
-    return SceneFeatures(features=features, rows=rows, last_pos=pos[rows, -1].copy(), observed=n_obs.astype(np.int64))
+    if len(short) == 0:
+        return obs, velocity, R_p
+    f = first[short]
+    x0 = obs[short, f]
+    idx = np.arange(obs_len)
+    before = idx[None, :] < f[:, None]  # [p, T]
+    if padding == "cv":
+        d = obs[short, f + 1] - x0  # displacement of the first two observations, m per step
+        back = (f[:, None] - idx[None, :])[..., None]  # steps before the first observation
+        filled = x0[:, None, :] - back * d[:, None, :]
+        velocity[short] = np.where(before[..., None], d[:, None, :] / DT, velocity[short])
+        velocity[short, f] = d / DT  # the first observation was reached walking, not from rest
+        R_p[short] = np.where(before[..., None, None, None], R_p[short, f][:, None], R_p[short])
+    else:
+        filled = np.broadcast_to(x0[:, None, :], (len(short), obs_len, 2))
+        velocity[short] = np.where(before[..., None], 0.0, velocity[short])
+    obs[short] = np.where(before[..., None], filled, obs[short])
+    return obs, velocity, R_p

@@ -2,13 +2,13 @@
 
 Two kinds of file:
 
-* a **generator file** (``generator.safetensors``): the weights of a `learned.model.Generator` (with its
+* a **generator file** (``generator.safetensors``): the weights of a `learned.model.networks.Generator` (with its
   CVAE) and, in the safetensors header, a JSON document with the generator config and free-form metadata
   (how it was trained, validation numbers). `load_generator` rebuilds the model from it in one call with
   ``Generator(**config)``. A ``.json`` twin with the same document is written for people to read.
 * a **training state** (``state.safetensors``): generator and discriminator weights, both Adam states,
   RNG states and whatever tensors the trainer adds, with the counters and the history as JSON in the header:
-  enough for `learned.train` to resume an interrupted run exactly.
+  enough for `learned.model.train` to resume an interrupted run exactly.
 
 safetensors stores only tensors and a string-to-string header, so loading a file never runs code.
 """

@@ -46,7 +46,7 @@ Force inputs (``force_transform``, applied to ``R_p`` bins and ``f_goal``, both 
     Obstacle bins reach 1e11 m/s² for positions inside mask polygons (docs/features.md). The default
     ``"vlog"`` rescales each 2-vector to the length ``c · log1p(|f| / c)`` (``c = force_scale``, 1 m/s²),
     keeping its direction: identity for small forces, 25 for 1e11 m/s², and it commutes with rotations and
-    mirrors, so the augmentation of `learned.augment` acts on transformed bins exactly as on raw ones.
+    mirrors, so the augmentation of `learned.model.augment` acts on transformed bins exactly as on raw ones.
     ``"symlog"`` is the per-component ``sign(x) log1p(|x| / c) · c``, ``"clip"`` clips each vector's length to
     ``force_clip``, ``"none"`` feeds the raw values.
 
@@ -63,7 +63,7 @@ CVAE (`GoalCVAE`)
     standard deviation is √3).
 
 Configs are frozen dataclasses; a module is built with ``Model(**asdict(config))`` and keeps its config in
-``.config`` (`learned.checkpoint` saves it as JSON next to the weights).
+``.config`` (`learned.model.checkpoint` saves it as JSON next to the weights).
 """
 from __future__ import annotations
 
@@ -683,7 +683,7 @@ class Generator(nn.Module):
 
     def forward(self, batch, k: int, generator: torch.Generator | None = None, *, goals: Tensor | None = None,
                 posterior: bool | None = None) -> GeneratorOutput:
-        """k samples for every pedestrian of ``batch`` (a `learned.batching.Batch`).
+        """k samples for every pedestrian of ``batch`` (a `learned.model.batching.Batch`).
 
         Args:
             batch: the observed inputs (``g_r_GT`` is read only when the CVAE posterior is used).

@@ -204,7 +204,7 @@ def sample(
             from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
             goal).
         path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
-            (`learned.model.goal_path_baseline`; both trajectories are that path).
+            (`learned.model.networks.goal_path_baseline`; both trajectories are that path).
     """
     opts = SamplingOptions(k, method, n_candidates, kmeans_mode, goal_source, path)
     if (opts.goal_source != "prior" or opts.path != "generator") and model.cvae is None:

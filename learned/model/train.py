@@ -9,10 +9,10 @@ uninterrupted run with the same thread count).
 
 One optimisation step (`train_step`), for a batch of P pedestrians and k = 20 samples:
 
-1. augmentation (random rotation and mirror per window, `learned.augment`);
+1. augmentation (random rotation and mirror per window, `learned.model.augment`);
 2. the CVAE posterior and its k goals per pedestrian, with autograd (its batch norm couples the samples);
 3. all k trajectories of the generator in ONE batched pass without autograd, their errors, and the best
-   sample per window (`learned.losses.best_of_k`);
+   sample per window (`learned.model.losses.best_of_k`);
 4. the discriminator step on the real trajectories and sample 0;
 5. the generator again, with autograd, on two samples per pedestrian only: the winner of step 3 and sample 0
    (same goals and noise, so the same trajectories). The minimum's gradient flows through the winners alone,

@@ -1,10 +1,10 @@
-"""Fast test-time sampling of a trained `learned.model.Generator` on a CPU (issue 5, "Latency").
+"""Fast test-time sampling of a trained `learned.model.networks.Generator` on a CPU.
 
 `FastGenerator` computes the same function as `Generator.run` and `GoalCVAE.sample_prior` (the tests hold
 them equal), for inference only:
 
 * each LSTM step of the encoder and of the decoder is one torch matrix product plus one compiled, fused gate
-  update (`learned._lstm_kernels`), instead of a product and six element-wise torch passes; the decoder's
+  update (`learned.runtime._lstm_kernels`), instead of a product and six element-wise torch passes; the decoder's
   output head is fused into the same pass;
 * with ``precision="bf16"`` the recurrent products and the hidden layers of the CVAE goal decoder θ_d run
   in bfloat16 (``torch.mm`` on bfloat16 goes to oneDNN, which uses AMX / AVX512-BF16 where the CPU has
@@ -14,9 +14,9 @@ them equal), for inference only:
   without them bfloat16 is emulated (slower than float32), so ``"auto"`` (`resolve_precision`) then takes
   float32.
 
-`sample_fast` draws the random numbers `learned.sampling.sample` draws for the scene as one chunk, in the
+`sample_fast` draws the random numbers `learned.model.sampling.sample` draws for the scene as one chunk, in the
 same order, and then computes blocks of pedestrians on worker threads: with ``"fp32"`` it agrees with
-`learned.sampling.sample` to float32 rounding, and its result never depends on the number of threads.
+`learned.model.sampling.sample` to float32 rounding, and its result never depends on the number of threads.
 Where the time goes and what the bf16 path costs in accuracy: docs/predictor.md.
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ def bucket_rows(n: int) -> int:
 
     oneDNN compiles a kernel for every new matrix shape (20-50 ms each here), and the number of rows changes
     with the number of people in every frame; padding to a dozen sizes lets its cache serve every frame after
-    `learned.predictor.Predictor.warmup`. The padding rows cost at most 2x on tiny products, < 13 % above 4k.
+    `learned.runtime.predictor.Predictor.warmup`. The padding rows cost at most 2x on tiny products, < 13 % above 4k.
     """
     if n <= 64:
         return 64
@@ -80,7 +80,7 @@ def _u16(t: torch.Tensor) -> np.ndarray:
 
 
 def _gate_constants(H: int) -> tuple[np.ndarray, np.ndarray]:
-    """(scale, offset) ``[4H]`` of `learned._lstm_kernels`: sigmoid for i, f, o and tanh for g."""
+    """(scale, offset) ``[4H]`` of `learned.runtime._lstm_kernels`: sigmoid for i, f, o and tanh for g."""
     scale = np.full(4 * H, 0.5, np.float32)
     offset = np.full(4 * H, 0.5, np.float32)
     scale[2 * H: 3 * H] = 1.0
@@ -306,7 +306,7 @@ class FastGenerator:
         return torch.from_numpy(h)
 
     def run(self, batch, goals: torch.Tensor | None, noise: torch.Tensor):
-        """`Generator.run`: a `learned.model.GeneratorOutput` for goals ``[k, P, 2]`` (None without a CVAE)
+        """`Generator.run`: a `learned.model.networks.GeneratorOutput` for goals ``[k, P, 2]`` (None without a CVAE)
         and noise ``[k, P, noise_dim]``."""
         model, c = self.model, self.model.config
         k, P = noise.shape[:2]
@@ -389,7 +389,7 @@ def shares_latents(model: Generator) -> bool:
 
 def _cluster(cand: np.ndarray, k: int, rng: np.random.Generator, joint: bool) -> np.ndarray:
     """k-means centres ``[k, n, d]`` of ``cand [N, n, d]``: per pedestrian, or (``joint``) of the whole scene
-    as one window, as `learned.sampling` clusters shared draws."""
+    as one window, as `learned.model.sampling` clusters shared draws."""
     return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64) if joint else None)
 
 
@@ -407,84 +407,110 @@ def sample_fast(
 ) -> FastSamples:
     """k samples of every pedestrian of ``batch`` (one scene) through ``fast``.
 
-    The random numbers are those of `learned.sampling.sample` on the same pedestrians as ONE chunk, drawn
+    The random numbers are those of `learned.model.sampling.sample` on the same pedestrians as ONE chunk, drawn
     through the model's own methods in the same order (rng seed, goals or goal candidates, noise), so for a
-    scene that fits one chunk of `learned.sampling.sample` (20 direct samples: up to 204 pedestrians; k-means:
+    scene that fits one chunk of `learned.model.sampling.sample` (20 direct samples: up to 204 pedestrians; k-means:
     up to 128) the two draw the same samples; with ``"fp32"`` they then agree to float32 rounding. The
     LSTMs run in blocks of pedestrians on ``pool``; the result does not depend on it.
 
     Args:
         fast: the fast path of the model.
-        batch: a `learned.batching.Batch` of the scene's pedestrians (one window when the model shares
+        batch: a `learned.model.batching.Batch` of the scene's pedestrians (one window when the model shares
             latents per window).
-        k, method, generator, rng, n_candidates: as `learned.sampling.sample`.
+        k, method, generator, rng, n_candidates: as `learned.model.sampling.sample`.
         kmeans_chunk: pedestrians clustered together; more of them are clustered in parallel chunks, each
             chunk seeded by its own child of ``rng`` (``Generator.spawn``).
         pool: worker threads, or None.
     """
-    model = fast.model
-    c = model.config
-    SamplingOptions(k, method, n_candidates)  # ValueError on a bad k, method or n_candidates
+    opts = SamplingOptions(k, method, n_candidates)
     timings = Timings()
     t0 = time.perf_counter()
     if rng is None:
         rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,), generator=generator)))
-    P, L = batch.num_peds, c.pred_len
-    joint = shares_latents(model)
-    share = {"window_of": batch.window_of} if joint else {}
-    workers = pool._max_workers if pool is not None else 1
-    cvae = model.cvae is not None
+    P, L = batch.num_peds, fast.model.config.pred_len
+    joint = shares_latents(fast.model)
     traj = np.empty((k, P, L, 2))
     ftraj = np.empty((k, P, L, 2))
     timings.other += time.perf_counter() - t0
     with torch.no_grad():
-        if method == "kmeans" and not cvae:
-            # Cluster n_candidates whole trajectories per pedestrian (SoFGAN and fSoFGAN separately).
-            t1 = time.perf_counter()
-            noise = model.noise(n_candidates, P, generator, batch.X_rel, *share.values())
-            outs = _map(pool, lambda ab: fast.run(batch.rows(*ab), None, noise[:, ab[0]:ab[1]]),
-                        _blocks(P, max(1, MAX_ROWS // n_candidates), workers))
-            t2 = time.perf_counter()
-            for tr, dest in ((torch.cat([o.traj for o in outs], 1), traj), (torch.cat([o.ftraj for o in outs], 1),
-                                                                             ftraj)):
-                dest[:] = _cluster(tr.reshape(n_candidates, P, -1).double().numpy(), k, rng, joint
-                                   ).reshape(k, P, L, 2)
-            timings.network += t2 - t1
-            timings.kmeans += time.perf_counter() - t2
-            return FastSamples(traj=traj, ftraj=ftraj, timings=timings)
-        t1 = time.perf_counter()
-        z = goals = None
-        if cvae:
-            z = fast.draw_latents(n_candidates if method == "kmeans" else k, P, generator, joint)
-        if method == "kmeans":
-            cands = _map(pool, lambda ab: fast.prior_goals(batch.X_r[ab[0]:ab[1]], z[:, ab[0]:ab[1]]),
-                         _blocks(P, max(1, MAX_ROWS // n_candidates), workers))
-            cand = torch.cat(cands, dim=1).double().numpy()  # [N_c, P, 2]
-            t2 = time.perf_counter()
-            timings.network += t2 - t1
-            step = P if joint else max(1, kmeans_chunk)
-            starts = list(range(0, P, step))
-            if len(starts) == 1:  # one chunk: the seeding draws of learned.sampling.sample
-                centres = [_cluster(cand, k, rng, joint)]
-            else:  # chunks in parallel (NumPy releases the GIL), each seeded by its own child of rng
-                rngs = rng.spawn(len(starts))
-                centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], k, rngs[j], joint),
-                               list(range(len(starts))))
-            goals = torch.from_numpy(np.concatenate(centres, axis=1)).float()
-            timings.kmeans += time.perf_counter() - t2
-        t3 = time.perf_counter()
-        noise = model.noise(k, P, generator, batch.X_rel, *share.values())
-        timings.other += time.perf_counter() - t3
-
-        def run_block(ab):
-            a, b = ab
-            sub = batch.rows(a, b)
-            g = goals[:, a:b] if goals is not None else (fast.prior_goals(sub.X_r, z[:, a:b]) if cvae else None)
-            out = fast.run(sub, g, noise[:, a:b])
-            traj[:, a:b] = out.traj.numpy()
-            ftraj[:, a:b] = out.ftraj.numpy()
-
-        t4 = time.perf_counter()
-        _map(pool, run_block, _blocks(P, max(1, MAX_ROWS // k), workers))
-        timings.network += time.perf_counter() - t4
+        if method == "kmeans" and fast.model.cvae is None:
+            _clustered_paths(fast, batch, opts, generator, rng, joint, pool, timings, traj, ftraj)
+        else:
+            _paths_to_goals(fast, batch, opts, generator, rng, joint, kmeans_chunk, pool, timings, traj, ftraj)
     return FastSamples(traj=traj, ftraj=ftraj, timings=timings)
+
+
+def _workers(pool: ThreadPoolExecutor | None) -> int:
+    return pool._max_workers if pool is not None else 1
+
+
+def _clustered_paths(fast: FastGenerator, batch, opts: SamplingOptions, generator: torch.Generator | None,
+                     rng: np.random.Generator, joint: bool, pool: ThreadPoolExecutor | None, timings: Timings,
+                     traj: np.ndarray, ftraj: np.ndarray) -> None:
+    """``"kmeans"`` without a CVAE: ``n_candidates`` whole trajectories per pedestrian, clustered into k (the
+    SoFGAN and fSoFGAN ones separately), written into ``traj`` and ``ftraj`` ``[k, P, L, 2]``."""
+    P, N = batch.num_peds, opts.n_candidates
+    t1 = time.perf_counter()
+    noise = fast.model.noise(N, P, generator, batch.X_rel, batch.window_of if joint else None)
+    outs = _map(pool, lambda ab: fast.run(batch.rows(*ab), None, noise[:, ab[0]:ab[1]]),
+                _blocks(P, max(1, MAX_ROWS // N), _workers(pool)))
+    t2 = time.perf_counter()
+    for part, dest in (("traj", traj), ("ftraj", ftraj)):
+        tr = torch.cat([getattr(o, part) for o in outs], 1)
+        dest[:] = _cluster(tr.reshape(N, P, -1).double().numpy(), opts.k, rng, joint).reshape(dest.shape)
+    timings.network += t2 - t1
+    timings.kmeans += time.perf_counter() - t2
+
+
+def _paths_to_goals(fast: FastGenerator, batch, opts: SamplingOptions, generator: torch.Generator | None,
+                    rng: np.random.Generator, joint: bool, kmeans_chunk: int, pool: ThreadPoolExecutor | None,
+                    timings: Timings, traj: np.ndarray, ftraj: np.ndarray) -> None:
+    """k goals per pedestrian (CVAE prior draws, or with ``"kmeans"`` the centres of ``n_candidates`` of them;
+    none without a CVAE), then the generator's paths to them, written into ``traj`` and ``ftraj``."""
+    model, P, k = fast.model, batch.num_peds, opts.k
+    cvae = model.cvae is not None
+    t1 = time.perf_counter()
+    z = goals = None
+    if cvae:
+        z = fast.draw_latents(opts.n_candidates if opts.method == "kmeans" else k, P, generator, joint)
+    if opts.method == "kmeans":
+        goals = _kmeans_goals(fast, batch.X_r, z, opts, rng, joint, kmeans_chunk, pool, timings, t1)
+    t3 = time.perf_counter()
+    noise = model.noise(k, P, generator, batch.X_rel, batch.window_of if joint else None)
+    timings.other += time.perf_counter() - t3
+
+    def run_block(ab):
+        a, b = ab
+        sub = batch.rows(a, b)
+        g = goals[:, a:b] if goals is not None else (fast.prior_goals(sub.X_r, z[:, a:b]) if cvae else None)
+        out = fast.run(sub, g, noise[:, a:b])
+        traj[:, a:b] = out.traj.numpy()
+        ftraj[:, a:b] = out.ftraj.numpy()
+
+    t4 = time.perf_counter()
+    _map(pool, run_block, _blocks(P, max(1, MAX_ROWS // k), _workers(pool)))
+    timings.network += time.perf_counter() - t4
+
+
+def _kmeans_goals(fast: FastGenerator, X_r: torch.Tensor, z: torch.Tensor, opts: SamplingOptions,
+                  rng: np.random.Generator, joint: bool, kmeans_chunk: int, pool: ThreadPoolExecutor | None,
+                  timings: Timings, t1: float) -> torch.Tensor:
+    """``[k, P, 2]`` k-means centres of the CVAE goals of the latents ``z [n_candidates, P, latent]`` (the
+    network time since ``t1`` and the clustering time go to ``timings``)."""
+    P = X_r.shape[0]
+    cands = _map(pool, lambda ab: fast.prior_goals(X_r[ab[0]:ab[1]], z[:, ab[0]:ab[1]]),
+                 _blocks(P, max(1, MAX_ROWS // opts.n_candidates), _workers(pool)))
+    cand = torch.cat(cands, dim=1).double().numpy()  # [N_c, P, 2]
+    t2 = time.perf_counter()
+    timings.network += t2 - t1
+    step = P if joint else max(1, kmeans_chunk)
+    starts = list(range(0, P, step))
+    if len(starts) == 1:  # one chunk: the seeding draws of learned.model.sampling.sample
+        centres = [_cluster(cand, opts.k, rng, joint)]
+    else:  # chunks in parallel (NumPy releases the GIL), each seeded by its own child of rng
+        rngs = rng.spawn(len(starts))
+        centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], opts.k, rngs[j], joint),
+                       list(range(len(starts))))
+    goals = torch.from_numpy(np.concatenate(centres, axis=1)).float()
+    timings.kmeans += time.perf_counter() - t2
+    return goals

@@ -1,4 +1,4 @@
-"""Prediction from a live tracker (issue 5): frames at any rate, resampled to the 0.4 s grid, then `Predictor`.
+"""Prediction from a live tracker: frames at any rate, resampled to the 0.4 s grid, then `Predictor`.
 
 `OnlinePredictor.update` takes one tracker frame, ``update(t, {track_id: (x, y)}, robot_pose=None)``, at any
 rate, regular or not. It keeps every agent's history on a grid of 0.4 s steps (the dataset's, which the

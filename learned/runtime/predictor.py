@@ -1,4 +1,4 @@
-"""The combined predictor as a library (issue 5): social forces from `sfm`, then the SoFGAN head.
+"""The combined predictor as a library: social forces from `sfm`, then the SoFGAN head.
 
 >>> from learned import Predictor
 >>> predictor = Predictor.from_pretrained("zara1")               # the shipped weights, 2 threads
@@ -11,9 +11,9 @@
 array with a validity mask, or a mapping of track id to positions), optional robots (agents that exert
 forces but are not predicted) and static obstacles, and returns a `PredictionResult`: k samples of the next
 12 positions of every track, their time stamps, and the force-integrated (fSoFGAN) samples. How the inputs
-become features: `learned.tracks`; how the network runs fast on a CPU: `learned.inference`; the choices and
-the measured latency: docs/predictor.md. For a tracker that delivers one frame at a time at any rate, see
-`learned.online.OnlinePredictor`.
+become features: `learned.features.tracks`; how the network runs fast on a CPU: `learned.runtime.inference`;
+the choices and the measured latency: docs/predictor.md. For a tracker that delivers one frame at a time at
+any rate, see `learned.runtime.online.OnlinePredictor`.
 """
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
 from learned.model.sampling import N_CANDIDATES, SamplingOptions, sample
-from learned.protocol.data import DT, OBS_LEN
+from learned.protocol.data import DT
 from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 
 TrackId = int | str
@@ -252,15 +252,15 @@ class Predictor:
     """SoFGAN on tracked people: features by `sfm`, samples by the network (see the module docstring).
 
     Args:
-        model: a trained `learned.model.Generator` (put in eval mode).
+        model: a trained `learned.model.networks.Generator` (put in eval mode).
         threads: CPU threads for the engine and the network (None: leave torch's and Numba's settings).
             ``predict`` sets torch's and Numba's thread counts of the calling thread to this, and runs the
             network's pedestrian blocks on a pool of this many threads.
         precision: ``"auto"`` (bfloat16 where the CPU has AMX or AVX512-BF16, else float32), ``"bf16"``,
-            ``"fp32"``, or ``"exact"`` (the model's own code: `learned.sampling.sample`, bit for bit).
+            ``"fp32"``, or ``"exact"`` (the model's own code: `learned.model.sampling.sample`, bit for bit).
         obstacles: the static obstacles used when ``predict`` gets none (see `as_obstacles`).
         params: engine parameters of the features (``sfm.Params()``, those the network was trained with).
-        padding: ``"cv"`` or ``"still"``: how tracks shorter than 8 observations are padded (`learned.tracks`).
+        padding: ``"cv"`` or ``"still"``: how tracks shorter than 8 observations are padded (`learned.features.tracks`).
     """
 
     def __init__(self, model: Generator, *, threads: int | None = 2, precision: Precision = "auto",
@@ -343,7 +343,7 @@ class Predictor:
 
     def warmup(self) -> None:
         """Prepare for real time: compile the kernels (seconds, once per machine: Numba caches them), build
-        every bfloat16 product shape (`learned.inference.FastGenerator.warmup`, 1-3 s per process) and run
+        every bfloat16 product shape (`learned.runtime.inference.FastGenerator.warmup`, 1-3 s per process) and run
         one small prediction of each sampling method, so that no later frame pays for any of it."""
         if self._fast is not None:
             with self._threads(0):
@@ -412,74 +412,31 @@ class Predictor:
     def _predict(self, history, mask, obstacles, robots, robot_mask, opts: SamplingOptions, seed, time, targets
                  ) -> PredictionResult:
         t0 = perf_counter()
-        if not (isinstance(time, (int, float, np.floating, np.integer)) and math.isfinite(time)):
-            raise ValueError(f"time must be a finite number, got {time!r}")
-        if seed is None:
-            seed = int(np.random.SeedSequence().entropy % (2**63))
-        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-        if isinstance(history, Mapping):
-            if mask is not None:
-                raise ValueError("mask is for an array history; a mapping history holds observations only")
-            ids, pos, valid = _from_mapping("track", history)
-        else:
-            try:
-                pos = np.asarray(history, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"history must be a mapping of track id to positions, or an array (N, T, 2): "
-                                 f"{exc}") from exc
-            if pos.ndim != 3 or pos.shape[2] != 2:
-                raise ValueError(f"history must have shape (N, T, 2), got {pos.shape}")
-            ids, valid = list(range(len(pos))), mask
-        S = pos.shape[1]
-        rpos, rmask = _robots(robots, robot_mask, S)
-        target_mask = None
-        if targets is not None:
-            wanted = {check_track_id(i, "target") for i in targets}
-            unknown = wanted - set(ids)
-            if unknown:
-                raise ValueError(f"targets {sorted(map(str, unknown))[:5]} are not in the history")
-            target_mask = np.array([i in wanted for i in ids], dtype=bool)
+        seed = _check_time_and_seed(time, seed)
+        ids, pos, valid = _history(history, mask)
+        rpos, rmask = _robots(robots, robot_mask, pos.shape[1])
+        target_mask = _target_mask(targets, ids)
         obst = self.obstacles if obstacles is None else as_obstacles(obstacles)
         with self._threads(len(pos) + len(rpos)) as pool:
             sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
                                 params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins)
-            t1 = perf_counter()
-            visible = np.asarray(_visible(pos, valid), dtype=bool)
-            predicted = np.zeros(len(ids), bool)
-            predicted[sf.rows] = True
-            skipped = tuple(ids[i] for i in np.flatnonzero(visible & ~predicted))
-            P, L = len(sf.rows), self.pred_len
-            timings = {"features": t1 - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
-            if P == 0:
-                traj = ftraj = np.zeros((opts.k, 0, L, 2))
-            else:
-                batch = _batch(sf, L)
-                gen = torch.Generator().manual_seed(int(seed))
-                if self._fast is None:
-                    ws = WindowSet.from_batch(batch)
-                    t2 = perf_counter()
-                    s = sample(self.model, ws, opts.k, opts.method, generator=gen, n_candidates=opts.n_candidates)
-                    timings["network"] = perf_counter() - t2
-                    traj, ftraj = s.traj, s.ftraj
-                else:
-                    s = sample_fast(self._fast, batch, opts.k, opts.method, generator=gen,
-                                    n_candidates=opts.n_candidates, pool=pool)
-                    timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
-                    traj, ftraj = s.traj, s.ftraj
+            timings = {"features": perf_counter() - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
+            traj, ftraj = self._sample(sf, opts, seed, pool, timings)
         t3 = perf_counter()
         last = sf.last_pos
+        predicted = np.zeros(len(ids), bool)
+        predicted[sf.rows] = True
         result = PredictionResult(
             ids=tuple(ids[i] for i in sf.rows),
             samples=last[None, :, None] + traj,
             force_samples=last[None, :, None] + ftraj,
-            times=float(time) + DT * np.arange(1, L + 1),
+            times=float(time) + DT * np.arange(1, self.pred_len + 1),
             time=float(time),
             last_positions=last,
             observed=sf.observed,
-            skipped=skipped,
+            skipped=tuple(ids[i] for i in np.flatnonzero(_visible(pos, valid) & ~predicted)),
             sampling=opts.method,
-            seed=int(seed),
+            seed=seed,
             precision=self.precision,
             timings=timings,
         )
@@ -487,16 +444,74 @@ class Predictor:
         timings["total"] = perf_counter() - t0
         return result
 
+    def _sample(self, sf, opts: SamplingOptions, seed: int, pool: ThreadPoolExecutor | None, timings: dict
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """``[k, P, L, 2]`` SoFGAN and fSoFGAN samples relative to the last positions of the P tracks of
+        ``sf`` (`learned.features.tracks.SceneFeatures`), adding the seconds spent to ``timings``."""
+        P, L = len(sf.rows), self.pred_len
+        if P == 0:
+            return np.zeros((opts.k, 0, L, 2)), np.zeros((opts.k, 0, L, 2))
+        batch = _batch(sf, L)
+        gen = torch.Generator().manual_seed(seed)
+        if self._fast is None:
+            t2 = perf_counter()
+            s = sample(self.model, WindowSet.from_batch(batch), opts.k, opts.method, generator=gen,
+                       n_candidates=opts.n_candidates)
+            timings["network"] = perf_counter() - t2
+            return s.traj, s.ftraj
+        s = sample_fast(self._fast, batch, opts.k, opts.method, generator=gen, n_candidates=opts.n_candidates,
+                        pool=pool)
+        timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
+        return s.traj, s.ftraj
+
+
+def _check_time_and_seed(time, seed) -> int:
+    """``seed`` as an int (None: fresh entropy), after checking it and ``time`` (see `Predictor.predict`)."""
+    if not (isinstance(time, (int, float, np.floating, np.integer)) and math.isfinite(time)):
+        raise ValueError(f"time must be a finite number, got {time!r}")
+    if seed is None:
+        return int(np.random.SeedSequence().entropy % (2**63))
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+def _history(history, mask) -> tuple[list[TrackId], np.ndarray, np.ndarray | None]:
+    """Track ids, positions ``[N, S, 2]`` and validity (``[N, S]``, None: all) of a mapping or array history."""
+    if isinstance(history, Mapping):
+        if mask is not None:
+            raise ValueError("mask is for an array history; a mapping history holds observations only")
+        return _from_mapping("track", history)
+    try:
+        pos = np.asarray(history, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"history must be a mapping of track id to positions, or an array (N, T, 2): "
+                         f"{exc}") from exc
+    if pos.ndim != 3 or pos.shape[2] != 2:
+        raise ValueError(f"history must have shape (N, T, 2), got {pos.shape}")
+    return list(range(len(pos))), pos, mask
+
+
+def _target_mask(targets, ids: list[TrackId]) -> np.ndarray | None:
+    """``[N]`` whether each track is to be predicted (None: all that can be), checking that every target exists."""
+    if targets is None:
+        return None
+    wanted = {check_track_id(i, "target") for i in targets}
+    unknown = wanted - set(ids)
+    if unknown:
+        raise ValueError(f"targets {sorted(map(str, unknown))[:5]} are not in the history")
+    return np.array([i in wanted for i in ids], dtype=bool)
+
 
 def _visible(pos: np.ndarray, valid) -> np.ndarray:
     """``[N]`` whether each track is observed at the last step."""
     if valid is None:
         return np.ones(len(pos), bool)
-    return np.asarray(valid)[:, -1]
+    return np.asarray(valid, dtype=bool)[:, -1]
 
 
 def _batch(sf, L: int) -> Batch:
-    """The float32 `learned.batching.Batch` of the tracks to predict (one window; no ground truth)."""
+    """The float32 `learned.model.batching.Batch` of the tracks to predict (one window; no ground truth)."""
     f = sf.features
     P = len(sf.rows)
     t = {name: torch.from_numpy(np.ascontiguousarray(getattr(f, name), dtype=np.float32)) for name in FEATURE_FIELDS}
