@@ -1,4 +1,5 @@
-"""Test-time sampling of a trained generator (SPEC 6) and the ``sofgan`` / ``fsofgan`` predictors.
+"""Test-time sampling of a trained generator (SPEC 6); the evaluation's ``sofgan`` / ``fsofgan`` forecasts
+built on it are in `learned.model.forecast`.
 
 * ``direct``: k generator samples per pedestrian (CVAE goals from the prior z ~ N(0, α I)).
 * ``kmeans`` (Y-Net's test-time sampling, which the paper uses): with a CVAE, draw ``n_candidates`` = 1000
@@ -14,15 +15,13 @@ window, as a direct sample is.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
 
-from learned.model.batching import WindowSet
+from learned.model.batching import Batch, WindowSet
 from learned.model.networks import Generator, goal_path_baseline, shared_randn
 
 SAMPLING_METHODS = ("kmeans", "direct")
@@ -38,7 +37,6 @@ PathKind = Literal["generator", "baseline"]
 # 0.194/0.346 and 0.195/0.346 (docs/results.md).
 EVALUATION_KMEANS_MODE: KmeansMode = "joint"
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
-WEIGHTS_ROOT = Path(__file__).resolve().parents[1] / "weights"
 Method = Literal["kmeans", "direct"]
 
 
@@ -125,6 +123,49 @@ class Samples:
     ftraj: np.ndarray
 
 
+@dataclass(frozen=True)
+class SamplingOptions:
+    """What test-time sampling draws, checked once when made (`sample`, `learned.runtime.inference.sample_fast`,
+    `learned.runtime.predictor.Predictor` and `learned.runtime.online.OnlinePredictor` all take their options
+    through it, so they reject the same values with the same messages; the messages use the predictors'
+    names, ``samples`` for k and ``sampling`` for the method).
+
+    Attributes:
+        k: samples (or clusters) per pedestrian.
+        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
+        n_candidates: candidates clustered by ``"kmeans"`` (at least k).
+        kmeans_mode: how ``"kmeans"`` clusters CVAE goal candidates (None: the model's default; see `sample`).
+        goal_source: ``"prior"``, or the labelled oracles ``"posterior"`` and ``"truth"`` (see `sample`).
+        path: ``"generator"``, or ``"baseline"``: the constant-acceleration path to each goal (see `sample`).
+    """
+
+    k: int = 20
+    method: Method = "direct"
+    n_candidates: int = N_CANDIDATES
+    kmeans_mode: KmeansMode | None = None
+    goal_source: GoalSource = "prior"
+    path: PathKind = "generator"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.k, (bool, np.bool_)) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise ValueError(f"samples must be a positive integer, got {self.k!r}")
+        if self.method not in SAMPLING_METHODS:
+            raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {self.method!r}")
+        if self.method == "kmeans" and self.n_candidates < self.k:
+            raise ValueError(f"n_candidates ({self.n_candidates}) must be >= samples ({self.k})")
+        if self.kmeans_mode is not None and self.kmeans_mode not in KMEANS_MODES:
+            raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {self.kmeans_mode!r}")
+        if self.goal_source not in GOAL_SOURCES:
+            raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
+        if self.path not in PATH_KINDS:
+            raise ValueError(f"path must be one of {PATH_KINDS}, got {self.path!r}")
+
+    @property
+    def plain(self) -> bool:
+        """No explicit k-means mode, no oracle goals, no baseline path: the model's own test-time sampling."""
+        return self.kmeans_mode is None and self.goal_source == "prior" and self.path == "generator"
+
+
 def sample(
     model: Generator,
     data: WindowSet,
@@ -169,22 +210,11 @@ def sample(
             from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
             goal).
         path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
-            (`learned.model.goal_path_baseline`; both trajectories are that path).
+            (`learned.model.networks.goal_path_baseline`; both trajectories are that path).
     """
-    if kmeans_mode is not None and kmeans_mode not in KMEANS_MODES:
-        raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {kmeans_mode!r}")
-    if goal_source not in GOAL_SOURCES:
-        raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {goal_source!r}")
-    if path not in PATH_KINDS:
-        raise ValueError(f"path must be one of {PATH_KINDS}, got {path!r}")
-    if (goal_source != "prior" or path != "generator") and model.cvae is None:
+    opts = SamplingOptions(k, method, n_candidates, kmeans_mode, goal_source, path)
+    if (opts.goal_source != "prior" or opts.path != "generator") and model.cvae is None:
         raise ValueError("oracle goals and the goal baseline path need a model with a CVAE")
-    if method not in SAMPLING_METHODS:
-        raise ValueError(f"method must be one of {SAMPLING_METHODS}, got {method!r}")
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    if method == "kmeans" and n_candidates < k:
-        raise ValueError(f"n_candidates ({n_candidates}) must be >= k ({k})")
     if rng is None:
         rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,), generator=generator)))
     P = data.num_peds
@@ -203,8 +233,7 @@ def sample(
         with torch.no_grad():
             for start, stop in window_chunks(data.seq_start_end, chunk):
                 batch = data.peds(start, stop).to(device)
-                t, f = _sample_chunk(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
-                                     kmeans_mode, goal_source, path)
+                t, f = _sample_chunk(model, batch, opts, generator, rng, candidate_dtype)
                 traj[:, start:stop] = t
                 ftraj[:, start:stop] = f
     finally:
@@ -278,14 +307,12 @@ def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, wi
     return out
 
 
-def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
-                  candidate_dtype: torch.dtype | None, kmeans_mode: str | None = None, goal_source: str = "prior",
-                  path: str = "generator"):
-    n = batch.num_peds
-    if model.cvae is not None and (kmeans_mode is not None or goal_source != "prior" or path != "generator"):
-        return _sample_goals_then_paths(model, batch, k, method, generator, rng, n_candidates, candidate_dtype,
-                                        kmeans_mode, goal_source, path)
-    if method == "direct":
+def _sample_chunk(model: Generator, batch: Batch, opts: SamplingOptions, generator: torch.Generator | None,
+                  rng: np.random.Generator, candidate_dtype: torch.dtype | None) -> tuple[np.ndarray, np.ndarray]:
+    if model.cvae is not None and not opts.plain:  # without a CVAE the options fall back to plain
+        return _sample_goals_then_paths(model, batch, opts, generator, rng, candidate_dtype)
+    n, k, n_candidates = batch.num_peds, opts.k, opts.n_candidates
+    if opts.method == "direct":
         out = model(batch, k, generator, posterior=False)
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
     share = model.shared_windows(batch)
@@ -304,14 +331,15 @@ def _sample_chunk(model: Generator, batch, k: int, method: str, generator, rng, 
     return res[0], res[1]
 
 
-def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, generator, rng, n_candidates: int,
-                             candidate_dtype, kmeans_mode: str | None, goal_source: str, path: str):
+def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptions,
+                             generator: torch.Generator | None, rng: np.random.Generator,
+                             candidate_dtype: torch.dtype | None) -> tuple[np.ndarray, np.ndarray]:
     """CVAE models with an explicit k-means mode, oracle goals or the baseline path (see `sample`)."""
-    n = batch.num_peds
-    mode = kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
+    n, k, method, goal_source = batch.num_peds, opts.k, opts.method, opts.goal_source
+    mode = opts.kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
     share = batch.window_of if mode in ("joint", "matched") else None
     cvae = model.cvae
-    draws = n_candidates if method == "kmeans" else k
+    draws = opts.n_candidates if method == "kmeans" else k
     if goal_source == "truth":
         goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
     else:
@@ -328,109 +356,10 @@ def _sample_goals_then_paths(model: Generator, batch, k: int, method: str, gener
             goals = torch.from_numpy(centres).to(batch.X_r)
         else:
             goals = cand
-    if path == "baseline":
+    if opts.path == "baseline":
         base, _ = goal_path_baseline(batch.X_rel[:, -1], goals - batch.X_r[None, :, -1], model.config.pred_len)
         b = base.double().cpu().numpy()
         return b, b.copy()
     noise = shared_randn(k, n, model.config.noise_dim, generator, batch.X_rel, share)
     out = model.run(batch, goals, noise)
     return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
-
-
-# -------------------------------------------------------------------------------------------- predictors
-def scene_of(windows) -> str:
-    """The leave-one-out scene of windows read by `learned.data.load_split` (``<root>/<scene>/<split>/``)."""
-    scenes = {Path(f).parent.parent.name for f in windows.files}
-    if len(scenes) != 1:
-        raise ValueError(f"windows come from several scene folders {sorted(scenes)}; pass weights explicitly")
-    return scenes.pop()
-
-
-def features_for(windows, obstacles: str = "mask"):
-    """`learned.features.Features` of ``windows``: the cached split when it is exactly these windows, else
-    computed (seconds)."""
-    import sfm
-    from learned.features.dataset import compute_features, obstacle_paths, split_features
-    from learned.protocol.scenes import read_wkt
-
-    split = {Path(f).parent.name for f in windows.files}
-    try:
-        if len(split) == 1:
-            f = split_features(scene_of(windows), split.pop(), obstacles=obstacles)
-            if np.array_equal(f.ped_ids, windows.ped_ids) and np.array_equal(f.frames, windows.frames):
-                return f
-    except ValueError:
-        pass  # not a split under the data root: compute from the windows themselves
-    paths = obstacle_paths(windows.files, obstacles)
-    loaded: dict[Path, sfm.Obstacles] = {}
-    obst = []
-    for p in paths:
-        if p is not None and p not in loaded:
-            loaded[p] = sfm.Obstacles.from_geometries(read_wkt(p))
-        obst.append(None if p is None else loaded[p])
-    return compute_features(windows, obst)
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_generator(path: str) -> Generator:
-    from learned.model.checkpoint import load_generator
-
-    return load_generator(path)
-
-
-def make_predictor(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
-                   method: Method = "kmeans", n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                   bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = EVALUATION_KMEANS_MODE,
-                   goal_source: GoalSource = "prior", path: PathKind = "generator"):
-    """A `learned.evaluate.Predictor` for a trained generator.
-
-    Args:
-        output: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN, integrated forces).
-        weights: a generator file, or a folder holding ``<scene>/generator.safetensors`` (the test scene is
-            read from the windows' file paths); default `WEIGHTS_ROOT` (``learned/weights``).
-        method: ``"kmeans"`` or ``"direct"``.
-        n_candidates: for ``kmeans``.
-        threads: ``torch.set_num_threads`` before predicting (None: leave it).
-        bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
-        kmeans_mode, goal_source, path: as `sample`; the benchmark's default is `EVALUATION_KMEANS_MODE`.
-    """
-    from learned.model.checkpoint import GENERATOR_FILE
-
-    if output not in ("traj", "ftraj"):
-        raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
-    root = Path(weights) if weights is not None else WEIGHTS_ROOT
-
-    def predict(windows, samples: int, rng: np.random.Generator) -> np.ndarray:
-        weights_file = root if root.is_file() else root / scene_of(windows) / GENERATOR_FILE
-        if not weights_file.is_file():
-            raise ValueError(f"no SoFGAN weights at {weights_file}; train them with `sofgan train --scene "
-                             f"{scene_of(windows)}` or pass --weights")
-        if threads is not None:
-            torch.set_num_threads(threads)
-        model = _cached_generator(str(weights_file))
-        obstacles = model.metadata.get("obstacles", "mask")
-        data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
-        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
-        s = sample(model, data, samples, method, generator=gen, rng=rng, n_candidates=n_candidates,
-                   candidate_dtype=torch.bfloat16 if bf16_candidates else None, kmeans_mode=kmeans_mode,
-                   goal_source=goal_source, path=path)
-        rel = s.traj if output == "traj" else s.ftraj
-        return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
-
-    return predict
-
-
-def register_predictors(*, weights: str | Path | None = None, method: Method = "kmeans",
-                        n_candidates: int = N_CANDIDATES, threads: int | None = None,
-                        bf16_candidates: bool = False, kmeans_mode: KmeansMode | None = EVALUATION_KMEANS_MODE,
-                        goal_source: GoalSource = "prior") -> None:
-    """Register ``sofgan``, ``fsofgan`` and ``goal-ca`` (the constant-acceleration path to the model's goals)
-    with `learned.protocol.evaluate` (replacing earlier registrations); the arguments are `make_predictor`'s."""
-    from learned.protocol.evaluate import register_predictor
-
-    for name, output, path in (("sofgan", "traj", "generator"), ("fsofgan", "ftraj", "generator"),
-                               ("goal-ca", "traj", "baseline")):
-        register_predictor(name, make_predictor(output, weights=weights, method=method, n_candidates=n_candidates,
-                                                threads=threads, bf16_candidates=bf16_candidates,
-                                                kmeans_mode=kmeans_mode, goal_source=goal_source, path=path),
-                           replace=True)
