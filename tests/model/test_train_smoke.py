@@ -121,7 +121,7 @@ def test_variants_and_json_configs() -> None:
     assert nf.goal_input == "none" and not nf.use_bins and not nf.use_total_force
     c = config_from_json('{"epochs": 3, "generator": {"goal_encoding": "force", "cvae": {"test_variance": 2}}}')
     assert c.epochs == 3 and c.generator.goal_encoding == "force" and c.generator.cvae.test_variance == 2
-    assert c.generator.cvae.decoder_dims == (1024, 512, 1024)  # untouched fields keep their defaults
+    assert c.generator.cvae.decoder_dims == variant_config("sofgan").generator.cvae.decoder_dims  # untouched fields keep their defaults
     assert TrainConfig(**json.loads(json.dumps(__import__("dataclasses").asdict(c)))) == c
     with pytest.raises(ValueError, match="unknown"):
         config_from_json('{"epoch": 3}')
