@@ -38,6 +38,14 @@ def fp32():
     return Predictor.from_pretrained("zara1", threads=1, precision="fp32")
 
 
+@pytest.fixture(scope="module")
+def reads_forces():
+    # A model whose output depends on the force inputs: the shipped HOTEL generator (kept epoch 5) corrects
+    # its goal path from them. ZARA1's kept epoch 0, the bare path to the goal, which reads no forces
+    # (docs/training.md), so robots and walls cannot change its samples.
+    return Predictor.from_pretrained("hotel", threads=1, precision="fp32")
+
+
 def _window_history(w, win: int):
     """Everybody present in the 9 raw frames ending at window ``win``'s last observed frame (the 8 observed
     ones and the one before), as an array history with a mask; and the window's own pedestrians."""
@@ -183,7 +191,8 @@ def test_gaps_are_interpolated() -> None:
     np.testing.assert_array_equal(m2, lead)  # nothing before the first or after the last observation
 
 
-def test_robots_exert_forces_but_are_not_predicted(fp32) -> None:
+def test_robots_exert_forces_but_are_not_predicted(reads_forces) -> None:
+    fp32 = reads_forces
     # A pedestrian walking along +x, a robot ahead of it walking towards it.
     p = np.column_stack([np.arange(8) * 0.5, np.zeros(8)])[None]
     robot = np.column_stack([8.0 - np.arange(8) * 0.3, np.full(8, 0.2)])[None]  # always ahead of it
@@ -208,7 +217,8 @@ def test_robots_exert_forces_but_are_not_predicted(fp32) -> None:
                                   fp32.predict({1: p[0]}, robots={"r": robot[0]}, seed=0).samples)
 
 
-def test_obstacles_from_geometries_wkt_and_ros_maps(fp32, tmp_path) -> None:
+def test_obstacles_from_geometries_wkt_and_ros_maps(reads_forces, tmp_path) -> None:
+    fp32 = reads_forces
     from PIL import Image
     from shapely.geometry import box
 
