@@ -32,9 +32,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from learned.model import losses
 from learned.model.augment import augment
 from learned.model.batching import Batch, WindowSet
 from learned.model.networks import GoalCVAE
+from learned.protocol.metrics import ade_fde
 
 
 @dataclass(frozen=True)
@@ -83,11 +85,11 @@ def goal_step_loss(cvae: GoalCVAE, batch: Batch, config: GoalTrainConfig, genera
     # One decoder pass over posterior and prior rows: its batch norm sees one batch.
     goals = cvae.decode(X_r, z)  # [1 + n_prior, P, 2]
     recon = ((goals[0] - g) ** 2).sum(-1).mean()
-    kl = (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
+    kl = losses.kl_loss(mu, logvar)
     loss = recon + config.lambda_kl * torch.clamp(kl, min=config.free_bits)
     terms = {"recon": recon.item(), "kl": kl.item()}
     if n_prior:
-        best = torch.sqrt(((goals[1:] - g) ** 2).sum(-1) + 1e-10).min(0).values.mean()
+        best = losses.goal_loss(goals[1:], g)
         loss = loss + config.lambda_best * best
         terms["best_of_k"] = best.item()
     terms["loss"] = loss.item()
@@ -95,26 +97,17 @@ def goal_step_loss(cvae: GoalCVAE, batch: Batch, config: GoalTrainConfig, genera
 
 
 # ----------------------------------------------------------------------------------------- diagnostics
-def _fde(goals: np.ndarray, truth: np.ndarray, window_of: np.ndarray, num_windows: int) -> tuple[float, float]:
-    """Best-of-k goal error (m): agent mode (per pedestrian) and scene mode (per window, summed)."""
-    err = np.linalg.norm(goals - truth[None], axis=-1)  # [k, P]
-    per_window = np.zeros((err.shape[0], num_windows))
-    np.add.at(per_window.T, window_of, err.T)
-    best_w = per_window.argmin(0)[window_of]
-    return float(err.min(0).mean()), float(err[best_w, np.arange(err.shape[1])].mean())
+def _fde(goals: np.ndarray, truth: np.ndarray, seq_start_end: np.ndarray) -> tuple[float, float]:
+    """Best-of-k goal error (m), agent mode and scene mode: the benchmark's mFDE of one-step "trajectories"."""
+    return tuple(ade_fde(goals[:, :, None], truth[:, None], seq_start_end, mode=m)[1] for m in ("agent", "scene"))
 
 
 def prior_goals(cvae: GoalCVAE, X_r: torch.Tensor, k: int, scale: float, generator: torch.Generator,
                 window_of: torch.Tensor | None = None) -> np.ndarray:
     """``[k, P, 2]`` prior goals with latent standard deviation ``scale``, through `GoalCVAE.sample_prior`
     (eval mode: the decoder runs in row chunks; k·P rows at once would need gigabytes of activations)."""
-    config = cvae.config
-    cvae.config = replace(config, test_variance=scale * scale)
-    try:
-        with torch.no_grad():
-            return cvae.sample_prior(X_r, k, generator, window_of=window_of).double().numpy()
-    finally:
-        cvae.config = config
+    with torch.no_grad():
+        return cvae.sample_prior(X_r, k, generator, window_of=window_of, scale=scale).double().numpy()
 
 
 def goal_diagnostics(cvae: GoalCVAE, data: WindowSet, *, scale: float = 1.0, samples: int = 20, seed: int = 0,
@@ -141,11 +134,11 @@ def goal_diagnostics(cvae: GoalCVAE, data: WindowSet, *, scale: float = 1.0, sam
         batch = data.peds(0, stop)
         X_r, g = batch.X_r, batch.g_r_GT
         truth = g.double().numpy()
-        w_of, W = batch.window_of.numpy(), batch.num_windows
+        sse_b = batch.seq_start_end.numpy()
         gen = torch.Generator().manual_seed(seed)
         goals = prior_goals(cvae, X_r, samples, scale, gen)
         out = {"peds": float(stop)}
-        out["fde_direct_agent"], out["fde_direct_scene"] = _fde(goals, truth, w_of, W)
+        out["fde_direct_agent"], out["fde_direct_scene"] = _fde(goals, truth, sse_b)
         err = np.linalg.norm(goals - truth[None], axis=-1)
         out["single"] = float(err[0].mean())
         mean = goals.mean(0)
@@ -154,10 +147,10 @@ def goal_diagnostics(cvae: GoalCVAE, data: WindowSet, *, scale: float = 1.0, sam
         if kmeans_candidates:
             cand = prior_goals(cvae, X_r, kmeans_candidates, scale, gen)
             centres = cluster(cand, samples, np.random.default_rng(seed))
-            out["fde_kmeans_agent"], out["fde_kmeans_scene"] = _fde(centres, truth, w_of, W)
+            out["fde_kmeans_agent"], out["fde_kmeans_scene"] = _fde(centres, truth, sse_b)
         with torch.no_grad():
             mu, logvar = cvae.encode(X_r, g)
-            out["kl"] = float((-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean())
+            out["kl"] = float(losses.kl_loss(mu, logvar))
             rec = cvae.decode(X_r, mu.unsqueeze(0))[0].double().numpy()
         out["recon_mu"] = float(np.linalg.norm(rec - truth, axis=-1).mean())
         last = X_r[:, -1].double().numpy()
@@ -167,7 +160,7 @@ def goal_diagnostics(cvae: GoalCVAE, data: WindowSet, *, scale: float = 1.0, sam
         # CVM-S-20 on relative coordinates (the goal is the last predicted position).
         obs = X_r.double().numpy()
         cs = cvm_s(obs, samples, np.random.default_rng(seed), pred_len=L)[:, :, -1]  # [k, P, 2]
-        out["cvm_s_agent"], out["cvm_s_scene"] = _fde(cs, truth, w_of, W)
+        out["cvm_s_agent"], out["cvm_s_scene"] = _fde(cs, truth, sse_b)
         return out
     finally:
         cvae.train(was)

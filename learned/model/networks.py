@@ -408,8 +408,9 @@ class GoalCVAE(nn.Module):
 
     def sample_prior(self, X_r: Tensor, k: int, generator: torch.Generator | None, *,
                      dtype: torch.dtype | None = None, rows_per_chunk: int = 4096,
-                     window_of: Tensor | None = None) -> Tensor:
-        """Test-time goals ``[k, P, 2]``: z ~ N(0, α I) (one z per window and sample given ``window_of``).
+                     window_of: Tensor | None = None, scale: float | None = None) -> Tensor:
+        """Test-time goals ``[k, P, 2]``: z ~ N(0, α I) (one z per window and sample given ``window_of``;
+        ``scale``: another standard deviation than √α, as the choice of α on validation tries).
 
         In eval mode θ_d runs with its batch norms folded into the linear layers (same function, less
         memory traffic), ``rows_per_chunk`` rows at a time (about 16 MB of activations: cache-friendly), and
@@ -418,7 +419,7 @@ class GoalCVAE(nn.Module):
         on the chunking.
         """
         z = shared_randn(k, X_r.shape[0], self.config.latent_dim, generator, X_r, window_of) \
-            * math.sqrt(self.config.test_variance)
+            * (math.sqrt(self.config.test_variance) if scale is None else scale)
         if self.training:
             return self.decode(X_r, z)
         layers = self._folded_decoder(dtype or X_r.dtype)

@@ -344,9 +344,7 @@ def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptio
         goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
     else:
         if goal_source == "posterior":
-            mu, logvar = cvae.encode(batch.X_r, batch.g_r_GT)
-            eps = shared_randn(draws, n, mu.shape[1], generator, mu, share)
-            cand = cvae.decode(batch.X_r, mu.unsqueeze(0) + torch.exp(0.5 * logvar).unsqueeze(0) * eps)
+            cand = cvae.sample_posterior(batch.X_r, batch.g_r_GT, draws, generator, share)[0]
         else:
             cand = cvae.sample_prior(batch.X_r, draws, generator, dtype=candidate_dtype, window_of=share)
         if method == "kmeans":

@@ -17,13 +17,6 @@ def predictor():
     return Predictor.from_pretrained("zara1", threads=1, precision="fp32")
 
 
-@pytest.fixture(scope="module")
-def reads_forces():
-    # The shipped HOTEL generator corrects its goal path from the force inputs; ZARA1's is the bare path to
-    # its goal (kept epoch 0), which robots cannot change (docs/training.md).
-    return Predictor.from_pretrained("hotel", threads=1, precision="fp32")
-
-
 # Ground truth: track id -> (first grid step, end grid step, start position, velocity in m/s). Track 3 leaves
 # after step 6, track 4 arrives at step 5, track 5 is there for two steps only.
 TRACKS = {1: (0, 20, (0.0, 0.0), (1.0, 0.1)), 2: (0, 20, (6.0, 1.0), (-1.1, 0.0)), 3: (0, 7, (2.0, -2.0), (0.6, 0.5)),

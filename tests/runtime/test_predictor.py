@@ -38,14 +38,6 @@ def fp32():
     return Predictor.from_pretrained("zara1", threads=1, precision="fp32")
 
 
-@pytest.fixture(scope="module")
-def reads_forces():
-    # A model whose output depends on the force inputs: the shipped HOTEL generator (kept epoch 5) corrects
-    # its goal path from them. ZARA1's kept epoch 0, the bare path to the goal, which reads no forces
-    # (docs/training.md), so robots and walls cannot change its samples.
-    return Predictor.from_pretrained("hotel", threads=1, precision="fp32")
-
-
 def _window_history(w, win: int):
     """Everybody present in the 9 raw frames ending at window ``win``'s last observed frame (the 8 observed
     ones and the one before), as an array history with a mask; and the window's own pedestrians."""
