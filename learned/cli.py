@@ -88,6 +88,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"sofgan evaluate: error: unknown model {args.model!r}; choose from {', '.join(EVALUATION_MODELS)}",
               file=sys.stderr)
         return 2
+    if args.model in TRAINED_MODELS:
+        _openmp_threads(args.threads)
     try:
         forecast = EVALUATION_MODELS[args.model](args)
     except ImportError as exc:
@@ -124,9 +126,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _openmp_threads(threads: int) -> None:
+    """Cap OpenMP and MKL at ``threads`` before torch loads (unless the caller's environment says
+    otherwise). ``torch.set_num_threads`` alone left an OpenMP worker spinning beside a one-thread training
+    here: two such trainings on the 2-core VM ran stage 1 in 19 min instead of 1 min (docs/training.md)."""
+    import os
+
+    if "torch" not in sys.modules:
+        for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, str(threads))
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
+    _openmp_threads(args.threads)
     try:
         from learned.model.train import config_from_json, default_out_dir, saved_config, train
     except ImportError as exc:
@@ -207,6 +221,43 @@ def _cmd_features(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from learned.apps.sweep.grid import load_grid
+    from learned.apps.sweep.table import write_table
+
+    try:
+        grid = load_grid(args.grid)
+    except ValueError as exc:
+        print(f"sofgan sweep: error: {exc}", file=sys.stderr)
+        return 2
+    sweep_dir = Path(args.root) / grid.name
+    if args.dry_run:
+        from learned.apps.sweep.runner import is_done
+
+        for job in grid.jobs:
+            state = "done" if is_done(job, sweep_dir) else "to run"
+            print(f"{job.kind:<8} {job.name:<40} {state:<7} {job.folder(sweep_dir)}")
+        return 0
+    if not args.table_only:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:  # not imported here: Ray reads its settings at import
+            print("sofgan sweep: error: needs Ray; install the 'sweep' extra: pip install -e '.[sweep]'",
+                  file=sys.stderr)
+            return 2
+        from learned.apps.sweep.runner import run_sweep
+
+        report = run_sweep(grid, sweep_dir, address=args.address, num_cpus=args.num_cpus,
+                           progress=not args.no_progress)
+    js, md = write_table(grid, sweep_dir, args.table_dir)
+    print(f"table: {md} ({js})")
+    if not args.table_only and report.count("failed") + report.count("skipped"):
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sofgan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -275,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--variant", choices=("sofgan", "paper", "wo1", "wo2", "noforce"),
                     help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
                          "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
-                         "augmentation), noforce (no CVAE, no force inputs)")
+                         "augmentation), noforce (sofgan without the force inputs R_p and F_total_obs)")
     tr.add_argument("--stage", choices=("both", "goal", "generator"), default="both",
                     help="two-stage variants: 'goal' trains only stage 1 (the goal module), 'generator' only "
                          "stage 2 (needs stage 1's result in --out); 'both' (default) trains stage 1, or reuses "
@@ -296,6 +347,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--profile", type=int, metavar="STEPS",
                     help="only time STEPS training steps (after 3 warm-up steps) and one validation; write nothing")
     tr.set_defaults(func=_cmd_train)
+
+    sw = sub.add_parser("sweep", help="a grid of trainings, evaluations or engine simulations as Ray tasks "
+                                      "(docs/sweep.md; needs the 'sweep' extra)")
+    sw.add_argument("grid", help="the grid file (TOML; docs/sweep.md)")
+    sw.add_argument("--root", default="runs", help="sweeps folder: jobs go to ROOT/<grid name>/ (default: runs)")
+    sw.add_argument("--address", help="join this Ray cluster (e.g. 10.0.0.5:6379) instead of starting Ray "
+                                      "locally on 127.0.0.1")
+    sw.add_argument("--num-cpus", type=int, help="CPUs of the local Ray instance (default: all)")
+    sw.add_argument("--table-dir", help="write table.json/table.md here too (default: the sweep folder)")
+    sw.add_argument("--table-only", action="store_true", help="run nothing: only collect the finished jobs' table")
+    sw.add_argument("--dry-run", action="store_true", help="list the jobs, their folders and whether they are done")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar (the per-job lines stay)")
+    sw.set_defaults(func=_cmd_sweep)
 
     sc = sub.add_parser("scenes", help="build the scene obstacle files (data/scenes) or draw their pictures")
     sc.add_argument("action", choices=("build", "draw"),

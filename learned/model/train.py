@@ -153,8 +153,9 @@ def variant_config(name: str) -> TrainConfig:
     * ``sofgan``: CVAE goals, augmentation (the paper's SoFGAN);
     * ``wo1``: M(w/o1), no CVAE: the goal force ``f_goal`` is the goal input;
     * ``wo2``: M(w/o2), M(w/o1) without augmentation;
-    * ``noforce``: M(w/o1) without ``f_goal``, ``R_p`` and ``F_total_obs``: a plain trajectory GAN on
-      ``X_rel``, to measure what the social-force inputs bring.
+    * ``noforce``: ``sofgan`` without the force inputs ``R_p`` and ``F_total_obs``: the same goal module
+      (which reads no forces) and a generator that reads only ``X_rel`` and its goal, to measure what the
+      social-force inputs bring to the model we ship.
     """
     base = TrainConfig()
     g = base.generator
@@ -167,7 +168,8 @@ def variant_config(name: str) -> TrainConfig:
     if name == "wo2":
         return replace(base, generator=replace(g, goal_input="force"), rotate=False, mirror=False)
     if name == "noforce":
-        return replace(base, generator=replace(g, goal_input="none", use_bins=False, use_total_force=False))
+        two = two_stage_config()
+        return replace(two, generator=replace(two.generator, use_bins=False, use_total_force=False))
     raise ValueError(f"unknown variant {name!r}; known: {VARIANTS}")
 
 

@@ -117,8 +117,9 @@ def test_variants_and_json_configs() -> None:
     assert wo1.generator.goal_input == "force" and wo1.rotate and wo1.mirror
     wo2 = variant_config("wo2")
     assert wo2.generator.goal_input == "force" and not (wo2.rotate or wo2.mirror)
-    nf = variant_config("noforce").generator
-    assert nf.goal_input == "none" and not nf.use_bins and not nf.use_total_force
+    nf = variant_config("noforce")
+    assert not nf.generator.use_bins and not nf.generator.use_total_force
+    assert replace(nf, generator=replace(nf.generator, use_bins=True, use_total_force=True)) == variant_config("sofgan")
     c = config_from_json('{"epochs": 3, "generator": {"goal_encoding": "force", "cvae": {"test_variance": 2}}}')
     assert c.epochs == 3 and c.generator.goal_encoding == "force" and c.generator.cvae.test_variance == 2
     assert c.generator.cvae.decoder_dims == variant_config("sofgan").generator.cvae.decoder_dims  # untouched fields keep their defaults
