@@ -11,7 +11,27 @@ if TYPE_CHECKING:
     from learned.protocol.evaluate import ForecastFn
 
 
+def _use_data(args: argparse.Namespace) -> None:
+    """``--data DIR`` is ``SOFGAN_DATA=DIR`` for everything the command runs (`learned.protocol.data.data_root`)."""
+    import os
+    from pathlib import Path
+
+    if getattr(args, "data", None):
+        if not Path(args.data).expanduser().is_dir():
+            print(f"sofgan {args.command}: error: no ETH/UCY data folder {args.data} (given by --data)",
+                  file=sys.stderr)
+            sys.exit(2)
+        os.environ["SOFGAN_DATA"] = args.data
+
+
+def _add_data_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", metavar="DIR",
+                        help="ETH/UCY folder of <scene>/<split>/*.txt (default: $SOFGAN_DATA, else the copy "
+                             "installed with the package)")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
+    _use_data(args)
     try:
         from learned.apps.replay import run_replay
     except ImportError as exc:
@@ -84,6 +104,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from learned.protocol.evaluate import evaluate, format_tables
 
     t0 = time.perf_counter()
+    _use_data(args)
     if args.model not in EVALUATION_MODELS:
         print(f"sofgan evaluate: error: unknown model {args.model!r}; choose from {', '.join(EVALUATION_MODELS)}",
               file=sys.stderr)
@@ -141,6 +162,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
     _openmp_threads(args.threads)
+    _use_data(args)
     try:
         from learned.model.train import config_from_json, default_out_dir, saved_config, train
     except ImportError as exc:
@@ -206,6 +228,7 @@ def _cmd_features(args: argparse.Namespace) -> int:
 
     from learned.features.dataset import build_all
 
+    _use_data(args)
     t0 = time.perf_counter()
     try:
         reports = build_all(tuple(args.scenes), tuple(args.splits), obstacles=args.obstacles,
@@ -277,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     demo.add_argument("--gif-frames", type=int, default=60, help="frames in the animated GIF (default: 60; 0: none)")
     demo.add_argument("--progress", action="store_true", help="show a progress bar")
+    _add_data_option(demo)
     demo.set_defaults(func=_cmd_demo)
 
     sim = sub.add_parser("simulate", help="the engine alone: a crowd and a robot crossing a hall with pillars")
@@ -319,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--save-trajectories", metavar="DIR",
                     help="write every test window (obs, gt, samples) in the Joint-Metrics-Matter layout "
                          "DIR/<scene>/<file>/<last observed frame>/")
+    _add_data_option(ev)
     ev.set_defaults(func=_cmd_evaluate)
 
     tr = sub.add_parser("train", help="train SoFGAN on one leave-one-out split (needs the 'learned' extra)")
@@ -346,6 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--profile", type=int, metavar="STEPS",
                     help="only time STEPS training steps (after 3 warm-up steps) and one validation; write nothing")
+    _add_data_option(tr)
     tr.set_defaults(func=_cmd_train)
 
     sw = sub.add_parser("sweep", help="a grid of trainings, evaluations or engine simulations as Ray tasks "
@@ -361,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-progress", action="store_true", help="no progress bar (the per-job lines stay)")
     sw.set_defaults(func=_cmd_sweep)
 
-    sc = sub.add_parser("scenes", help="build the scene obstacle files (data/scenes) or draw their pictures")
+    sc = sub.add_parser("scenes", help="build the scene obstacle files (learned/protocol/assets/scenes) or draw their pictures")
     sc.add_argument("action", choices=("build", "draw"),
                     help="build: obstacles_*.wkt from oracle.png/H_sgan.txt/map.xml; draw: docs/scenes/*.png")
     sc.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
@@ -380,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--min-peds", type=int, default=1, help="minimum complete pedestrians per window (default: 1)")
     ft.add_argument("--bins", type=int, default=4, help="M, angle bins (default: 4)")
     ft.add_argument("--cache-dir", help="cache folder (default: .cache/features in the repository)")
+    _add_data_option(ft)
     ft.set_defaults(func=_cmd_features)
     return parser
 

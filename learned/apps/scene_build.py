@@ -1,6 +1,6 @@
-"""Building the shipped scene obstacle files (``sofgan scenes build``): ``data/scenes/<scene>/obstacles_*.wkt``.
+"""Building the shipped scene obstacle files (``sofgan scenes build``): ``learned/protocol/assets/scenes/<scene>/obstacles_*.wkt``.
 
-Two sources, both in the Social-GAN world frame of `data/eth_ucy` (metres), read through
+Two sources, both in the Social-GAN world frame of the ETH/UCY data (metres), read through
 `learned.protocol.scenes`:
 
 * ``"mask"`` (all five scenes): the walkable mask ``oracle.png`` (1 = walkable) taken through ``H_sgan.txt``

@@ -58,7 +58,20 @@ from learned.protocol.scenes import MAP_SCENES, obstacle_file, read_wkt
 
 FEATURES_VERSION: Final = 1  # bump when the definitions above change
 N_BINS: Final = 4  # M, angle bins (SPEC 6)
-CACHE_DIR: Final = Path(__file__).resolve().parents[2] / ".cache" / "features"
+CACHE_ENV: Final = "SOFGAN_CACHE"
+
+
+def default_cache_dir() -> Path:
+    """``$SOFGAN_CACHE``, else ``.cache/features`` of the checkout this package runs from (a folder with a
+    ``pyproject.toml`` above the package), else ``$XDG_CACHE_HOME/sofgan/features`` (``~/.cache``): an
+    installed package never writes into its own folder."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    checkout = Path(__file__).resolve().parents[2]
+    if (checkout / "pyproject.toml").is_file():
+        return checkout / ".cache" / "features"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sofgan" / "features"
+
 
 ObstacleChoice = Literal["mask", "map", "none"]
 OBSTACLE_CHOICES: Final = ("mask", "map", "none")
@@ -344,7 +357,7 @@ def cache_key(
 
 def cache_path(scene: str, split: str, cache_dir: str | Path | None = None) -> Path:
     """Where `split_features` keeps ``scene``/``split``: ``<cache_dir>/<scene>_<split>.npz``."""
-    return Path(cache_dir if cache_dir is not None else CACHE_DIR) / f"{scene}_{split}.npz"
+    return Path(cache_dir if cache_dir is not None else default_cache_dir()) / f"{scene}_{split}.npz"
 
 
 def _read_cache(path: Path, key: str) -> Features | None:
@@ -388,7 +401,8 @@ def split_features(
         obstacles: ``"mask"`` (oracle.png obstacles of each file's scene), ``"map"`` (map.xml for ETH/HOTEL
             files, the mask for UCY files) or ``"none"``.
         min_peds: minimum complete pedestrians per window, as in `load_split`.
-        data_root: trajectory root (default ``data/eth_ucy``); scenes_root: scene assets (``data/scenes``).
+        data_root: trajectory root (default: `learned.protocol.data.data_root`); scenes_root: scene assets
+            (default: the package's ``assets/scenes``).
         cache_dir: default ``.cache/features`` in the repository.
         use_cache: False computes without reading or writing the cache.
     """

@@ -16,21 +16,47 @@ Protocol (Social GAN's `TrajectoryDataset`, made exact):
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
 from pathlib import Path
 from typing import Final, Sequence
 
 import numpy as np
 
-DT: Final = 0.4  # s per dataset step: 10 video frames at 25 fps (SPEC 1; ETH really is ~0.67 s, see data/README.md)
+DT: Final = 0.4  # s per dataset step: 10 video frames at 25 fps (SPEC 1; ETH really is ~0.67 s, see learned/protocol/assets/README.md)
 OBS_LEN: Final = 8  # observed steps, 3.2 s (paper section 5)
 PRED_LEN: Final = 12  # predicted steps, 4.8 s (paper section 5)
 DECIMALS: Final = 4  # rounding of positions, as Social GAN's loader
 SCENES: Final = ("eth", "hotel", "zara1", "zara2", "univ")  # the paper's column order
 SPLITS: Final = ("train", "val", "test")
 
-# The data ships in the repository next to the package (an editable install or a checkout finds it here);
-# elsewhere pass `root=`.
-DATA_ROOT: Final = Path(__file__).resolve().parents[2] / "data" / "eth_ucy"
+# The data is package data of this package (learned/protocol/assets, with its provenance in README.md there):
+# a checkout, an editable install and an installed wheel all find it. `data_root` says where it is read from.
+PACKAGE_DATA: Final = Path(__file__).resolve().parent / "assets" / "eth_ucy"
+DATA_ENV: Final = "SOFGAN_DATA"
+
+
+def data_root(root: str | Path | None = None) -> Path:
+    """The folder of ``<scene>/<split>/*.txt`` trajectories: the first of ``root`` (an argument, or
+    ``--data DIR`` on the command line), the environment variable ``SOFGAN_DATA``, and the package's own
+    copy ``learned/protocol/assets/eth_ucy`` (installed with the package; the same folder in a checkout).
+
+    Raises:
+        ValueError: the folder named by ``root`` or ``SOFGAN_DATA`` does not exist (no silent fallback to
+            another data set), or none is given and the package's copy is missing; the message names
+            every place tried.
+    """
+    env = os.environ.get(DATA_ENV) or None
+    for origin, candidate in (("the argument", root), (f"${DATA_ENV}", env)):
+        if candidate is not None:
+            path = Path(candidate).expanduser()
+            if not path.is_dir():
+                raise ValueError(f"no ETH/UCY data folder {path} (given by {origin})")
+            return path
+    if PACKAGE_DATA.is_dir():
+        return PACKAGE_DATA
+    raise ValueError(f"no ETH/UCY data: tried the argument (none), ${DATA_ENV} (unset) and the package data "
+                     f"{PACKAGE_DATA} (missing); pass --data DIR or set {DATA_ENV} to a folder of "
+                     "<scene>/<split>/*.txt")
 
 
 # --------------------------------------------------------------------------------------------- reading
@@ -415,10 +441,10 @@ def load_files(
 
 
 def split_files(scene: str, split: str, root: str | Path | None = None) -> list[Path]:
-    """The sorted ``*.txt`` files of ``<root>/<scene>/<split>/`` (root defaults to the repo's data)."""
+    """The sorted ``*.txt`` files of ``<root>/<scene>/<split>/`` (root: see `data_root`)."""
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-    base = Path(root) if root is not None else DATA_ROOT
+    base = data_root(root)
     folder = base / scene / split
     if not folder.is_dir():
         known = sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
@@ -438,7 +464,7 @@ def load_split(
         scene: ``eth``, ``hotel``, ``univ``, ``zara1`` or ``zara2`` (any folder under ``root``).
         split: ``train``, ``val`` or ``test``.
         min_peds: minimum complete pedestrians per window (1 = default evaluation; 2 = Social GAN).
-        root: folder holding ``<scene>/<split>/*.txt``; defaults to ``data/eth_ucy`` in this repository.
+        root: folder holding ``<scene>/<split>/*.txt``; default: `data_root` (``$SOFGAN_DATA`` or the package's).
         skip: stride between window starts in unique frames.
 
     Returns:

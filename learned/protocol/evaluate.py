@@ -109,7 +109,7 @@ def evaluate(
         min_peds: minimum complete pedestrians per window (1 = default; 2 = Social GAN's loader).
         seed: seeds one generator per scene (keyed by scene name).
         progress: show a tqdm bar over scenes (on stderr).
-        root: data folder; defaults to the repository's ``data/eth_ucy``.
+        root: data folder; default: `learned.protocol.data.data_root`.
         save_trajectories: a folder: every test window's observation, ground truth and samples are written
             there in the Joint-Metrics-Matter layout (`learned.protocol.formats.write_jmm`), one subfolder per
             scene.

@@ -1,7 +1,7 @@
 """Scene assets of the five ETH/UCY scenes (SPEC 3): readers of the images, homographies, maps and the
 shipped WKT obstacle files, in world metres.
 
-Two obstacle sources, both in the Social-GAN world frame of `data/eth_ucy` (metres):
+Two obstacle sources, both in the Social-GAN world frame of the ETH/UCY data (metres):
 
 * ``"mask"`` (all five scenes): the walkable mask ``oracle.png`` (1 = walkable) taken through ``H_sgan.txt``
   (``[x, y, 1]^T ~ H_sgan [col, row, 1]^T``) by `sfm.Obstacles.from_mask`: one polygon per connected
@@ -9,7 +9,7 @@ Two obstacle sources, both in the Social-GAN world frame of `data/eth_ucy` (metr
 * ``"map"`` (ETH and HOTEL only; UCY has no such map): OpenTraj's ``map.xml``. Its segments, chained where
   one ends exactly where the next begins, become line strings (walls); its circles become polygons.
 
-``sofgan scenes build`` (`learned.apps.scene_build`) writes ``data/scenes/<scene>/obstacles_mask.wkt`` and,
+``sofgan scenes build`` (`learned.apps.scene_build`) writes ``assets/scenes/<scene>/obstacles_mask.wkt`` and,
 for ETH/HOTEL, ``obstacles_map.wkt``; `scene_obstacles` reads those shipped files, so nothing is rebuilt at
 run time. ``sofgan scenes draw`` makes the overlay pictures (`learned.apps.scene_pictures`).
 """
@@ -29,7 +29,7 @@ ObstacleSource = Literal["mask", "map"]
 OBSTACLE_SOURCES: Final = ("mask", "map")
 MAP_SCENES: Final = ("eth", "hotel")  # the scenes with an OpenTraj map.xml
 
-SCENES_ROOT: Final = Path(__file__).resolve().parents[2] / "data" / "scenes"
+SCENES_ROOT: Final = Path(__file__).resolve().parent / "assets" / "scenes"  # package data (assets/README.md)
 
 WKT_DECIMALS: Final = 6  # µm in world metres: far below the half-pixel (1 cm) simplification
 _OPENTRAJ_NS: Final = "https://github.com/amiryanj/OpenTraj"
@@ -37,7 +37,7 @@ _OPENTRAJ_NS: Final = "https://github.com/amiryanj/OpenTraj"
 
 # ------------------------------------------------------------------------------------------- assets
 def scene_dir(scene: str, root: str | Path | None = None) -> Path:
-    """``<root>/<scene>`` (root defaults to ``data/scenes`` in this repository); ValueError if missing."""
+    """``<root>/<scene>`` (root defaults to the package's ``assets/scenes``); ValueError if missing."""
     base = Path(root) if root is not None else SCENES_ROOT
     folder = base / scene
     if not folder.is_dir():
@@ -189,7 +189,7 @@ def scene_obstacles(scene: str, source: ObstacleSource = "mask", root: str | Pat
     Args:
         scene: ``eth``, ``hotel``, ``univ``, ``zara1`` or ``zara2``.
         source: ``"mask"`` (all scenes) or ``"map"`` (ETH and HOTEL).
-        root: folder holding ``<scene>/obstacles_<source>.wkt``; defaults to ``data/scenes``.
+        root: folder holding ``<scene>/obstacles_<source>.wkt``; defaults to the package's ``assets/scenes``.
 
     Raises:
         ValueError: unknown scene or source, a scene without that source, or a missing/unreadable file.

@@ -60,7 +60,7 @@ def as_obstacles(obstacles: ObstaclesLike) -> sfm.Obstacles | None:
         obstacles: None; an `sfm.Obstacles`; a shapely geometry or an iterable of them (Polygon,
             MultiPolygon, LineString: world metres); or a path to a ROS ``map_server`` YAML (occupancy grid,
             `sfm.Obstacles.from_occupancy_grid`) or to a ``.wkt`` file (one geometry per line, as
-            ``data/scenes/*/obstacles_*.wkt``).
+            ``learned/protocol/assets/scenes/*/obstacles_*.wkt``).
     """
     if obstacles is None or isinstance(obstacles, sfm.Obstacles):
         return obstacles

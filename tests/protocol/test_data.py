@@ -10,7 +10,7 @@ import pytest
 
 from learned.protocol import data as D
 
-REPO_DATA = Path(__file__).resolve().parents[2] / "data"
+REPO_DATA = Path(__file__).resolve().parents[2] / "learned" / "protocol" / "assets"
 
 # SPEC 4 table: (pedestrian-windows, windows) for min_peds = 1 and min_peds = 2.
 SPEC4_COUNTS = {
@@ -259,3 +259,19 @@ def test_shipped_files_match_the_manifest() -> None:
         blob = (REPO_DATA / e["file"]).read_bytes()
         assert len(blob) == int(e["bytes"])
         assert hashlib.sha1(b"blob %d\0" % len(blob) + blob).hexdigest() == e["git_blob_sha1"], e["file"]
+
+
+def test_data_root_order_and_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(D.DATA_ENV, raising=False)
+    assert D.data_root() == D.PACKAGE_DATA and (D.PACKAGE_DATA / "zara1" / "test").is_dir()
+    copy = tmp_path / "mine"
+    (copy / "zara1" / "test").mkdir(parents=True)
+    (copy / "zara1" / "test" / "a.txt").write_text("1\t1\t0.0\t0.0\n")
+    monkeypatch.setenv(D.DATA_ENV, str(copy))
+    assert D.data_root() == copy and D.split_files("zara1", "test") == [copy / "zara1" / "test" / "a.txt"]
+    assert D.data_root(REPO_DATA / "eth_ucy") == REPO_DATA / "eth_ucy"  # the argument comes first
+    monkeypatch.setenv(D.DATA_ENV, str(tmp_path / "missing"))
+    with pytest.raises(ValueError, match=r"no ETH/UCY data folder .*missing \(given by \$SOFGAN_DATA\)"):
+        D.data_root()  # never a silent fallback to the shipped copy
+    with pytest.raises(ValueError, match="given by the argument"):
+        D.data_root(tmp_path / "nope")

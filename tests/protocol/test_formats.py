@@ -10,7 +10,7 @@ import pytest
 from learned.protocol import data as D
 from learned.protocol import formats as F
 
-REPO_DATA = Path(__file__).resolve().parents[2] / "data" / "eth_ucy"
+REPO_DATA = Path(__file__).resolve().parents[2] / "learned" / "protocol" / "assets" / "eth_ucy"
 TEST_FILES = [
     "eth/test/biwi_eth.txt",
     "hotel/test/biwi_hotel.txt",

@@ -16,7 +16,7 @@ from learned.apps import scene_build as B
 from learned.protocol import scenes as S
 from learned.protocol.data import SCENES, read_sgan_txt, split_files
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "data" / "scenes"
+SCENES_DIR = Path(__file__).resolve().parents[2] / "learned" / "protocol" / "assets" / "scenes"
 SOURCES = [(scene, "mask") for scene in SCENES] + [(scene, "map") for scene in S.MAP_SCENES]
 # issue 3 / shared data README: ZARA2's oracle misses people at the shop facade and entrance (89 %).
 MIN_OUTSIDE_PCT = {"eth": 95.0, "hotel": 95.0, "zara1": 95.0, "zara2": 85.0, "univ": 95.0}
