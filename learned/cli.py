@@ -281,6 +281,24 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+ROS_INSTALL = ("apt-get install -y --no-install-recommends ros-core python3-rospy python3-rosbag "
+               "python3-geometry-msgs python3-nav-msgs python3-visualization-msgs python3-std-msgs python3-genpy; "
+               "then run sofgan from a venv of /usr/bin/python3 made with --system-site-packages (docs/ros.md)")
+
+
+def _cmd_ros(args: argparse.Namespace) -> int:
+    try:
+        import rospy  # noqa: F401
+        import genpy  # noqa: F401
+    except ImportError as exc:
+        print(f"sofgan ros: error: needs ROS 1's Python packages ({exc}); on Debian 12: {ROS_INSTALL}",
+              file=sys.stderr)
+        return 2
+    from learned.apps.ros.node import run
+
+    return run(["sofgan", *args.ros_args])
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sofgan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -386,6 +404,16 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--dry-run", action="store_true", help="list the jobs, their folders and whether they are done")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar (the per-job lines stay)")
     sw.set_defaults(func=_cmd_sweep)
+
+    ros = sub.add_parser("ros", help="SoFGAN as a ROS 1 node: people_msgs/People in, futures out (docs/ros.md)",
+                         description="Subscribes people (people_msgs/People), map (nav_msgs/OccupancyGrid) and odom "
+                                     "(nav_msgs/Odometry); publishes ~futures (geometry_msgs/PoseArray), ~people "
+                                     "(people_msgs/People) and ~markers (visualization_msgs/MarkerArray). Private "
+                                     "parameters: _samples:=20 _sampling:=direct _weights:=zara1 _rate:=0 "
+                                     "_frame_id:=map _threads:=2 _seed:=0 _forget_after:=1.0; remap topics as "
+                                     f"usual (people:=/tracker/people). Needs ROS 1: {ROS_INSTALL}.")
+    ros.add_argument("ros_args", nargs=argparse.REMAINDER, help="ROS remappings and _param:=value settings")
+    ros.set_defaults(func=_cmd_ros)
 
     sc = sub.add_parser("scenes", help="build the scene obstacle files (learned/protocol/assets/scenes) or draw their pictures")
     sc.add_argument("action", choices=("build", "draw"),

@@ -89,3 +89,14 @@ def test_the_wheel_evaluates_with_its_own_data(installed: tuple[Path, Path]) -> 
     out = subprocess.run([str(sofgan), "evaluate", "--model", "cvm-s", "--scenes", "zara1", "--no-progress",
                           "--data", "nowhere"], cwd=work, capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "no ETH/UCY data folder nowhere (given by --data)" in out.stderr
+
+
+def test_the_wheel_runs_the_demo(installed: tuple[Path, Path]) -> None:
+    py, work = installed
+    out = subprocess.run([str(py.with_name("sofgan")), "demo", "--frames", "30", "--gif-frames", "0", "--out", "demo"],
+                         cwd=work, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    summary = json.loads((work / "demo" / "summary.json").read_text())
+    assert (work / "demo" / "zara1_predictions.png").stat().st_size > 10_000  # drawn on the shipped reference.png
+    assert summary["frames"] == 30 and summary["file"] == "crowds_zara01.txt"  # the installed ZARA1 test data
+    assert summary["people_per_frame"]["max"] >= 1

@@ -100,6 +100,15 @@ def _pm(stat: Mapping[str, float], digits: int = 2) -> str:
     return text + (f"±{stat['std']:.{digits}f}" if stat["n"] > 1 else "")
 
 
+def _seeds(cells: Mapping[str, Mapping]) -> str:
+    """The seeds of a row; when AVG has fewer (a seed lacks a scene), those too."""
+    every = sorted({s for c, cell in cells.items() if c != "avg" for s in cell["seeds"]})
+    text = ",".join(map(str, every))
+    if "avg" in cells and cells["avg"]["seeds"] != every:
+        text += f" (AVG: {','.join(map(str, cells['avg']['seeds']))})"
+    return text
+
+
 def to_markdown(table: Mapping[str, Any]) -> str:
     """The Markdown tables of a `build_table` result."""
     parts = []
@@ -112,7 +121,7 @@ def to_markdown(table: Mapping[str, Any]) -> str:
             lines = [f"**{title}**, mean ± std over seeds\n\n", header, rule]
             for row in table["prediction"]:
                 cells = row["cells"]
-                seeds = ",".join(str(s) for s in cells.get("avg", next(iter(cells.values())))["seeds"])
+                seeds = _seeds(cells)
                 vals = [f"{_pm(cells[c][f'{mode}_ade'])}/{_pm(cells[c][f'{mode}_fde'])}" if c in cells else "—"
                         for c in cols]
                 lines.append(f"| {row['label']} | {row['evaluation']} | {seeds} | " + " | ".join(vals) + " |\n")
@@ -120,7 +129,7 @@ def to_markdown(table: Mapping[str, Any]) -> str:
         lines = ["**%c** (collisions, paper eq. 39), mean ± std over seeds\n\n", header, rule]
         for row in table["prediction"]:
             cells = row["cells"]
-            seeds = ",".join(str(s) for s in cells.get("avg", next(iter(cells.values())))["seeds"])
+            seeds = _seeds(cells)
             vals = [_pm(cells[c]["collision_pct"], 3) if c in cells else "—" for c in cols]
             lines.append(f"| {row['label']} | {row['evaluation']} | {seeds} | " + " | ".join(vals) + " |\n")
         parts.append("".join(lines))

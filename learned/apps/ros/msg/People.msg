@@ -1,0 +1,2 @@
+Header header
+people_msgs/Person[] people

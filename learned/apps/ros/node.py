@@ -1,0 +1,152 @@
+"""The rospy node of ``sofgan ros`` (docs/ros.md): tracked people in, k futures of each out.
+
+Subscribes (names relative to the node's namespace, remap as usual):
+* ``people`` (``people_msgs/People``): the tracker's frames; ``Person.name`` is the track id. Frames at
+  any rate go through `learned.OnlinePredictor`.
+* ``map`` (``nav_msgs/OccupancyGrid``, latched, map_server's convention): the static obstacles.
+* ``odom`` (``nav_msgs/Odometry``): the robot's pose, an agent that pushes people in the engine's forces.
+
+Publishes, with the input's frame id and stamped with the time the prediction starts from (the 0.4 s grid
+time the frame completed: the frame's own stamp for a tracker at 2.5 Hz, `learned.runtime.online`):
+* ``~futures`` (``geometry_msgs/PoseArray``): N·k·12 poses, person-major, then sample, then step (0.4 s
+  apart, the first 0.4 s after the stamp); the heading of each pose is its direction of travel.
+* ``~people`` (``people_msgs/People``): the N predicted people in that order (name, position, velocity),
+  with tags ``samples`` = k and ``steps`` = 12, so a reader needs no other convention.
+* ``~markers`` (``visualization_msgs/MarkerArray``): one line strip per person and sample, for RViz.
+
+A frame that cannot be used (a position that is NaN, another frame id, a stamp not after the last one) is
+logged and dropped; the node goes on.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from learned.apps.ros.convert import future_poses, grid_obstacles, people_frame
+
+PARAMS = {"samples": 20, "sampling": "direct", "weights": "zara1", "rate": 0.0, "frame_id": "map",
+          "threads": 2, "seed": 0, "forget_after": 1.0}
+"""Private ROS parameters (``_samples:=5`` on the command line) and their defaults. ``rate`` caps the
+predictions per second (0: one per frame); ``weights``: a shipped split or a generator file."""
+
+
+class SofganNode:
+    """The node's state and callbacks; `run` creates it inside an initialised rospy node."""
+
+    def __init__(self, rospy: Any, params: dict[str, Any]) -> None:
+        from geometry_msgs.msg import Pose, PoseArray
+        from nav_msgs.msg import OccupancyGrid, Odometry
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        from learned.apps.ros.messages import people_classes
+        from learned.runtime.online import OnlinePredictor
+        from learned.runtime.predictor import Predictor
+
+        self.rospy, self.p = rospy, params
+        self.People, self.Person = people_classes()
+        self.Pose, self.PoseArray, self.Marker, self.MarkerArray = Pose, PoseArray, Marker, MarkerArray
+        weights = str(params["weights"])
+        predictor = (Predictor.from_checkpoint(weights, threads=int(params["threads"])) if weights.endswith(".safetensors")
+                     else Predictor.from_pretrained(weights, threads=int(params["threads"])))
+        self.online = OnlinePredictor(predictor, samples=int(params["samples"]), sampling=params["sampling"],
+                                      seed=int(params["seed"]), forget_after=float(params["forget_after"]))
+        self.robot: tuple[float, float] | None = None
+        self.last_stamp: float | None = None
+        self.last_prediction = -np.inf
+        self.last_result = None
+        self.latencies: list[float] = []
+        self.pub_futures = rospy.Publisher("~futures", PoseArray, queue_size=10)
+        self.pub_people = rospy.Publisher("~people", self.People, queue_size=10)
+        self.pub_markers = rospy.Publisher("~markers", MarkerArray, queue_size=10)
+        rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
+        rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=1)
+        rospy.Subscriber("people", self.People, self.on_people, queue_size=10)
+
+    def on_map(self, msg: Any) -> None:
+        try:
+            self.online.obstacles = grid_obstacles(msg)
+        except ValueError as exc:
+            self.rospy.logwarn(f"map dropped: {exc}")
+            return
+        self.rospy.loginfo(f"map: {msg.info.width}x{msg.info.height} cells at {msg.info.resolution} m")
+
+    def on_odom(self, msg: Any) -> None:
+        self.robot = (msg.pose.pose.position.x, msg.pose.pose.position.y)
+
+    def on_people(self, msg: Any) -> None:
+        t0 = time.perf_counter()
+        if msg.header.frame_id != self.p["frame_id"]:
+            self.rospy.logwarn(f"frame dropped: frame id {msg.header.frame_id!r}, expected {self.p['frame_id']!r}")
+            return
+        t, detections, problems = people_frame(msg)
+        for problem in problems:
+            self.rospy.logwarn(f"frame at {t:.3f} s: {problem} (left out)")
+        if self.last_stamp is not None and t <= self.last_stamp:
+            self.rospy.logwarn(f"frame dropped: stamp {t:.3f} s is not after the last one ({self.last_stamp:.3f} s)")
+            return
+        try:
+            result = self.online.update(t, detections, robot_pose=self.robot)
+        except (ValueError, TypeError) as exc:
+            self.rospy.logwarn(f"frame at {t:.3f} s dropped: {exc}")
+            return
+        self.last_stamp = t
+        rate = float(self.p["rate"])
+        if (result is None or result is self.last_result or len(result.ids) == 0
+                or (rate > 0 and t - self.last_prediction < 1.0 / rate)):
+            return  # nothing new: a frame between two grid times returns the previous prediction
+        self.last_result, self.last_prediction = result, t
+        header = type(msg.header)(frame_id=msg.header.frame_id, stamp=self.rospy.Time.from_sec(result.time))
+        self.publish(result, header)
+        self.latencies.append(time.perf_counter() - t0)
+
+    def publish(self, result: Any, header: Any) -> None:
+        poses = future_poses(result.samples, result.last_positions)  # [N, k, L, 3]
+        out = self.PoseArray(header=header)
+        for x, y, yaw in poses.reshape(-1, 3):
+            pose = self.Pose()
+            pose.position.x, pose.position.y = float(x), float(y)
+            pose.orientation.z, pose.orientation.w = float(np.sin(yaw / 2)), float(np.cos(yaw / 2))
+            out.poses.append(pose)
+        k, n, steps = result.samples.shape[:3]
+        people = self.People(header=header)
+        for i, track in enumerate(result.ids):
+            person = self.Person(name=str(track), reliability=1.0, tagnames=["samples", "steps"],
+                                 tags=[str(k), str(steps)])
+            person.position.x, person.position.y = map(float, result.last_positions[i])
+            first = result.samples[:, i, 0].mean(axis=0)  # the mean first step: the velocity ahead
+            person.velocity.x, person.velocity.y = map(float, (first - result.last_positions[i]) / 0.4)
+            people.people.append(person)
+        markers = self.MarkerArray()
+        markers.markers.append(self.Marker(header=header, ns="sofgan", action=3))  # DELETEALL the last ones
+        for i in range(n):
+            for j in range(k):
+                m = self.Marker(header=header, ns="sofgan", id=i * k + j, type=4, action=0)  # LINE_STRIP, ADD
+                m.scale.x = 0.03
+                m.color.r, m.color.g, m.color.b, m.color.a = 0.1, 0.5, 1.0, 0.5
+                m.pose.orientation.w = 1.0
+                for x, y, _ in poses[i, j]:
+                    p = type(m.pose.position)()
+                    p.x, p.y = float(x), float(y)
+                    m.points.append(p)
+                markers.markers.append(m)
+        self.pub_futures.publish(out)
+        self.pub_people.publish(people)
+        self.pub_markers.publish(markers)
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Start the node (``rospy.init_node("sofgan")``) and spin until shutdown."""
+    import rospy
+
+    rospy.init_node("sofgan", argv=argv)
+    params = {name: rospy.get_param(f"~{name}", default) for name, default in PARAMS.items()}
+    node = SofganNode(rospy, params)
+    rospy.loginfo(f"sofgan: ready ({params})")
+    rospy.spin()
+    if node.latencies:
+        lat = 1e3 * np.array(node.latencies)
+        rospy.loginfo(f"sofgan: {len(lat)} predictions, latency p50 {np.percentile(lat, 50):.1f} ms, "
+                      f"p95 {np.percentile(lat, 95):.1f} ms")
+    return 0

@@ -1,0 +1,283 @@
+"""`sofgan ros` against a real roscore: the people_msgs classes, the map conversion, and the node's predictions
+on ZARA1's test frames, equal to the offline `OnlinePredictor` on the same frames.
+
+ROS 1 comes from Debian (`.ci/run` installs it, docs/ros.md) for Debian's own /usr/bin/python3; the node runs
+in a venv of that interpreter with --system-site-packages and this environment's packages after it. Without
+ROS these tests skip, saying why.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import sysconfig
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SYSTEM_PYTHON = Path("/usr/bin/python3")
+
+
+def _ros_missing() -> str | None:
+    if not SYSTEM_PYTHON.exists() or shutil.which("roscore") is None:
+        return "ROS 1 is not installed (roscore, /usr/bin/python3): see docs/ros.md"
+    probe = subprocess.run([str(SYSTEM_PYTHON), "-c", "import rospy, genpy, rosbag, nav_msgs, visualization_msgs"],
+                           capture_output=True, text=True)
+    return None if probe.returncode == 0 else f"Debian's python lacks the ROS packages: {probe.stderr[-300:]}"
+
+
+pytestmark = pytest.mark.skipif(_ros_missing() is not None, reason=str(_ros_missing()))
+
+
+@pytest.fixture(scope="module")
+def ros_python(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The python of a venv of /usr/bin/python3 (rospy) with this environment's packages and the checkout."""
+    venv = tmp_path_factory.mktemp("rosvenv")
+    subprocess.run([str(SYSTEM_PYTHON), "-m", "venv", "--system-site-packages", "--without-pip", str(venv)],
+                   check=True)
+    py = venv / "bin" / "python"
+    site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    Path(site, "zz_sofgan.pth").write_text(f"{sysconfig.get_paths()['purelib']}\n{ROOT}\n")
+    return py
+
+
+@pytest.fixture(scope="module")
+def roscore(tmp_path_factory: pytest.TempPathFactory):
+    """A roscore on a free loopback port, started and stopped by its PID; yields the environment to use it."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{port}", "ROS_IP": "127.0.0.1",
+           "ROS_HOME": str(tmp_path_factory.mktemp("roshome"))}
+    env.pop("ROS_HOSTNAME", None)
+    core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    import xmlrpc.client
+
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"]).getSystemState("/test")
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                core.kill()
+                raise
+            time.sleep(0.3)
+    yield env
+    os.killpg(core.pid, signal.SIGINT)  # roscore and the rosmaster/rosout it started
+    try:
+        core.wait(30)
+    except subprocess.TimeoutExpired:
+        os.killpg(core.pid, signal.SIGKILL)
+
+
+def test_people_msgs_have_the_upstream_md5_sums(ros_python: Path) -> None:
+    out = subprocess.run([str(ros_python), "-c", "from learned.apps.ros.messages import people_classes; "
+                          "P, Q = people_classes(); print(P._md5sum, Q._md5sum, P._type, Q._type)"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    # The sums of the released package's generated code (C++ getMD5, Lisp, Java, C#), not computed by us.
+    assert out.stdout.split() == ["18722f4b8db20cc2369740732357847b", "0b7c0818b76476f3863bd13f4d59f8df",
+                                  "people_msgs/People", "people_msgs/Person"]
+
+
+def test_occupancy_grid_cells_land_where_map_server_puts_them(ros_python: Path) -> None:
+    script = textwrap.dedent("""
+        import json, numpy as np
+        from nav_msgs.msg import OccupancyGrid
+        from learned.apps.ros.convert import grid_obstacles
+        g = OccupancyGrid()
+        g.info.resolution, g.info.width, g.info.height = 0.5, 8, 6
+        g.info.origin.position.x, g.info.origin.position.y = -1.0, 2.0
+        g.info.origin.orientation.w = 1.0
+        data = np.zeros((6, 8), dtype=np.int8)
+        data[1, 5] = 100          # row 1 from the bottom, column 5
+        data[4, 0] = -1           # unknown: free
+        g.data = data.ravel().tolist()
+        o = grid_obstacles(g)
+        print(json.dumps([list(map(float, o.shape_bbox[i])) for i in range(len(o.shape_bbox))]))
+    """)
+    out = subprocess.run([str(ros_python), "-c", script], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    (bbox,) = json.loads(out.stdout)
+    # Cell (row 1, col 5) spans x in -1 + 0.5 * [5, 6], y in 2 + 0.5 * [1, 2] (REP 103 / map_server).
+    assert np.allclose(bbox, [1.5, 2.5, 2.0, 3.0], atol=1e-9), bbox
+
+
+CLIENT = textwrap.dedent("""
+    import json, sys, time
+    import numpy as np, rospy
+    from geometry_msgs.msg import PoseArray
+    from learned.apps.ros.messages import people_classes
+    People, Person = people_classes()
+    frames = json.loads(sys.stdin.read())
+    rospy.init_node("test_client", anonymous=True)
+    got = {}
+    people_got = {}
+    rospy.Subscriber("/sofgan/futures", PoseArray, lambda m: got.__setitem__(round(m.header.stamp.to_sec(), 3), m))
+    rospy.Subscriber("/sofgan/people", People, lambda m: people_got.__setitem__(round(m.header.stamp.to_sec(), 3), m))
+    pub = rospy.Publisher("/people", People, queue_size=100)
+    deadline = time.time() + 120
+    while pub.get_num_connections() == 0 or time.time() < deadline - 118:
+        if time.time() > deadline:
+            sys.exit("the node never subscribed to /people")
+        time.sleep(0.1)
+    time.sleep(1.0)
+    out = []
+    for i, (t, people) in enumerate(frames):
+        msg = People()
+        msg.header.frame_id = "map"
+        msg.header.stamp = rospy.Time.from_sec(t)
+        for name, (x, y) in people.items():
+            p = Person(name=name)
+            p.position.x, p.position.y = x, y
+            msg.people.append(p)
+        sent = time.perf_counter()
+        pub.publish(msg)
+        key = round(t, 3)
+        wait = time.time() + (180 if i < 2 else 60)
+        while (key not in got or key not in people_got) and time.time() < wait and i > 0:
+            time.sleep(0.002)
+        if key in got and key in people_got:
+            m, pm = got[key], people_got[key]
+            k, steps = (int(v) for v in pm.people[0].tags)
+            xy = np.array([[p.position.x, p.position.y] for p in m.poses]).reshape(len(pm.people), k, steps, 2)
+            out.append({"t": t, "ids": [p.name for p in pm.people], "samples": xy.tolist(),
+                        "latency_s": time.perf_counter() - sent, "tagnames": list(pm.people[0].tagnames)})
+        else:
+            out.append({"t": t, "ids": None})
+    # A bad frame (NaN position) and a repeated stamp are dropped; the node must still answer afterwards.
+    bad = People(); bad.header.frame_id = "map"; bad.header.stamp = rospy.Time.from_sec(frames[-1][0] + 0.4)
+    p = Person(name="x"); p.position.x = float("nan"); bad.people.append(p)
+    pub.publish(bad)
+    time.sleep(0.5)
+    print(json.dumps(out))
+""")
+
+
+def _zara1_frames(n: int) -> list[tuple[float, dict[str, tuple[float, float]]]]:
+    from learned.protocol.data import DT, read_sgan_txt, split_files
+
+    rows = read_sgan_txt(split_files("zara1", "test")[0])
+    frames = np.unique(rows[:, 0])[:n]
+    return [(float(i * DT), {str(int(r[1])): (float(r[2]), float(r[3])) for r in rows[rows[:, 0] == f]})
+            for i, f in enumerate(frames)]
+
+
+def test_node_predictions_equal_the_offline_online_predictor(ros_python: Path, roscore: dict) -> None:
+    frames = _zara1_frames(12)
+    node = subprocess.Popen([str(ros_python), "-m", "learned.cli", "ros", "_samples:=5", "_threads:=1",
+                             "_weights:=zara1", "_seed:=0"], env=roscore, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        client = subprocess.run([str(ros_python), "-c", CLIENT], input=json.dumps(frames), env=roscore, cwd=ROOT,
+                                capture_output=True, text=True, timeout=900)
+        assert client.returncode == 0, client.stderr[-3000:]
+        answers = json.loads(client.stdout.strip().splitlines()[-1])
+        assert node.poll() is None, "the node died (a NaN frame must be dropped, not fatal)"
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            log = node.communicate(timeout=60)[0]
+        except subprocess.TimeoutExpired:
+            node.kill()
+            log = node.communicate()[0]
+    assert "is not finite (left out)" in log, log[-2000:]  # the NaN frame was logged, the node went on
+
+    from learned.runtime.online import OnlinePredictor
+    from learned.runtime.predictor import Predictor
+
+    offline = OnlinePredictor(Predictor.from_pretrained("zara1", threads=1), samples=5, seed=0)
+    compared = 0
+    last = None
+    for (t, people), answer in zip(frames, answers):
+        result = offline.update(t, people)
+        if result is None or result is last or len(result.ids) == 0:
+            assert answer["ids"] is None, f"the node answered at {t} s where the offline predictor has nothing new"
+            continue
+        last = result
+        assert answer["ids"] == [str(i) for i in result.ids] and answer["tagnames"] == ["samples", "steps"]
+        node_samples = np.array(answer["samples"])  # [N, k, L, 2]
+        np.testing.assert_array_equal(node_samples, np.transpose(result.samples, (1, 0, 2, 3)))
+        compared += 1
+    assert compared >= 8
+    latency = np.array([a["latency_s"] for a in answers if a["ids"] is not None][1:])  # after the warm-up
+    assert np.percentile(latency, 95) < 0.4, latency  # within the 0.4 s frame period
+
+
+BAG_WRITER = textwrap.dedent("""
+    import json, sys, rospy, rosbag
+    from learned.apps.ros.messages import people_classes
+    People, Person = people_classes()
+    frames = json.loads(sys.stdin.read())
+    with rosbag.Bag(sys.argv[1], "w") as bag:
+        # First an empty frame two grid steps early: rosbag play's first message can go out before a
+        # subscriber has connected (seen here even with --delay); nobody is detected in it.
+        for t, people in [(frames[0][0] - 0.8, {})] + frames:
+            msg = People()
+            msg.header.frame_id = "map"
+            msg.header.stamp = rospy.Time.from_sec(t)
+            for name, (x, y) in people.items():
+                p = Person(name=name)
+                p.position.x, p.position.y = x, y
+                msg.people.append(p)
+            bag.write("/people", msg, msg.header.stamp)
+""")
+
+BAG_READER = textwrap.dedent("""
+    import json, sys, rosbag
+    seen = {}
+    with rosbag.Bag(sys.argv[1]) as bag:
+        for topic, msg, t in bag.read_messages():
+            seen.setdefault(topic, {})[round(msg.header.stamp.to_sec(), 3)] = t.to_sec()
+    print(json.dumps(seen))
+""")
+
+
+def test_a_rosbag_of_zara1_played_through_the_node(ros_python: Path, roscore: dict, tmp_path: Path) -> None:
+    frames = [(t + 1.0, people) for t, people in _zara1_frames(30)]  # ROS times are not negative
+    bag_in, bag_out = tmp_path / "zara1.bag", tmp_path / "out.bag"
+    made = subprocess.run([str(ros_python), "-c", BAG_WRITER, str(bag_in)], input=json.dumps(frames), env=roscore,
+                          cwd=ROOT, capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr[-2000:]
+    node = subprocess.Popen([str(ros_python), "-m", "learned.cli", "ros", "_samples:=20", "_threads:=2"],
+                            env=roscore, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    record = subprocess.Popen(["rosbag", "record", "-O", str(bag_out), "/people", "/sofgan/futures"], env=roscore,
+                              cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
+    try:
+        time.sleep(10)  # the node loads its weights and warms up (play waits 3 s more: subscribers connect)
+        play = subprocess.run(["rosbag", "play", "--quiet", "--delay", "3", str(bag_in)], env=roscore, capture_output=True,
+                              text=True, timeout=300)
+        assert play.returncode == 0, play.stderr[-2000:]
+        time.sleep(3)
+    finally:
+        for proc in (record, node):
+            os.killpg(proc.pid, signal.SIGINT)
+        record.wait(60)
+        log = node.communicate(timeout=60)[0]
+    read = subprocess.run([str(ros_python), "-c", BAG_READER, str(bag_out)], env=roscore, capture_output=True,
+                          text=True)
+    assert read.returncode == 0, read.stderr[-2000:]
+    seen = json.loads(read.stdout)
+    people, futures = seen["/people"], seen["/sofgan/futures"]
+    stamps = sorted(round(t, 3) for t, _ in frames)
+    assert sorted(float(t) for t in people if float(t) >= stamps[0]) == stamps  # all 30 frames went out
+    assert sorted(float(t) for t in futures) == stamps[1:], log[-2000:]  # one prediction per frame after the first
+    latency = np.array([futures[t] - people[t] for t in sorted(futures, key=float)])  # as the recorder got them
+    # The first frames warm the predictor up (up to 1.5 s each on the loaded VM, docs/ros.md); after them, every
+    # prediction must be out within the 0.4 s frame period.
+    assert np.percentile(latency[5:], 95) < 0.4, latency
+    print(f"rosbag replay, 20 samples: end-to-end latency p50 {1e3 * np.median(latency):.0f} ms, "
+          f"p95 {1e3 * np.percentile(latency, 95):.0f} ms")
