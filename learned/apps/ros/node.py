@@ -12,7 +12,8 @@ time the frame completed: the frame's own stamp for a tracker at 2.5 Hz, `learne
   apart, the first 0.4 s after the stamp); the heading of each pose is its direction of travel.
 * ``~people`` (``people_msgs/People``): the N predicted people in that order (name, position, velocity),
   with tags ``samples`` = k and ``steps`` = 12, so a reader needs no other convention.
-* ``~markers`` (``visualization_msgs/MarkerArray``): one line strip per person and sample, for RViz.
+* ``~markers`` (``visualization_msgs/MarkerArray``): one line strip per person and sample, from the person's
+  position now through the 12 future ones, for RViz.
 
 A frame that cannot be used (a position that is NaN, another frame id, a stamp not after the last one) is
 logged and dropped; the node goes on.
@@ -126,7 +127,7 @@ class SofganNode:
                 m.scale.x = 0.03
                 m.color.r, m.color.g, m.color.b, m.color.a = 0.1, 0.5, 1.0, 0.5
                 m.pose.orientation.w = 1.0
-                for x, y, _ in poses[i, j]:
+                for x, y in np.concatenate([result.last_positions[i:i + 1], poses[i, j, :, :2]]):  # from now on
                     p = type(m.pose.position)()
                     p.x, p.y = float(x), float(y)
                     m.points.append(p)
