@@ -76,14 +76,25 @@ class Obstacles:
         return cls.from_geometries([])
 
     @classmethod
-    def from_geometries(cls, geometries: Iterable) -> "Obstacles":
+    def from_geometries(cls, geometries: Iterable, *, merge: bool = False) -> "Obstacles":
         """Build from shapely ``Polygon``, ``MultiPolygon``, ``LineString``, ``LinearRing`` or ``MultiLineString``.
 
         Polygons are solid: a point inside feels a force out of them (SPEC 2.2). Line strings are walls.
 
+        Args:
+            geometries: the shapes, each kept as given unless ``merge``.
+            merge: first join abutting and overlapping pieces: the union of the polygons, and the line strings
+                merged at shared end points (``shapely.ops.linemerge`` of their union). Each boundary chain
+                pushes once per local minimum of its distance (SPEC 2.2), so a wall built from two abutting
+                pieces pushes twice at the joint; merged, it pushes as one wall. Lines that cross stay split
+                at the crossing. Off by default: the SoFGAN features and the shipped weights use the shapes as
+                given.
+
         Raises:
             ValueError: naming the index of an empty, invalid or unsupported geometry.
         """
+        if merge:
+            geometries = _merged(list(geometries))
         chains: list[np.ndarray] = []
         closed: list[bool] = []
         shape_start = [0]
@@ -192,6 +203,24 @@ class Obstacles:
     def to_geometries(self) -> list:
         """The shapes as shapely geometries (polygons oriented, vertices cleaned)."""
         return list(self.geometries)
+
+
+def _merged(geometries: list) -> list:
+    """`Obstacles.from_geometries`' ``merge``: the union of the polygons and the merged line strings."""
+    from shapely.ops import linemerge, unary_union
+
+    for index, geom in enumerate(geometries):
+        _parts(geom, index)  # the same errors as unmerged, naming the input's index
+    solids = [g for g in geometries if isinstance(g, Polygon | MultiPolygon)]
+    lines = [g for g in geometries if not isinstance(g, Polygon | MultiPolygon)]
+    out = []
+    if solids:
+        union = unary_union(solids)
+        out += list(union.geoms) if hasattr(union, "geoms") else [union]
+    if lines:
+        merged = linemerge(unary_union(lines))
+        out += list(merged.geoms) if hasattr(merged, "geoms") else [merged]
+    return out
 
 
 def _parts(geom, index: int) -> Sequence:

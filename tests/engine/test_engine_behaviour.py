@@ -91,3 +91,25 @@ def test_speed_is_clipped_to_the_maximum():
     state = sfm.step(state, obstacles=obstacles)
     assert np.linalg.norm(state.velocities[0]) == pytest.approx(1.3)
     assert state.velocities[0, 1] < 0  # pushed out through the nearest side
+
+
+def test_merging_abutting_wall_pieces_removes_the_double_push_at_the_joint() -> None:
+    from shapely.geometry import LineString, box
+
+    at = np.array([[5.0, 0.5], [2.0, 0.3], [5.0, -0.4]])  # above the joint, beside it, below it
+    zero = np.zeros_like(at)
+
+    def push(geoms, **kw):
+        return sfm.compute_forces(at, zero, at, obstacles=sfm.Obstacles.from_geometries(geoms, **kw)).obstacle
+
+    whole = push([LineString([(0, 0), (10, 0)])])
+    pieces = [LineString([(0, 0), (5, 0)]), LineString([(10, 0), (5, 0)])]  # abutting, one of them reversed
+    # Each chain pushes from its own nearest point: at the joint, twice; exp((0.2 - 0.5)/0.1) * 10 = 0.498 m/s².
+    np.testing.assert_allclose(push(pieces)[0], 2 * whole[0], rtol=1e-12)
+    np.testing.assert_allclose(push(pieces, merge=True), whole, rtol=1e-12, atol=1e-15)
+    # Two abutting boxes merge into one solid: nothing is pushed out along the inner joint.
+    left, right = box(0, -2, 5, -1), box(5, -2, 10, -1)
+    np.testing.assert_allclose(push([left, right], merge=True), push([box(0, -2, 10, -1)]), rtol=1e-12, atol=1e-15)
+    assert len(sfm.Obstacles.from_geometries([left, right], merge=True)) == 1
+    with pytest.raises(ValueError, match="obstacle 1"):
+        sfm.Obstacles.from_geometries([left, None], merge=True)
