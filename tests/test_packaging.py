@@ -35,6 +35,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         assert f"learned/protocol/assets/scenes/{scene}/obstacles_mask.wkt" in names
     assert sum(n.startswith("learned/protocol/assets/eth_ucy/") for n in names) == 74
     assert "learned/protocol/assets/README.md" in names  # the data's provenance and credits travel with it
+    assert {"learned/apps/ros/msg/People.msg", "learned/apps/ros/msg/Person.msg"} <= set(names)  # sofgan ros
 
     venv = tmp / "venv"
     out = subprocess.run([sys.executable, "-m", "venv", str(venv)], **run)
