@@ -163,6 +163,7 @@ class OnlinePredictor:
         self._people = _Table(self.steps)
         self._robots = _Table(self.steps)
         self._latest: PredictionResult | None = None
+        self._pending: tuple[float, int] | None = None  # a grid time completed by a frame fed with predict=False
 
     # -- state
     @property
@@ -217,7 +218,8 @@ class OnlinePredictor:
                 robots = {"robot": _xy(robot_pose, "robot_pose")}
         return t, ids, xy.reshape(-1, 2), robots
 
-    def update(self, t: float, detections: Mapping, robot_pose=None) -> PredictionResult | None:
+    def update(self, t: float, detections: Mapping, robot_pose=None, *, predict: bool = True
+               ) -> PredictionResult | None:
         """Feed one tracker frame; returns the latest prediction (see the module docstring).
 
         Args:
@@ -225,6 +227,11 @@ class OnlinePredictor:
             detections: ``{track_id: (x, y)}`` in metres, every person detected in this frame.
             robot_pose: the robot's ``(x, y)`` or ``(x, y, heading)`` (the heading is not needed: velocities
                 come from successive poses), a mapping of robot id to pose for several robots, or None.
+            predict: False records the frame but defers the prediction its grid times call for; the next
+                call with True makes it, at the latest grid time completed so far. A caller that fell behind
+                (a ROS node with frames queued) feeds the backlog with False and predicts only from the
+                newest frame. The result equals a frame-by-frame run's at that grid time, except that a
+                track forgotten by a frame after it is no longer predicted.
 
         Raises:
             ValueError, TypeError: bad input; nothing has changed then.
@@ -249,7 +256,10 @@ class OnlinePredictor:
         self._n_next = n_last + 1 if count else self._n_next
         self._t_last = t
         if count:
-            self._latest = self._predict(float(taus[-1]), n_last)
+            self._pending = (float(taus[-1]), n_last)
+        if predict and self._pending is not None:
+            self._latest = self._predict(*self._pending)
+            self._pending = None
         return self._latest
 
     def _predict(self, tau: float, n: int) -> PredictionResult:

@@ -259,3 +259,26 @@ def test_options_are_checked_before_any_frame(predictor) -> None:
                           ({"sampling": "kmeans", "n_candidates": 5}, "n_candidates")):
         with pytest.raises(ValueError, match=match):
             OnlinePredictor(predictor, **kwargs)
+
+
+def test_a_backlog_fed_without_predictions_predicts_once_from_the_newest_frame(predictor) -> None:
+    step_by_step, catch_up = OnlinePredictor(predictor, seed=0), OnlinePredictor(predictor, seed=0)
+    for m in range(6 * 4 + 1):  # 10 Hz, through grid step 6
+        step_by_step.update(m / 10, _frame(m / 10))
+    for m in range(3 * 4 + 1):  # on time through step 3
+        catch_up.update(m / 10, _frame(m / 10))
+    at_3 = catch_up.latest
+    for m in range(3 * 4 + 1, 6 * 4):  # then a backlog of 11 frames, steps 4 and 5 among them, held back
+        assert catch_up.update(m / 10, _frame(m / 10), predict=False) is at_3
+    r = catch_up.update(2.4, _frame(2.4))  # the newest frame, on grid step 6
+    assert r is not at_3 and r.time == pytest.approx(2.4)
+    np.testing.assert_array_equal(r.samples, step_by_step.latest.samples)
+    assert r.ids == step_by_step.latest.ids
+    # A deferred grid time is predicted by the next call that asks, even if that frame completes none.
+    catch_up.update(2.5, _frame(2.5), predict=False)
+    late = catch_up.update(2.6, _frame(2.6))
+    assert late is r  # nothing new was completed: 2.5 and 2.6 lie between grid steps 6 and 7
+    catch_up.update(2.8, _frame(2.8), predict=False)  # completes step 7, deferred
+    step_by_step.update(2.5, _frame(2.5)), step_by_step.update(2.6, _frame(2.6))
+    reference = step_by_step.update(2.8, _frame(2.8))
+    np.testing.assert_array_equal(catch_up.update(2.9, _frame(2.9)).samples, reference.samples)

@@ -16,10 +16,15 @@ time the frame completed: the frame's own stamp for a tracker at 2.5 Hz, `learne
   position now through the 12 future ones, for RViz.
 
 A frame that cannot be used (a position that is NaN, another frame id, a stamp not after the last one) is
-logged and dropped; the node goes on.
+logged and dropped; the node goes on. Frames wait in a queue for one worker thread; when predictions take
+longer than the frame period, the worker feeds the frames that queued meanwhile into the history without
+predicting and predicts once from the newest (`OnlinePredictor.update(predict=False)`): the node falls
+behind by at most one prediction instead of working through stale frames.
 """
 from __future__ import annotations
 
+import collections
+import threading
 import time
 from typing import Any
 
@@ -57,13 +62,16 @@ class SofganNode:
         self.last_stamp: float | None = None
         self.last_prediction = -np.inf
         self.last_result = None
+        self.queue: collections.deque = collections.deque()
+        self.wake = threading.Condition()
         self.latencies: list[float] = []
         self.pub_futures = rospy.Publisher("~futures", PoseArray, queue_size=10)
         self.pub_people = rospy.Publisher("~people", self.People, queue_size=10)
         self.pub_markers = rospy.Publisher("~markers", MarkerArray, queue_size=10)
         rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=1)
-        rospy.Subscriber("people", self.People, self.on_people, queue_size=10)
+        rospy.Subscriber("people", self.People, self.on_people, queue_size=100)
+        threading.Thread(target=self.work, name="sofgan-predict", daemon=True).start()
 
     def on_map(self, msg: Any) -> None:
         try:
@@ -77,7 +85,25 @@ class SofganNode:
         self.robot = (msg.pose.pose.position.x, msg.pose.pose.position.y)
 
     def on_people(self, msg: Any) -> None:
-        t0 = time.perf_counter()
+        """Queue the frame for the worker (rospy's callback thread must not wait for the network)."""
+        with self.wake:
+            self.queue.append((msg, time.perf_counter()))
+            self.wake.notify()
+
+    def work(self) -> None:
+        """Take every queued frame; feed all but the newest without predicting (a node that fell behind
+        catches up at once instead of working through stale frames), predict from the newest."""
+        while not self.rospy.is_shutdown():
+            with self.wake:
+                if not self.queue:
+                    self.wake.wait(0.2)
+                    continue
+                batch = list(self.queue)
+                self.queue.clear()
+            for i, (msg, received) in enumerate(batch):
+                self.ingest(msg, received, predict=i == len(batch) - 1)
+
+    def ingest(self, msg: Any, received: float, predict: bool) -> None:
         if msg.header.frame_id != self.p["frame_id"]:
             self.rospy.logwarn(f"frame dropped: frame id {msg.header.frame_id!r}, expected {self.p['frame_id']!r}")
             return
@@ -87,20 +113,20 @@ class SofganNode:
         if self.last_stamp is not None and t <= self.last_stamp:
             self.rospy.logwarn(f"frame dropped: stamp {t:.3f} s is not after the last one ({self.last_stamp:.3f} s)")
             return
+        rate = float(self.p["rate"])
+        predict = predict and not (rate > 0 and t - self.last_prediction < 1.0 / rate)
         try:
-            result = self.online.update(t, detections, robot_pose=self.robot)
+            result = self.online.update(t, detections, robot_pose=self.robot, predict=predict)
         except (ValueError, TypeError) as exc:
             self.rospy.logwarn(f"frame at {t:.3f} s dropped: {exc}")
             return
         self.last_stamp = t
-        rate = float(self.p["rate"])
-        if (result is None or result is self.last_result or len(result.ids) == 0
-                or (rate > 0 and t - self.last_prediction < 1.0 / rate)):
+        if result is None or result is self.last_result or len(result.ids) == 0:
             return  # nothing new: a frame between two grid times returns the previous prediction
         self.last_result, self.last_prediction = result, t
         header = type(msg.header)(frame_id=msg.header.frame_id, stamp=self.rospy.Time.from_sec(result.time))
         self.publish(result, header)
-        self.latencies.append(time.perf_counter() - t0)
+        self.latencies.append(time.perf_counter() - received)
 
     def publish(self, result: Any, header: Any) -> None:
         poses = future_poses(result.samples, result.last_positions)  # [N, k, L, 3]
