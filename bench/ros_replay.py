@@ -39,19 +39,12 @@ def _frames(n: int) -> list[tuple[float, dict[str, tuple[float, float]]]]:
 
 def _write_bag(path: Path, frames) -> None:
     import rosbag
-    import rospy
 
-    from learned.apps.ros.messages import people_classes
+    from learned.apps.ros.messages import people_message
 
-    People, Person = people_classes()
     with rosbag.Bag(str(path), "w") as bag:
         for t, people in [(frames[0][0] - 0.8, {})] + frames:  # an empty first frame: play may lose it
-            msg = People()
-            msg.header.frame_id, msg.header.stamp = "map", rospy.Time.from_sec(t)
-            for name, (x, y) in people.items():
-                p = Person(name=name)
-                p.position.x, p.position.y = x, y
-                msg.people.append(p)
+            msg = people_message(t, people)
             bag.write("/people", msg, msg.header.stamp)
 
 

@@ -118,7 +118,7 @@ CLIENT = textwrap.dedent("""
     import json, sys, time
     import numpy as np, rospy
     from geometry_msgs.msg import PoseArray
-    from learned.apps.ros.messages import people_classes
+    from learned.apps.ros.messages import people_classes, people_message
     People, Person = people_classes()
     frames = json.loads(sys.stdin.read())
     rospy.init_node("test_client", anonymous=True)
@@ -135,13 +135,7 @@ CLIENT = textwrap.dedent("""
     time.sleep(1.0)
     out = []
     for i, (t, people) in enumerate(frames):
-        msg = People()
-        msg.header.frame_id = "map"
-        msg.header.stamp = rospy.Time.from_sec(t)
-        for name, (x, y) in people.items():
-            p = Person(name=name)
-            p.position.x, p.position.y = x, y
-            msg.people.append(p)
+        msg = people_message(t, people)
         sent = time.perf_counter()
         pub.publish(msg)
         key = round(t, 3)
@@ -216,21 +210,14 @@ def test_node_predictions_equal_the_offline_online_predictor(ros_python: Path, r
 
 
 BAG_WRITER = textwrap.dedent("""
-    import json, sys, rospy, rosbag
-    from learned.apps.ros.messages import people_classes
-    People, Person = people_classes()
+    import json, sys, rosbag
+    from learned.apps.ros.messages import people_message
     frames = json.loads(sys.stdin.read())
     with rosbag.Bag(sys.argv[1], "w") as bag:
         # First an empty frame two grid steps early: rosbag play's first message can go out before a
         # subscriber has connected (seen here even with --delay); nobody is detected in it.
         for t, people in [(frames[0][0] - 0.8, {})] + frames:
-            msg = People()
-            msg.header.frame_id = "map"
-            msg.header.stamp = rospy.Time.from_sec(t)
-            for name, (x, y) in people.items():
-                p = Person(name=name)
-                p.position.x, p.position.y = x, y
-                msg.people.append(p)
+            msg = people_message(t, people)
             bag.write("/people", msg, msg.header.stamp)
 """)
 

@@ -38,3 +38,18 @@ def people_classes() -> tuple[type, type]:
         if classes[name]._md5sum != md5:
             raise RuntimeError(f"{name}: generated MD5 {classes[name]._md5sum}, upstream {md5}")
     return classes["people_msgs/People"], classes["people_msgs/Person"]
+
+
+def people_message(t: float, detections: dict, frame_id: str = "map"):
+    """A ``people_msgs/People`` stamped ``t`` (s) with one ``Person`` per ``{track id: (x, y)}`` entry: what a
+    tracker publishes (the node's tests, `bench.ros_replay`)."""
+    import genpy
+
+    People, Person = people_classes()
+    msg = People()
+    msg.header.frame_id, msg.header.stamp = frame_id, genpy.Time.from_sec(t)
+    for name, (x, y) in detections.items():
+        person = Person(name=str(name))
+        person.position.x, person.position.y = float(x), float(y)
+        msg.people.append(person)
+    return msg
