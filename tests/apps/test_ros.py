@@ -268,8 +268,8 @@ def test_a_rosbag_of_zara1_played_through_the_node(ros_python: Path, roscore: di
     assert set(predicted) <= set(stamps[1:]) and predicted[-1] == stamps[-1], log[-2000:]
     assert len(predicted) >= len(stamps) - 6, (predicted, log[-2000:])
     latency = np.array([futures[t] - people[t] for t in sorted(futures, key=float)])  # as the recorder got them
-    # The first frames warm the predictor up (up to 1.5 s each on the loaded VM, docs/ros.md); after them, every
-    # prediction must be out within the 0.4 s frame period.
+    # Within the 0.4 s frame period at p95; the first frames are left out (the crowd and its arrays are still
+    # growing, and before the node warmed its predictor up they took up to 1.5 s on the loaded VM, docs/ros.md).
     assert np.percentile(latency[5:], 95) < 0.4, latency
     print(f"rosbag replay, 20 samples: end-to-end latency p50 {1e3 * np.median(latency):.0f} ms, "
           f"p95 {1e3 * np.percentile(latency, 95):.0f} ms")
