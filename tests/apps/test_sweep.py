@@ -65,6 +65,10 @@ def test_weights_are_keyed_by_content(tmp_path: Path) -> None:
     (_grid(simulate=[{"scenario": "counterflow", "grid": {"speed": [1.0]}}]), "unknown option"),
     (_grid(simulate=[{"scenario": "counterflow", "grid": {"params.nope": [1.0]}}]), "names no engine parameter"),
     (_grid(train=[{"seeds": [1]}, {"seeds": [1]}]), "same job twice"),
+    (_grid(train=[{"label": "X", "variants": ["sofgan", "noforce"], "scenes": ["eth"]}]), "same table cell"),
+    (_grid(simulate=[{"label": "S", "scenario": "counterflow"}, {"label": "S", "scenario": "bottleneck"}]),
+     "names two simulations"),
+    (_grid(train=[{"scenes": ["eth"], "config": {"epochz": 1}}]), "unknown TrainConfig field"),
     ({"name": "a/b"}, "folder name"),
 ])
 def test_bad_grids_are_named(tmp_path: Path, data: dict, match: str) -> None:
@@ -79,6 +83,16 @@ def test_evaluate_options_become_the_command_line(tmp_path: Path) -> None:
     assert "--bf16-candidates" not in evaluate_argv("eth", {"bf16_candidates": False}, "w", 1, tmp_path / "e")
     with pytest.raises(ValueError, match="set by the sweep"):
         evaluate_argv("eth", {"scenes": "hotel"}, "w", 1, tmp_path / "e.json")
+
+
+def test_non_finite_values_are_left_out_and_counted() -> None:
+    runs = [{"kind": "simulate", "label": "s", "point": {"a": 1}, "metrics": {"m": v}} for v in (1.0, 3.0, float("inf"))]
+    (row,) = build_table(runs)["simulation"]
+    assert row["metrics"]["m"] == {"mean": 2.0, "std": pytest.approx(np.std([1.0, 3.0], ddof=1)), "n": 2,
+                                   "nonfinite": 1}
+    one = build_table(runs[:1])["simulation"][0]["metrics"]["m"]
+    assert one["std"] is None and one["n"] == 1  # one seed has no spread, not a spread of 0
+    assert "(1 not finite)" in to_markdown(build_table(runs))
 
 
 def test_engine_params_of_a_grid_point() -> None:
@@ -221,6 +235,19 @@ def test_sweep_runs_resumes_after_a_kill_and_skips_what_is_done(tmp_path: Path) 
     out = _sweep(grid, root).communicate(timeout=300)[0]
     assert "6 jobs, 6 already done, 0 to run" in out, out
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:
+    grid = tmp_path / "bad.toml"
+    grid.write_text('name = "bad"\n[[simulate]]\nscenario = "bottleneck"\nfixed = { agents = 5, seconds = 1.0 }\n'
+                    'grid = { door = [1.0, 20.0] }\n', encoding="utf-8")  # a 20 m door in a 10 m wall: an error
+    proc = _sweep(grid, tmp_path / "runs", "--num-cpus", "2")
+    out = proc.communicate(timeout=600)[0]
+    assert proc.returncode == 1, out
+    assert "FAILED   simulate bottleneck-door20.0" in out and "door must be in (0, 10.0) m" in out, out
+    assert "1 done, 0 cached, 1 failed" in out
+    table = json.loads((tmp_path / "runs" / "bad" / "table.json").read_text())
+    assert [r["point"] for r in table["simulation"]] == [{"door": 1.0}]  # the finished job is in the table
 
 
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's socket tables")

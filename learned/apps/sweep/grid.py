@@ -25,15 +25,20 @@ tables; relative paths in it are relative to the file::
     evaluate = ["kmeans"]
 
     [[simulate]]                 # an engine scenario (`simulations.SCENARIOS`) over a parameter grid
-    label = "corridor"
-    scenario = "corridor"
+    label = "door"
+    scenario = "bottleneck"
     seeds = [0, 1]
-    fixed = { seconds = 20 }
-    grid = { density = [0.5, 1.0], "params.person_from_person.A" = [1.13, 2.0] }
+    fixed = { seconds = 20.0 }
+    grid = { door = [0.8, 1.2], "params.person_from_person.A" = [1.13, 2.0] }
 
-Every job has a folder ``<root>/<name>/<kind>/<readable name>-<key>``, the key being a hash of the job's full
-specification (kind, scene, variant, seed, config, thread budget, evaluation options, the weights it reads):
-a job that changes gets a new folder, an unchanged one finds its finished result and is skipped.
+Every job has a folder ``<root>/<name>/<kind>/<readable name>-<key>``, the key being a hash of the job's
+specification as the grid gives it (kind, scene, variant name, seed, config overrides, thread budget,
+evaluation options, the weights it reads): a job that changes gets a new folder, an unchanged one finds its
+finished result and is skipped. The variant's defaults in the code are not part of it: after changing them,
+give the grid a new ``name`` (a training resumed with another config refuses to run).
+
+Each results cell (row label, evaluation, scene, seed) is filled by one job only: two variants, configs or
+scenarios under one label are an error here, not a silent mix in the table.
 """
 from __future__ import annotations
 
@@ -146,7 +151,29 @@ def parse_grid(data: Mapping[str, Any], base: Path, source: Path | None = None) 
     if len(set(keys)) != len(keys):
         dup = sorted({j.name for j in jobs if keys.count(j.key) > 1})
         raise ValueError(f"the grid lists the same job twice: {dup}")
+    _check_cells(jobs)
     return Grid(name=name, jobs=tuple(jobs), source=source, evaluations=evaluations)
+
+
+def _check_cells(jobs: list[Job]) -> None:
+    """ValueError if two jobs would fill one cell of the table (see the module docstring)."""
+    seen: dict[tuple, str] = {}
+    for j in jobs:
+        if j.kind == "simulate":
+            what = (j.spec["scenario"], json.dumps(j.spec["fixed"], sort_keys=True))
+            cell = ("simulate", j.label, json.dumps(j.spec["point"], sort_keys=True), j.seed)
+            owner = seen.setdefault(("simulate-label", j.label), json.dumps(what))
+            if owner != json.dumps(what):
+                raise ValueError(f"label {j.label!r} names two simulations (scenario or fixed options differ): "
+                                 "give each [[simulate]] table its own label")
+        elif j.kind == "train":
+            cell = ("train", j.label, j.spec["scene"], j.seed)
+        else:
+            cell = ("evaluate", j.label, j.spec["evaluation"], j.spec["scene"], j.seed)
+        if cell in seen:
+            raise ValueError(f"{j.name} and {seen[cell]} fill the same table cell {cell[1:]}: give the "
+                             "[[train]]/[[weights]] tables that differ their own labels")
+        seen[cell] = j.name
 
 
 def _train_jobs(t: Mapping, where: str, evaluations: Mapping, threads: int) -> list[Job]:
@@ -160,6 +187,7 @@ def _train_jobs(t: Mapping, where: str, evaluations: Mapping, threads: int) -> l
     config = t.get("config", {})
     if not isinstance(config, Mapping):
         raise ValueError(f"{where}.config must be a table of TrainConfig fields")
+    _check_config(config, variants, where)
     threads = _positive_int(t.get("threads", threads), f"{where}.threads")
     jobs = []
     for variant, scene, seed in itertools.product(variants, scenes, seeds):
@@ -238,6 +266,20 @@ def _simulate_jobs(t: Mapping, where: str, threads: int) -> list[Job]:
             jobs.append(Job("simulate", f"{scenario}-{tag}-s{seed}" if tag else f"{scenario}-s{seed}", spec,
                             label, seed, (), threads))
     return jobs
+
+
+def _check_config(config: Mapping, variants: list[str], where: str) -> None:
+    """The overrides must make a valid TrainConfig for every variant (before anything runs). Needs torch;
+    without it the training jobs would fail anyway, and the check is left to them."""
+    try:
+        from learned.model.train import TrainConfig, variant_config
+    except ImportError:
+        return
+    for v in variants:
+        try:
+            TrainConfig.from_dict(config, variant_config(v))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}.config with variant {v!r}: {exc}") from None
 
 
 def _known_keys(t: Mapping, where: str, known: set[str]) -> None:

@@ -134,4 +134,9 @@ def _simulate(job_dir: Path, job: dict) -> dict[str, Any]:
 if __name__ == "__main__":
     if len(sys.argv) != 2:
         sys.exit("usage: python -m learned.apps.sweep.job JOB_DIR")
+    # Set here, in the job's own process, rather than in a preexec_fn of the (threaded) Ray worker.
+    parent = os.getppid()
+    die_with_parent()
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        sys.exit("the sweep that started this job is gone")
     run_job(sys.argv[1])

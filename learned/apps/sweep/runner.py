@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from learned.apps.sweep.grid import LOG_FILE, RESULT_FILE, SPEC_FILE, Grid, Job
-from learned.apps.sweep.job import WEIGHTS_DIR, die_with_parent
+from learned.apps.sweep.job import WEIGHTS_DIR
 
 LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 """Environment that makes a local Ray instance bind to 127.0.0.1 (set before ``import ray``)."""
@@ -96,8 +96,7 @@ def _run_in_process(job_dir: str, threads: int, cwd: str) -> tuple[str, str]:
         fh.write(f"\n--- {time.strftime('%Y-%m-%d %H:%M:%S')} ---\n")
         fh.flush()
         code = subprocess.run([sys.executable, "-m", "learned.apps.sweep.job", job_dir], cwd=cwd,
-                              env=job_env(threads), stdout=fh, stderr=subprocess.STDOUT, check=False,
-                              preexec_fn=die_with_parent).returncode
+                              env=job_env(threads), stdout=fh, stderr=subprocess.STDOUT, check=False).returncode
     if code == 0 and (Path(job_dir) / RESULT_FILE).is_file():
         return "done", ""
     lines = log.read_text(encoding="utf-8", errors="replace").splitlines()
@@ -198,7 +197,10 @@ def _schedule(grid: Grid, pending: list[Job], sweep_dir: Path, report: SweepRepo
         for ref in ready:
             job = inflight.pop(ref)
             used -= job.threads
-            status, tail = ray.get(ref)
+            try:
+                status, tail = ray.get(ref)
+            except Exception as exc:  # the task itself failed (worker killed, node lost): this job only
+                status, tail = "failed", f"Ray task error: {type(exc).__name__}: {exc}"[-3000:]
             report.status[job.key] = status
             if status == "failed":
                 report.errors[job.key] = tail

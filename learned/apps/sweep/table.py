@@ -4,7 +4,8 @@ Prediction rows are (label, evaluation) pairs and their columns the five scenes 
 scene-mode mADE/mFDE and %c; AVG is taken per seed over the five scenes (as `sofgan evaluate` does) and
 only for seeds that have all five. Training rows give the training minutes per split. Simulation rows
 are (label, parameter point) with the scenario's numbers. The standard deviation is the sample one
-(``ddof=1``); a cell of one seed shows no ±.
+(``ddof=1``); a cell of one seed shows no ± (its std is null in the JSON). Values that are not finite (a
+scenario's closest approach when fewer than two people walked) are left out of a cell and counted.
 """
 from __future__ import annotations
 
@@ -23,21 +24,23 @@ PREDICTION_METRICS = (("agent_mode", "ade"), ("agent_mode", "fde"), ("scene_mode
 
 
 def collect(grid: Grid, sweep_dir: str | Path) -> list[dict[str, Any]]:
-    """The ``result.json`` of every finished job of ``grid``, in grid order."""
+    """The ``result.json`` of every finished job of ``grid``, in grid order, under the row label and seed
+    the grid gives the job now (a label renamed in the grid renames the row; nothing runs again)."""
     out = []
     for job in grid.jobs:
         path = job.folder(Path(sweep_dir)) / RESULT_FILE
         if path.is_file():
-            out.append(json.loads(path.read_text(encoding="utf-8")))
+            out.append({**json.loads(path.read_text(encoding="utf-8")), "label": job.label, "seed": job.seed})
     return out
 
 
-def mean_std(values: Iterable[float]) -> tuple[float, float, int]:
-    v = [float(x) for x in values]
+def mean_std(values: Iterable[float]) -> tuple[float | None, float | None, int]:
+    """Mean, sample std (None for one value) and count of the finite values (None, None, 0 for none)."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
     if not v:
-        return math.nan, math.nan, 0
+        return None, None, 0
     m = sum(v) / len(v)
-    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
+    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else None
     return m, s, len(v)
 
 
@@ -79,9 +82,10 @@ def build_table(results: list[Mapping[str, Any]]) -> dict[str, Any]:
     return {"prediction": prediction, "training": training, "simulation": simulation}
 
 
-def _stats(values: list[float]) -> dict[str, float]:
+def _stats(values: list[float]) -> dict[str, Any]:
+    """``mean``, ``std`` (None for one value), ``n`` finite values and ``nonfinite`` (NaN or inf: left out)."""
     m, s, n = mean_std(values)
-    return {"mean": m, "std": s, "n": n}
+    return {"mean": m, "std": s, "n": n, "nonfinite": len(values) - n}
 
 
 def _cell(by_seed: Mapping[int, Mapping]) -> dict[str, Any]:
@@ -97,7 +101,8 @@ def _pm(stat: Mapping[str, float], digits: int = 2) -> str:
     if stat["n"] == 0:
         return "—"
     text = f"{stat['mean']:.{digits}f}"
-    return text + (f"±{stat['std']:.{digits}f}" if stat["n"] > 1 else "")
+    text += f"±{stat['std']:.{digits}f}" if stat["n"] > 1 else ""
+    return text + (f" ({stat['nonfinite']} not finite)" if stat.get("nonfinite") else "")
 
 
 def _seeds(cells: Mapping[str, Mapping]) -> str:
