@@ -248,10 +248,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from learned.apps.sweep.grid import load_grid
-    from learned.apps.sweep.table import write_table
+    from learned.apps.sweep.table import load_archive, write_table
 
     try:
         grid = load_grid(args.grid)
+        archive = load_archive(*args.archive)
     except ValueError as exc:
         print(f"sofgan sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -260,8 +261,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         from learned.apps.sweep.runner import is_done
 
         for job in grid.jobs:
-            state = "done" if is_done(job, sweep_dir) else "to run"
-            print(f"{job.kind:<8} {job.name:<40} {state:<7} {job.folder(sweep_dir)}")
+            state = "done" if is_done(job, sweep_dir) else "archived" if job.key in archive else "to run"
+            print(f"{job.kind:<8} {job.name:<40} {state:<8} {job.folder(sweep_dir)}")
         return 0
     if not args.table_only:
         import importlib.util
@@ -273,8 +274,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         from learned.apps.sweep.runner import run_sweep
 
         report = run_sweep(grid, sweep_dir, address=args.address, num_cpus=args.num_cpus,
-                           progress=not args.no_progress)
-    js, md = write_table(grid, sweep_dir, args.table_dir)
+                           progress=not args.no_progress, archived=set(archive))
+    js, md = write_table(grid, sweep_dir, args.table_dir, archive)
     print(f"table: {md} ({js})")
     if not args.table_only and report.count("failed") + report.count("skipped"):
         return 1
@@ -400,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
                                       "locally on 127.0.0.1")
     sw.add_argument("--num-cpus", type=int, help="CPUs of the local Ray instance (default: all)")
     sw.add_argument("--table-dir", help="write table.json/table.md here too (default: the sweep folder)")
+    sw.add_argument("--archive", action="append", default=[], metavar="TABLE_JSON",
+                    help="an earlier table.json whose results stand in for job folders that are gone (same job "
+                         "key: not run again, taken into the table); repeatable")
     sw.add_argument("--table-only", action="store_true", help="run nothing: only collect the finished jobs' table")
     sw.add_argument("--dry-run", action="store_true", help="list the jobs, their folders and whether they are done")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar (the per-job lines stay)")

@@ -276,3 +276,37 @@ def test_sweep_joins_a_ray_head_by_address(tmp_path: Path) -> None:
     finally:
         head.send_signal(signal.SIGTERM)  # `ray start --block` stops what it started
         head.wait(60)
+
+
+def test_an_archived_table_stands_in_for_lost_job_folders(tmp_path: Path) -> None:
+    """The committed table of a sweep whose folder is gone (another machine, a wiped disk): its jobs are
+    not run again and their numbers go into the new table unchanged; only the grid's new point runs."""
+    def write(widths: list[float]) -> Path:
+        grid = tmp_path / "sim.toml"
+        grid.write_text('name = "sim"\n[[simulate]]\nscenario = "counterflow"\n'
+                        f'fixed = {{ seconds = 2.0, agents_per_side = 4 }}\ngrid = {{ width = {widths} }}\n',
+                        encoding="utf-8")
+        return grid
+
+    out = _sweep(write([3.0]), tmp_path / "first").communicate(timeout=600)[0]
+    assert "1 done" in out, out
+    kept = tmp_path / "kept.json"
+    (tmp_path / "first" / "sim" / "table.json").rename(kept)  # the folder itself is "lost": not used below
+    first = json.loads(kept.read_text())
+    assert [r["key"] for r in first["results"]] and all("name" in r for r in first["results"])
+
+    grid = write([3.0, 4.0])
+    listing = subprocess.run([sys.executable, "-m", "learned.cli", "sweep", str(grid), "--root", str(tmp_path / "new"),
+                              "--archive", str(kept), "--dry-run"], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert [line.split()[2] for line in listing.stdout.splitlines()] == ["archived", "to"]
+    out = _sweep(grid, tmp_path / "new", "--archive", str(kept)).communicate(timeout=600)[0]
+    assert "2 jobs, 0 already done, 1 in the archive, 1 to run" in out and "1 done, 0 cached, 1 archived" in out, out
+    table = json.loads((tmp_path / "new" / "sim" / "table.json").read_text())
+    assert [r["point"]["width"] for r in table["simulation"]] == [3.0, 4.0]
+    assert table["results"][0] == first["results"][0]
+    assert len(list((tmp_path / "new" / "sim").glob("simulate/*/" + RESULT_FILE))) == 1  # only the new point ran
+
+    (tmp_path / "bad.json").write_text("{", encoding="utf-8")
+    bad = subprocess.run([sys.executable, "-m", "learned.cli", "sweep", str(grid), "--archive",
+                          str(tmp_path / "bad.json"), "--table-only"], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode == 2 and "bad.json: not a readable table.json" in bad.stderr, bad.stderr

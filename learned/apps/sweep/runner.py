@@ -23,7 +23,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Collection
 
 from learned.apps.sweep.grid import LOG_FILE, RESULT_FILE, SPEC_FILE, Grid, Job
 from learned.apps.sweep.job import WEIGHTS_DIR
@@ -34,8 +34,8 @@ LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 
 @dataclass
 class SweepReport:
-    """What a sweep did: per job key its outcome (``done``, ``cached``, ``failed``, ``skipped``) and, for
-    failed ones, the end of the log."""
+    """What a sweep did: per job key its outcome (``done``, ``cached``, ``archived``, ``failed``,
+    ``skipped``) and, for failed ones, the end of the log."""
 
     status: dict[str, str] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
@@ -125,9 +125,11 @@ def init_ray(address: str | None, num_cpus: int | None) -> bool:
 
 
 def run_sweep(grid: Grid, sweep_dir: str | Path, *, address: str | None = None, num_cpus: int | None = None,
-              progress: bool = True, echo: Callable[[str], None] = print) -> SweepReport:
-    """Run every job of ``grid`` that has no result yet in ``sweep_dir``; one line per job as it starts
-    and ends, and a bar over the grid."""
+              progress: bool = True, echo: Callable[[str], None] = print,
+              archived: Collection[str] = ()) -> SweepReport:
+    """Run every job of ``grid`` that has no result yet in ``sweep_dir`` and whose key is not in
+    ``archived`` (results kept in an earlier table, `learned.apps.sweep.table.load_archive`); one line per
+    job as it starts and ends, and a bar over the grid."""
     t0 = time.perf_counter()
     sweep_dir = Path(sweep_dir).resolve()
     prepare(grid, sweep_dir)
@@ -136,10 +138,13 @@ def run_sweep(grid: Grid, sweep_dir: str | Path, *, address: str | None = None, 
     for job in grid.jobs:
         if is_done(job, sweep_dir):
             report.status[job.key] = "cached"
+        elif job.key in archived:
+            report.status[job.key] = "archived"
         else:
             pending.append(job)
     echo(f"sweep {grid.name}: {len(grid.jobs)} jobs, {report.count('cached')} already done, "
-         f"{len(pending)} to run ({sweep_dir})")
+         + (f"{report.count('archived')} in the archive, " if archived else "")
+         + f"{len(pending)} to run ({sweep_dir})")
     if not pending:
         return report
     warm_numba()
@@ -153,6 +158,7 @@ def run_sweep(grid: Grid, sweep_dir: str | Path, *, address: str | None = None, 
             ray.shutdown()
     report.seconds = time.perf_counter() - t0
     echo(f"sweep {grid.name}: {report.count('done')} done, {report.count('cached')} cached, "
+         + (f"{report.count('archived')} archived, " if archived else "") +
          f"{report.count('failed')} failed, {report.count('skipped')} skipped in {report.seconds:.0f} s")
     return report
 
@@ -171,7 +177,8 @@ def _schedule(grid: Grid, pending: list[Job], sweep_dir: Path, report: SweepRepo
     queue = list(pending)
     inflight: dict[object, Job] = {}
     used = 0
-    bar = tqdm(total=len(grid.jobs), initial=report.count("cached"), desc=f"sweep {grid.name}", unit="job",
+    bar = tqdm(total=len(grid.jobs), initial=report.count("cached") + report.count("archived"),
+               desc=f"sweep {grid.name}", unit="job",
                disable=not progress, dynamic_ncols=True)
     while queue or inflight:
         for job in list(queue):
@@ -181,7 +188,7 @@ def _schedule(grid: Grid, pending: list[Job], sweep_dir: Path, report: SweepRepo
                 report.status[job.key] = "skipped"
                 bar.write(f"skipped  {job.kind:<8} {job.name} (a job it needs failed)")
                 bar.update(1)
-            elif all(d in ("done", "cached") for d in deps) and (used == 0 or used + job.threads <= capacity):
+            elif all(d in ("done", "cached", "archived") for d in deps) and (used == 0 or used + job.threads <= capacity):
                 queue.remove(job)
                 used += job.threads
                 ref = task.options(num_cpus=min(job.threads, capacity), name=job.name).remote(

@@ -23,14 +23,40 @@ TABLE_MD = "table.md"
 PREDICTION_METRICS = (("agent_mode", "ade"), ("agent_mode", "fde"), ("scene_mode", "ade"), ("scene_mode", "fde"))
 
 
-def collect(grid: Grid, sweep_dir: str | Path) -> list[dict[str, Any]]:
-    """The ``result.json`` of every finished job of ``grid``, in grid order, under the row label and seed
-    the grid gives the job now (a label renamed in the grid renames the row; nothing runs again)."""
+def load_archive(*paths: str | Path) -> dict[str, dict[str, Any]]:
+    """The results recorded in earlier ``table.json`` files, by job key (the first file wins).
+
+    An archive stands in for job folders that are gone (another machine, a wiped disk, a committed
+    table): `collect` takes a job's result from it when the folder has none, and `run_sweep` does not
+    run that job again. Only results that carry their job's ``key`` count.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        try:
+            table = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"archive {path}: not a readable table.json ({exc})") from None
+        for r in table.get("results", []):
+            if "key" in r:
+                out.setdefault(r["key"], r)
+    return out
+
+
+def collect(grid: Grid, sweep_dir: str | Path,
+            archive: Mapping[str, Mapping[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The ``result.json`` of every finished job of ``grid`` (else its ``archive`` entry), in grid order,
+    under the row label and seed the grid gives the job now (a label renamed in the grid renames the row;
+    nothing runs again). Each result carries its job's ``key`` and ``name``."""
     out = []
     for job in grid.jobs:
         path = job.folder(Path(sweep_dir)) / RESULT_FILE
         if path.is_file():
-            out.append({**json.loads(path.read_text(encoding="utf-8")), "label": job.label, "seed": job.seed})
+            result = json.loads(path.read_text(encoding="utf-8"))
+        elif archive is not None and job.key in archive:
+            result = dict(archive[job.key])
+        else:
+            continue
+        out.append({**result, "label": job.label, "seed": job.seed, "key": job.key, "name": job.name})
     return out
 
 
@@ -164,10 +190,11 @@ def to_markdown(table: Mapping[str, Any]) -> str:
     return "\n".join(parts)
 
 
-def write_table(grid: Grid, sweep_dir: str | Path, also_to: str | Path | None = None) -> tuple[Path, Path]:
-    """Collect, aggregate and write ``table.json`` and ``table.md`` into the sweep folder (and ``also_to``);
-    returns the paths of the last pair written."""
-    results = collect(grid, sweep_dir)
+def write_table(grid: Grid, sweep_dir: str | Path, also_to: str | Path | None = None,
+                archive: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[Path, Path]:
+    """Collect (with `collect`'s ``archive``), aggregate and write ``table.json`` and ``table.md`` into the
+    sweep folder (and ``also_to``); returns the paths of the last pair written."""
+    results = collect(grid, sweep_dir, archive)
     table = {"grid": grid.name, "results": results, **build_table(results)}
     for out in [Path(sweep_dir)] + ([Path(also_to)] if also_to is not None else []):
         out.mkdir(parents=True, exist_ok=True)
