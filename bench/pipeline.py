@@ -1,8 +1,8 @@
-"""Latency of the whole per-frame prediction pipeline (issue 5): features through `sfm`, the network, sampling.
+"""Latency of the whole per-frame prediction pipeline (issues 5 and 14): features through `sfm`, the network, sampling.
 
 Usage::
 
-    python -m bench.pipeline                          # N = 1 .. 2000, direct and k-means, 2 threads
+    python -m bench.pipeline                          # N = 1 .. 2000, direct, k-means and online, 2 threads
     python -m bench.pipeline --sizes 1 100 --modes direct --reps 20
 
 For each N: N people walking in the counter-flow room of `bench/scene.py` (0.7 people/m², 20 pillars and
@@ -13,6 +13,8 @@ configuration runs one untimed frame first (after ``Predictor.warmup``), then ``
 different seeds (fewer when a frame takes long, at least 3). Reported: p50/p95/p99 per frame, the mean
 breakdown (features / network / k-means / other, from the result's timings), and the peak resident memory
 of the process during the configuration (VmHWM, reset before each one through /proc/self/clear_refs).
+``online``: `OnlinePredictor` fed frame by frame, against the stateless call on the same grids
+(`online_rows`).
 
 Writes ``bench/results/pipeline.md`` (the table), ``.json`` and ``.png`` (latency against N).
 """
@@ -32,7 +34,9 @@ from bench.scene import counterflow_scene
 
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads
-TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 400.0, ("kmeans", 20): 400.0}  # p95, issue 5
+TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 300.0, ("kmeans", 20): 50.0,  # p95, issue 14
+              ("kmeans", 100): 150.0}
+ONLINE_TARGET_RATIO = 0.6  # issue 14: an online frame at N = 100 costs at most 60 % of a stateless one
 
 
 def _reset_peak() -> bool:
@@ -43,8 +47,9 @@ def _reset_peak() -> bool:
         return False
 
 
-def scene_history(n: int, seed: int = 0):
-    """9 observed steps (0.4 s apart) of n people in the counter-flow room, and the room's obstacles."""
+def scene_history(n: int, seed: int = 0, steps: int = 9):
+    """``steps`` observed steps (0.4 s apart) of n people in the counter-flow room ``[n, steps, 2]``, and the
+    room's obstacles."""
     import sfm
 
     sc = counterflow_scene(n, obstacles=True, seed=seed)
@@ -53,8 +58,48 @@ def scene_history(n: int, seed: int = 0):
     dt = 0.05
     per_obs = int(round(DT_OBS / dt))
     state, _ = sfm.rollout(state, int(round(2.0 / dt)), dt, obstacles=obstacles)  # 2 s: everybody walking
-    _, traj = sfm.rollout(state, 8 * per_obs, dt, obstacles=obstacles)
-    return np.ascontiguousarray(traj[::per_obs].transpose(1, 0, 2)), obstacles  # [n, 9, 2]
+    _, traj = sfm.rollout(state, (steps - 1) * per_obs, dt, obstacles=obstacles)
+    return np.ascontiguousarray(traj[::per_obs].transpose(1, 0, 2)), obstacles
+
+
+def online_rows(predictor, n: int, reps: int) -> dict:
+    """The online path at N = n: `OnlinePredictor.update` on a 2.5 Hz stream (every frame a grid time, so
+    every frame predicts, 20 direct samples), timed after 9 untimed frames; and, on the same frames, the
+    stateless `Predictor.predict` on the online predictor's grid (what each frame would cost without the
+    cached engine steps)."""
+    from learned import OnlinePredictor
+
+    stream, obstacles = scene_history(n, steps=9 + reps)
+    online = OnlinePredictor(predictor, obstacles=obstacles, sampling="direct", seed=0)
+    times, cpu, parts, plain, plain_parts = [], [], [], [], []
+    for m in range(stream.shape[1]):
+        frame = {i: stream[i, m] for i in range(n)}
+        a, c = time.perf_counter(), time.process_time()
+        res = online.update(m * DT_OBS, frame)
+        wall, used = time.perf_counter() - a, time.process_time() - c
+        if m < 9:
+            continue
+        times.append(wall)
+        cpu.append(used)
+        parts.append(res.timings)
+        _, _, pos, mask = online.grid()
+        a = time.perf_counter()
+        ref = predictor.predict(pos, mask=mask, obstacles=obstacles, sampling="direct", seed=res.seed)
+        plain.append(time.perf_counter() - a)
+        plain_parts.append(ref.timings)
+    ms, plain_ms = 1e3 * np.array(times), 1e3 * np.array(plain)
+    mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in ("features", "network", "kmeans", "other")}
+    return {
+        "n": n, "mode": "online", "reps": reps,
+        "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
+        "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()), "cpu_ms": 1e3 * float(np.median(cpu)),
+        "breakdown_ms": mean, "peak_mb": peak_rss_mb(), "peak_reset": False,
+        "stateless_p50_ms": float(np.percentile(plain_ms, 50)), "stateless_p95_ms": float(np.percentile(plain_ms, 95)),
+        "stateless_features_ms": 1e3 * float(np.mean([p["features"] for p in plain_parts])),
+        "ratio_p50": float(np.percentile(ms, 50) / np.percentile(plain_ms, 50)),
+        "cache_hits": online.step_cache.hits, "cache_misses": online.step_cache.misses,
+        "target_p95_ms": None,
+    }
 
 
 def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) -> tuple[list[dict], dict]:
@@ -71,6 +116,13 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
     for n in sizes:
         history, obstacles = scene_history(n)
         for mode in modes:
+            if mode == "online":
+                rows.append(online_rows(predictor, n, min(reps, 30)))
+                r = rows[-1]
+                print(f"N = {n:>5} online p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  CPU {r['cpu_ms']:8.1f} ms "
+                      f"(features {r['breakdown_ms']['features']:.1f} ms against {r['stateless_features_ms']:.1f}; "
+                      f"stateless p50 {r['stateless_p50_ms']:.1f} ms: ratio {r['ratio_p50']:.2f})", flush=True)
+                continue
             resettable = _reset_peak()
             predictor.predict(history, obstacles=obstacles, sampling=mode, seed=0)  # untimed
             first = time.perf_counter()
@@ -125,7 +177,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "| N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | other | peak RSS MB | target p95 |",
         "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
     ]
-    for r in rows:
+    for r in (r for r in rows if r["mode"] != "online"):
         b = r["breakdown_ms"]
         target = ""
         if r["target_p95_ms"]:
@@ -137,6 +189,24 @@ def markdown(rows: list[dict], meta: dict) -> str:
                      f"{r['peak_mb']:.0f} | {target} |")
     lines += ["", f"Warm-up (`Predictor.warmup`, once per process): {meta['warmup_s']:.1f} s. Frames per row: "
               + ", ".join(sorted({str(r['reps']) for r in rows})) + " (fewer for slow rows, at least 3)."]
+    online = [r for r in rows if r["mode"] == "online"]
+    if online:
+        lines += ["", "**Online path**: `OnlinePredictor.update` on a 2.5 Hz stream of the same room (every frame a grid",
+                  "time, 20 direct samples), after 9 untimed frames, against the stateless `Predictor.predict` on the",
+                  "same grids in the same run. The engine runs once per new grid step (`StepForces`); the network",
+                  "runs in full at every frame, so the features are all that can be saved.", "",
+                  "| N | online p50 / p95 ms | CPU ms | features ms (online / stateless) | stateless p50 / p95 ms "
+                  "| online / stateless p50 | engine steps computed / reused | target |",
+                  "|---:|---:|---:|---:|---:|---:|---:|:---|"]
+        for r in online:
+            target = ""
+            if r["n"] == 100:
+                ok = r["ratio_p50"] <= ONLINE_TARGET_RATIO
+                target = f"<= {ONLINE_TARGET_RATIO:.0%}: {'met' if ok else '**missed**'}"
+            lines.append(f"| {r['n']:,} | {r['p50_ms']:.3g} / {r['p95_ms']:.3g} | {r['cpu_ms']:.3g} | "
+                         f"{r['breakdown_ms']['features']:.3g} / {r['stateless_features_ms']:.3g} | "
+                         f"{r['stateless_p50_ms']:.3g} / {r['stateless_p95_ms']:.3g} | {r['ratio_p50']:.2f} | "
+                         f"{r['cache_misses']} / {r['cache_hits']} | {target} |")
     return "\n".join(lines) + "\n"
 
 
@@ -156,8 +226,8 @@ def plot(rows: list[dict], meta: dict, path: Path) -> None:
         ax.plot(n, [r["p50_ms"] for r in pts], "o-", color=colour, label=f"{label}, p50")
         ax.plot(n, [r["p95_ms"] for r in pts], "s--", color=colour, alpha=0.7, label=f"{label}, p95")
     for (mode, n), ms in TARGETS_MS.items():
-        ax.plot([n], [ms], "k*", ms=11, label="issue 5 targets (p95)" if (mode, n) == ("direct", 100) else None)
-    ax.axhline(400, color="0.6", lw=0.8, ls=":")
+        ax.plot([n], [ms], "k*", ms=11, label="issue 14 targets (p95)" if (mode, n) == ("direct", 100) else None)
+    ax.axhline(300, color="0.6", lw=0.8, ls=":")
     ax.axhline(100, color="0.6", lw=0.8, ls=":")
     save_log_log(fig, ax, path, "people N", "ms per frame",
                  f"Prediction per frame ({meta['threads']} threads, {meta['precision']})", fontsize=10)
@@ -166,7 +236,8 @@ def plot(rows: list[dict], meta: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="numbers of people")
-    parser.add_argument("--modes", nargs="+", choices=("direct", "kmeans"), default=["direct", "kmeans"])
+    parser.add_argument("--modes", nargs="+", choices=("direct", "kmeans", "online"),
+                        default=["direct", "kmeans", "online"])
     parser.add_argument("--threads", type=int, default=2, help="threads (default 2)")
     parser.add_argument("--reps", type=int, default=30, help="timed frames per configuration at most (default 30)")
     parser.add_argument("--budget", type=float, default=20.0,

@@ -29,6 +29,7 @@ and then counts as observed, for the track's own inputs and as an agent of that 
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Final, Literal
@@ -42,6 +43,55 @@ from learned.protocol.data import DT, OBS_LEN
 Padding = Literal["cv", "still"]
 PADDINGS: Final = ("cv", "still")
 MIN_OBSERVATIONS: Final = 2  # fewer observed steps give no velocity: not predicted
+
+
+class StepForces:
+    """The engine's bins of earlier steps, reused where a step's agents are the same (an online tracker).
+
+    `scene_features` makes one `sfm.compute_forces` call per observed step. In a stream of frames, 7 of
+    the 8 steps of a call were already computed at the previous frame. Given this cache, a step whose
+    engine inputs are bit-identical to one seen before takes its bins from the cache instead: the same
+    positions, velocities and kinds of every agent present, in the same order, with the same obstacles,
+    parameters and M. The result is exactly the engine's. A step whose inputs changed (a gap filled
+    later, a track that left) is computed again.
+
+    Args:
+        capacity: steps kept (the newest; default 2 x 9, two frames' windows).
+
+    Attributes:
+        hits, misses: steps taken from the cache and steps computed, since it was made.
+    """
+
+    def __init__(self, capacity: int = 2 * (OBS_LEN + 1)) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self.hits = 0
+        self.misses = 0
+        self._context: tuple | None = None
+        self._steps: dict[bytes, tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]] = {}
+
+    def bins(self, agents: np.ndarray, velocities: np.ndarray, kinds: np.ndarray, obstacles, params,
+             n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(agent_bins, obstacle_bins)`` of `sfm.compute_forces` on this step, from the cache or computed."""
+        context = (obstacles, params, n_bins)
+        if self._context is None or any(a is not b for a, b in zip(context, self._context)):
+            self._steps.clear()  # other obstacles or parameters: nothing cached applies
+            self._context = context
+        inputs = (np.ascontiguousarray(agents), np.ascontiguousarray(velocities), np.ascontiguousarray(kinds))
+        key = hashlib.blake2b(b"".join(a.tobytes() for a in inputs), digest_size=16).digest()
+        hit = self._steps.get(key)
+        if hit is not None and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(hit[0], inputs)):
+            self.hits += 1
+            self._steps[key] = self._steps.pop(key)  # newest last
+            return hit[1], hit[2]
+        self.misses += 1
+        forces = sfm.compute_forces(agents, velocities, agents, obstacles=obstacles, params=params, kinds=kinds,
+                                    n_bins=n_bins, bin_frame="heading")
+        self._steps[key] = (tuple(a.copy() for a in inputs), forces.agent_bins, forces.obstacle_bins)
+        while len(self._steps) > self.capacity:
+            del self._steps[next(iter(self._steps))]
+        return forces.agent_bins, forces.obstacle_bins
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,6 +179,7 @@ def scene_features(
     padding: Padding = "cv",
     obs_len: int = OBS_LEN,
     n_bins: int = N_BINS,
+    cache: StepForces | None = None,
 ) -> SceneFeatures:
     """SoFGAN inputs of the tracks of one scene (module docstring).
 
@@ -143,6 +194,8 @@ def scene_features(
         padding: ``"cv"`` or ``"still"``, for tracks with fewer than ``obs_len`` observations.
         obs_len: observed steps the network reads (8).
         n_bins: M.
+        cache: reuse the bins of steps computed by earlier calls with the same cache (`StepForces`); the
+            result is the same.
 
     Returns:
         The `SceneFeatures` of every track that is observed now, has at least 2 observations and is a
@@ -164,7 +217,7 @@ def scene_features(
     if targets is not None:
         chosen &= targets
     rows = np.flatnonzero(chosen)
-    R_p = _social_bins(rows, (pos, mask, vel), (rpos, rmask, rvel), obstacles, params, n_bins)
+    R_p = _social_bins(rows, (pos, mask, vel), (rpos, rmask, rvel), obstacles, params, n_bins, cache)
     obs, velocity, R_p = _pad_short_tracks(pos[rows, 1:].copy(), vel[rows, 1:].copy(), R_p, observed[rows], padding)
     # The dataset's definitions, from the dataset's code (a window object with the fields it reads).
     P = len(rows)
@@ -217,7 +270,7 @@ def _velocities(pos: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def _social_bins(rows: np.ndarray, people: tuple, robots: tuple, obstacles: sfm.Obstacles | None,
-                 params: sfm.Params, n_bins: int) -> np.ndarray:
+                 params: sfm.Params, n_bins: int, cache: StepForces | None = None) -> np.ndarray:
     """``R_p [P, T, 2, M, 2]`` of the tracks ``rows``: one engine call per observed step over everybody present
     then (``people`` and ``robots`` are ``(positions, mask, velocities)`` over the T + 1 kept steps)."""
     pos, mask, vel = people
@@ -238,11 +291,15 @@ def _social_bins(rows: np.ndarray, people: tuple, robots: tuple, obstacles: sfm.
         agent_vel = np.concatenate([vel[present, s], rvel[rpresent, s]])
         kinds = np.concatenate([kinds_all[present], kinds_all[N + rpresent]])
         # Goals are irrelevant for the bins (as in learned.features.dataset.frame_forces): on-goal agents.
-        forces = sfm.compute_forces(agents, agent_vel, agents, obstacles=obstacles, params=params, kinds=kinds,
-                                    n_bins=n_bins, bin_frame="heading")
+        if cache is None:
+            forces = sfm.compute_forces(agents, agent_vel, agents, obstacles=obstacles, params=params, kinds=kinds,
+                                        n_bins=n_bins, bin_frame="heading")
+            agent_bins, obstacle_bins = forces.agent_bins, forces.obstacle_bins
+        else:
+            agent_bins, obstacle_bins = cache.bins(agents, agent_vel, kinds, obstacles, params, n_bins)
         where = np.searchsorted(present, wanted)
-        R_p[slot_of_row[wanted], t, 0] = forces.agent_bins[where]
-        R_p[slot_of_row[wanted], t, 1] = forces.obstacle_bins[where]
+        R_p[slot_of_row[wanted], t, 0] = agent_bins[where]
+        R_p[slot_of_row[wanted], t, 1] = obstacle_bins[where]
     return R_p
 
 

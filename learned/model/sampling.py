@@ -8,8 +8,8 @@ built on it are in `learned.model.forecast`.
   trajectories are clustered separately, each in its own 24-d space).
 
 Pedestrians are processed in chunks of whole windows (a few thousand generator rows each), so latents shared
-per window (``latent_sharing="window"``) stay shared. `kmeans` is a batched Lloyd's algorithm with k-means++
-seeding over all point sets of a chunk at once (NumPy, seeded by the caller's generator); with shared
+per window (``latent_sharing="window"``) stay shared. `kmeans` (`learned.model.kmeans`) is a compiled
+Lloyd's algorithm with k-means++ seeding over all point sets of a chunk (seeded by the caller's generator); with shared
 latents `cluster` clusters a window's pedestrians jointly, so that centre j is one configuration of the whole
 window, as a direct sample is.
 """
@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from learned.model.batching import Batch, WindowSet
+from learned.model.kmeans import MapFn, kmeans
 from learned.model.networks import Generator, goal_path_baseline, shared_randn
 
 SAMPLING_METHODS = ("kmeans", "direct")
@@ -38,75 +39,6 @@ PathKind = Literal["generator", "baseline"]
 EVALUATION_KMEANS_MODE: KmeansMode = "joint"
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
 Method = Literal["kmeans", "direct"]
-
-
-# ----------------------------------------------------------------------------------------------- k-means
-def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 30) -> np.ndarray:
-    """k-means of B independent point sets at once.
-
-    k-means++ seeding, then Lloyd iterations until no assignment changes (or ``iters``). An emptied
-    cluster is re-seeded with the point farthest from its centre, so every centre is the mean of a
-    non-empty cluster. Distances are computed in float32 (the candidates are float32 anyway); the centres
-    are accumulated in float64.
-
-    Args:
-        points: ``[B, N, d]`` (N >= k).
-        k: clusters per set.
-        rng: the source of the seeding draws.
-        iters: maximum Lloyd iterations.
-
-    Returns:
-        ``[B, k, d]`` float64 centres.
-    """
-    x = np.ascontiguousarray(points, dtype=np.float32)
-    if x.ndim != 3 or x.shape[1] < k or k < 1:
-        raise ValueError(f"points must have shape (B, N >= k, d) with k >= 1; got {x.shape}, k = {k}")
-    B, N, d = x.shape
-    bi = np.arange(B)
-    # k-means++ seeding: each next centre drawn with probability proportional to D(x)².
-    centres = np.empty((B, k, d), dtype=np.float32)
-    centres[:, 0] = x[bi, rng.integers(0, N, size=B)]
-    d2 = ((x - centres[:, :1]) ** 2).sum(-1, dtype=np.float64)  # [B, N]
-    for j in range(1, k):
-        cum = np.cumsum(d2, axis=1)
-        u = rng.random(B) * cum[:, -1]
-        idx = np.minimum((cum < u[:, None]).sum(1), N - 1)
-        centres[:, j] = x[bi, idx]
-        d2 = np.minimum(d2, ((x - centres[:, j: j + 1]) ** 2).sum(-1, dtype=np.float64))
-    assign = np.full((B, N), -1)
-    active = bi  # sets whose assignment still changes: converged ones drop out
-    for _ in range(iters):
-        xa, ca = x[active], centres[active]
-        dist = (ca * ca).sum(-1)[:, None, :] - 2.0 * (xa @ ca.transpose(0, 2, 1))  # [b, N, k] (+ |x|²)
-        new = dist.argmin(-1)
-        changed = (new != assign[active]).any(1)
-        active, new = active[changed], new[changed]
-        if len(active) == 0:
-            break
-        assign[active] = new
-        means, counts = _cluster_means(x[active], new, k)
-        full = counts > 0
-        centres[active] = np.where(full[:, :, None], means, centres[active]).astype(np.float32)
-        for a, j in zip(*np.nonzero(~full)):
-            # Empty cluster: take the point farthest from its current centre.
-            b = active[a]
-            own = ((x[b] - centres[b, assign[b]]) ** 2).sum(-1)
-            far = int(own.argmax())
-            centres[b, j] = x[b, far]
-            assign[b, far] = j
-    # Final centres in float64: the means of the final clusters.
-    means, counts = _cluster_means(x, assign, k)
-    return np.where((counts > 0)[:, :, None], means, centres.astype(np.float64))
-
-
-def _cluster_means(x: np.ndarray, assign: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Means ``[B, k, d]`` (float64, 0 for empty clusters) and sizes ``[B, k]`` of the clusters."""
-    B, N, d = x.shape
-    lab = (assign + (np.arange(B) * k)[:, None]).ravel()
-    counts = np.bincount(lab, minlength=B * k).reshape(B, k)
-    flat = x.reshape(B * N, d)
-    sums = np.stack([np.bincount(lab, weights=flat[:, c], minlength=B * k) for c in range(d)], -1)
-    return sums.reshape(B, k, d) / np.maximum(counts, 1)[:, :, None], counts
 
 
 # ---------------------------------------------------------------------------------------------- sampling
@@ -258,19 +190,19 @@ def window_chunks(seq_start_end: np.ndarray, max_peds: int) -> list[tuple[int, i
     return out
 
 
-def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray | None = None
-            ) -> np.ndarray:
+def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray | None = None,
+            map_fn: MapFn | None = None) -> np.ndarray:
     """k-means centres ``[k, n, d]`` of ``candidates [N, n, d]`` (N draws for each of n pedestrians).
 
     Without ``window_of``, each pedestrian's N points are clustered alone. With ``window_of [n]`` (draws
     shared per window), a window's pedestrians are clustered jointly: draw j of a window is one point of
     dimension ``d · size``, so centre j is a joint configuration of the whole window, as its samples are
     (windows are zero-padded to the largest one: padding adds the same zeros to every point and centre and
-    changes no distance).
+    changes no distance). ``map_fn``: as `kmeans`'s (point sets on worker threads; the same result).
     """
     N, n, d = candidates.shape
     if window_of is None:
-        return kmeans(candidates.transpose(1, 0, 2), k, rng).transpose(1, 0, 2)
+        return kmeans(candidates.transpose(1, 0, 2), k, rng, map_fn=map_fn).transpose(1, 0, 2)
     window_of = np.asarray(window_of, dtype=np.int64)
     W = int(window_of.max()) + 1
     first = np.full(W, n, dtype=np.int64)
@@ -279,7 +211,7 @@ def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of:
     size = int(pos.max()) + 1
     joint = np.zeros((W, size, N, d), dtype=candidates.dtype)
     joint[window_of, pos] = candidates.transpose(1, 0, 2)
-    centres = kmeans(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng)  # [W, k, size*d]
+    centres = kmeans(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng, map_fn=map_fn)  # [W, k, size*d]
     centres = centres.reshape(W, k, size, d)[window_of, :, pos]  # [n, k, d]
     return centres.transpose(1, 0, 2)
 

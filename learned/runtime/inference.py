@@ -387,10 +387,13 @@ def shares_latents(model: Generator) -> bool:
     return getattr(model.config, "latent_sharing", "pedestrian") == "window"
 
 
-def _cluster(cand: np.ndarray, k: int, rng: np.random.Generator, joint: bool) -> np.ndarray:
-    """k-means centres ``[k, n, d]`` of ``cand [N, n, d]``: per pedestrian, or (``joint``) of the whole scene
-    as one window, as `learned.model.sampling` clusters shared draws."""
-    return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64) if joint else None)
+def _cluster(cand: np.ndarray, k: int, rng: np.random.Generator, joint: bool,
+             pool: ThreadPoolExecutor | None = None) -> np.ndarray:
+    """k-means centres ``[k, n, d]`` of ``cand [N, n, d]``: per pedestrian (their point sets spread over the
+    pool's threads), or (``joint``) of the whole scene as one window, as `learned.model.sampling` clusters
+    shared draws."""
+    map_fn = None if pool is None else (lambda fn, items: _map(pool, fn, list(items)))
+    return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64) if joint else None, map_fn=map_fn)
 
 
 def sample_fast(
@@ -457,7 +460,7 @@ def _clustered_paths(fast: FastGenerator, batch, opts: SamplingOptions, generato
     t2 = time.perf_counter()
     for part, dest in (("traj", traj), ("ftraj", ftraj)):
         tr = torch.cat([getattr(o, part) for o in outs], 1)
-        dest[:] = _cluster(tr.reshape(N, P, -1).double().numpy(), opts.k, rng, joint).reshape(dest.shape)
+        dest[:] = _cluster(tr.reshape(N, P, -1).double().numpy(), opts.k, rng, joint, pool).reshape(dest.shape)
     timings.network += t2 - t1
     timings.kmeans += time.perf_counter() - t2
 
@@ -506,8 +509,8 @@ def _kmeans_goals(fast: FastGenerator, X_r: torch.Tensor, z: torch.Tensor, opts:
     step = P if joint else max(1, kmeans_chunk)
     starts = list(range(0, P, step))
     if len(starts) == 1:  # one chunk: the seeding draws of learned.model.sampling.sample
-        centres = [_cluster(cand, opts.k, rng, joint)]
-    else:  # chunks in parallel (NumPy releases the GIL), each seeded by its own child of rng
+        centres = [_cluster(cand, opts.k, rng, joint, pool)]
+    else:  # chunks in parallel (the compiled k-means releases the GIL), each seeded by its own child of rng
         rngs = rng.spawn(len(starts))
         centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], opts.k, rngs[j], joint),
                        list(range(len(starts))))

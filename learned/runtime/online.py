@@ -18,6 +18,10 @@ network was trained on) anchored at the first frame's time ``t0``: grid time ``t
   grid positions still act as agents at their steps, exactly as in a batch `Predictor.predict` on the same
   0.4 s data, until they leave the 9-step window. A gap shorter than ``forget_after`` that skips a grid
   time leaves a hole, which `learned.features.tracks` fills by interpolation.
+* **Incremental features.** The engine's forces of each grid step are computed once: the next prediction
+  takes the 7 steps it shares with the previous one from `step_cache` (a
+  `learned.features.tracks.StepForces`, bit-identical inputs only), so a steady stream costs one engine
+  call per grid step instead of eight. The result is the same as `Predictor.predict` on the same history.
 * **Robots** (``robot_pose``: ``(x, y)`` or ``(x, y, heading)``, or a mapping of robot id to such poses)
   are resampled the same way and exert forces (kind 1), but are never predicted.
 * **Bad input** raises before anything changes: time not after the previous frame, NaN or inf, a track id
@@ -37,6 +41,7 @@ import numpy as np
 
 from learned.model.sampling import N_CANDIDATES, SamplingOptions
 from learned.protocol.data import DT
+from learned.features.tracks import StepForces
 from learned.runtime.predictor import ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id
 
 GRID_EPS = 1e-6  # s: a frame this close to a grid time is on it (float time stamps of a regular tracker)
@@ -164,6 +169,7 @@ class OnlinePredictor:
         self._robots = _Table(self.steps)
         self._latest: PredictionResult | None = None
         self._pending: tuple[float, int] | None = None  # a grid time completed by a frame fed with predict=False
+        self.step_cache = StepForces()  # the engine's forces of the steps already seen (exact reuse)
 
     # -- state
     @property
@@ -268,6 +274,6 @@ class OnlinePredictor:
         result = self.predictor.predict(
             people.pos, mask=people.valid, robots=robots.pos, robot_mask=robots.valid, obstacles=self.obstacles,
             samples=self.options.k, sampling=self.options.method, seed=seed, time=tau,
-            n_candidates=self.options.n_candidates)
+            n_candidates=self.options.n_candidates, step_cache=self.step_cache)
         return replace(result, ids=tuple(people.ids[r] for r in result.ids),
                        skipped=tuple(people.ids[r] for r in result.skipped))

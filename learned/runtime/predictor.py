@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 import sfm
-from learned.features.tracks import PADDINGS, Padding, scene_features
+from learned.features.tracks import PADDINGS, Padding, StepForces, scene_features
 from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
@@ -375,6 +375,7 @@ class Predictor:
         time: float = 0.0,
         targets=None,
         n_candidates: int = N_CANDIDATES,
+        step_cache: StepForces | None = None,
     ) -> PredictionResult:
         """k samples of the next 12 positions (0.4 s apart) of every track observed now.
 
@@ -400,6 +401,9 @@ class Predictor:
             time: s, the time of the last step (only for the result's time stamps).
             targets: the ids to predict (default: every track that can be); the others are context.
             n_candidates: for ``"kmeans"``.
+            step_cache: a `learned.features.tracks.StepForces` kept between calls on a sliding history:
+                the engine's forces of a step seen before are taken from it (the same result; what
+                `OnlinePredictor` does).
 
         Raises:
             ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
@@ -407,10 +411,11 @@ class Predictor:
         """
         opts = SamplingOptions(samples, sampling, n_candidates)
         with self._lock:
-            return self._predict(history, mask, obstacles, robots, robot_mask, opts, seed, time, targets)
+            return self._predict(history, mask, obstacles, robots, robot_mask, opts, seed, time, targets,
+                                 step_cache)
 
-    def _predict(self, history, mask, obstacles, robots, robot_mask, opts: SamplingOptions, seed, time, targets
-                 ) -> PredictionResult:
+    def _predict(self, history, mask, obstacles, robots, robot_mask, opts: SamplingOptions, seed, time, targets,
+                 step_cache: StepForces | None = None) -> PredictionResult:
         t0 = perf_counter()
         seed = _check_time_and_seed(time, seed)
         ids, pos, valid = _history(history, mask)
@@ -419,7 +424,8 @@ class Predictor:
         obst = self.obstacles if obstacles is None else as_obstacles(obstacles)
         with self._threads(len(pos) + len(rpos)) as pool:
             sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
-                                params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins)
+                                params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins,
+                                cache=step_cache)
             timings = {"features": perf_counter() - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
             traj, ftraj = self._sample(sf, opts, seed, pool, timings)
         t3 = perf_counter()

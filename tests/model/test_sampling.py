@@ -7,7 +7,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
-from learned.model.sampling import kmeans, sample
+from learned.model.kmeans import _kmeans_compiled, _kmeans_numpy, kmeans
+from learned.model.sampling import sample
 from tests.learned_fixtures import synthetic_set
 
 SMALL = GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)))
@@ -43,6 +44,29 @@ def test_kmeans_returns_20_distinct_centres_even_with_repeated_points() -> None:
     np.testing.assert_array_equal(centres, kmeans(pts, 20, np.random.default_rng(3)))
     with pytest.raises(ValueError, match="N >= k"):
         kmeans(pts[:, :10], 20, rng)
+
+
+def test_compiled_kmeans_equals_the_numpy_one() -> None:
+    """Same seeding draws, same arithmetic: the same centres, bit for bit. The sets: blobs at the scale of
+    goal candidates, sets with fewer distinct points than k would like (emptied clusters re-seeded),
+    heavy tails, and the same run split over threads or not, converged or stopped early."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([rng.normal(0, 1, (60, 1000, 2)) * rng.uniform(0.1, 3.0, (60, 1, 2)) + rng.normal(0, 5, (60, 1, 2)),
+                          np.repeat(rng.normal(0, 1, (4, 25, 2)), 40, axis=1),  # 25 distinct points
+                          rng.standard_t(2, (4, 1000, 2))])  # far outliers
+    ref = _kmeans_numpy(pts, 20, np.random.default_rng(6))
+    np.testing.assert_array_equal(kmeans(pts, 20, np.random.default_rng(6)), ref)
+    with ThreadPoolExecutor(2) as pool:
+        np.testing.assert_array_equal(kmeans(pts, 20, np.random.default_rng(6), map_fn=pool.map, block=3), ref)
+    np.testing.assert_array_equal(kmeans(pts, 20, np.random.default_rng(6), iters=2),
+                                  _kmeans_numpy(pts, 20, np.random.default_rng(6), iters=2))
+    # d > 2 goes to NumPy; the compiled loop handles it too (ties aside) and finds the same centres here
+    wide = rng.normal(0, 1, (6, 500, 24))
+    np.testing.assert_array_equal(kmeans(wide, 5, np.random.default_rng(7)), _kmeans_numpy(wide, 5, np.random.default_rng(7)))
+    np.testing.assert_allclose(_kmeans_compiled(wide.astype(np.float32), 5, np.random.default_rng(7)),
+                               _kmeans_numpy(wide, 5, np.random.default_rng(7)), atol=1e-6)
 
 
 def test_kmeans_centres_are_the_means_of_their_clusters() -> None:

@@ -282,3 +282,23 @@ def test_a_backlog_fed_without_predictions_predicts_once_from_the_newest_frame(p
     step_by_step.update(2.5, _frame(2.5)), step_by_step.update(2.6, _frame(2.6))
     reference = step_by_step.update(2.8, _frame(2.8))
     np.testing.assert_array_equal(catch_up.update(2.9, _frame(2.9)).samples, reference.samples)
+
+
+def test_each_grid_step_goes_through_the_engine_once_and_the_result_is_unchanged(predictor) -> None:
+    """The step cache: a steady 2.5 Hz stream makes about one engine call per prediction instead of
+    eight, and every prediction is bit-equal to the stateless `Predictor.predict` on the same grid."""
+    online = OnlinePredictor(predictor, seed=0)
+    calls = []
+    for m in range(17):
+        before = online.step_cache.misses
+        r = online.update(m * DT, _frame(m * DT))
+        calls.append(online.step_cache.misses - before)
+        _, _, pos, mask = online.grid()
+        ref = predictor.predict(pos, mask=mask, seed=r.seed, time=m * DT)  # no cache: every step computed
+        np.testing.assert_array_equal(r.samples, ref.samples)
+        np.testing.assert_array_equal(r.force_samples, ref.force_samples)
+    # Frame 0 predicts nobody (one observation each); frame 1 computes steps 0 and 1; from then on only the
+    # new step: arrivals and departures change no step already computed (they are not present there).
+    assert calls == [0, 2] + [1] * 15, calls
+    # Stateless, frame m would compute its min(m + 1, 8) steps with anybody present.
+    assert online.step_cache.hits == sum(min(m + 1, 8) for m in range(1, 17)) - sum(calls), online.step_cache.hits
