@@ -16,7 +16,8 @@ of the process during the configuration (VmHWM, reset before each one through /p
 ``online``: `OnlinePredictor` fed frame by frame, against the stateless call on the same grids
 (`online_rows`).
 
-Writes ``bench/results/pipeline.md`` (the table), ``.json`` and ``.png`` (latency against N).
+Writes ``bench/results/pipeline.md`` (the table), ``.json``, ``.png`` (latency against N) and
+``pipeline_readme.md`` (the README's condensed table).
 """
 from __future__ import annotations
 
@@ -210,6 +211,24 @@ def markdown(rows: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def readme_table(rows: list[dict]) -> str:
+    """The README's condensed table: per N, both samplings' p50 / p95 and CPU ms, the online frame, peak RSS."""
+    by = {(r["n"], r["mode"]): r for r in rows}
+    lines = ["| N | 20 direct: p50 / p95 ms | CPU ms | 1000→20 k-means: p50 / p95 ms | CPU ms "
+             "| online, direct: p50 / p95 ms | peak RSS MB |",
+             "|---:|---:|---:|---:|---:|---:|---:|"]
+    for n in sorted({r["n"] for r in rows}):
+        cells = []
+        for mode in ("direct", "kmeans"):
+            r = by.get((n, mode))
+            cells += [f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}", f"{r['cpu_ms']:.3g}"] if r else ["—", "—"]
+        r = by.get((n, "online"))
+        cells.append(f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}" if r else "—")
+        peak = max(r["peak_mb"] for r in rows if r["n"] == n)
+        lines.append(f"| {n:,} | " + " | ".join(cells) + f" | {peak:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(rows: list[dict], meta: dict, path: Path) -> None:
     import matplotlib
 
@@ -249,6 +268,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     (args.out / "pipeline.md").write_text(markdown(rows, meta))
+    (args.out / "pipeline_readme.md").write_text(readme_table(rows))
     plot(rows, meta, args.out / "pipeline.png")
     print(f"wrote {args.out / 'pipeline.md'}, .json and .png")
 

@@ -77,6 +77,16 @@ class Params:
     dt: float = 0.05  # s, SPEC 2.5 default simulator step
     max_speed_factor: float = 1.3  # SPEC 2.5: max speed = 1.3 x desired speed
 
+    # The crowd-simulation preset (SPEC 2.7, `Params.crowd`): bodies, contact, walls, side preference and
+    # arrival. All off here: `compute_forces` never reads them, and `step` with these defaults is SPEC 2.5.
+    body_radius: float = 0.2  # m, the default radius of `State.create` (read only when contact is on)
+    body_stiffness: float = 0.0  # s⁻², k of the body force k g n per unit mass; 0: no contact
+    body_friction: float = 0.0  # 1/(m s), κ of the sliding friction κ g Δv_t t per unit mass
+    contact_dt: float = 0.01  # s, the longest contact sub-step (see sfm._contact)
+    walls_hold: bool = False  # no step moves a centre across an obstacle boundary
+    side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
+    arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
+
     # Numerical guard, not a model parameter: exponents of the repulsions are clipped here so that an
     # agent deep inside an obstacle gets a huge but finite force (exp(300) ~ 2e130). With B = 0.1 m the
     # formula is exact up to 30 m of penetration.
@@ -88,11 +98,12 @@ class Params:
             if isinstance(value, float | int) and not isinstance(value, bool):
                 if not math.isfinite(value):
                     raise ValueError(f"Params.{f.name} must be finite, got {value!r}")
-        positive = ("t_min", "agent_cutoff", "obstacle_cutoff", "dt", "max_exponent")
+        positive = ("t_min", "agent_cutoff", "obstacle_cutoff", "dt", "max_exponent", "contact_dt")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Params.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor"):
+        for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor", "body_radius",
+                     "body_stiffness", "body_friction", "arrival_radius"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Params.{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0 < self.cone_angle <= math.pi:
@@ -101,6 +112,43 @@ class Params:
             raise ValueError(f"Params.agent_model must be 'zanlungo' or 'helbing', got {self.agent_model!r}")
         if self.delta not in ("current", "predicted"):
             raise ValueError(f"Params.delta must be 'current' or 'predicted', got {self.delta!r}")
+
+        if not isinstance(self.walls_hold, bool):
+            raise ValueError(f"Params.walls_hold must be a bool, got {self.walls_hold!r}")
+        if not -math.pi / 2 <= self.side_preference <= math.pi / 2:
+            raise ValueError(f"Params.side_preference must be in [-pi/2, pi/2] rad, got {self.side_preference!r}")
+
+    @classmethod
+    def crowd(cls, **overrides) -> "Params":
+        """The crowd-simulation preset (SPEC 2.7): the paper's forces plus what a simulator needs.
+
+        * Bodies of radius 0.2 m (``body_radius``; `State.create` gives every agent this unless told
+          otherwise), about a shoulder half-width (Weidmann 1993: 0.46 m shoulder width; Helbing, Farkas &
+          Vicsek 2000 take radii of 0.25-0.35 m).
+        * Contact: body force ``k g n`` and sliding friction ``κ g Δv_t t`` when bodies touch (overlap g),
+          against other agents and walls: k = 1.2e5 kg/s² and κ = 2.4e5 kg/(m s) of Helbing, Farkas & Vicsek
+          2000 for 80 kg, i.e. 1500 s⁻² and 3000 1/(m s) per unit mass. Integrated in sub-steps of at most
+          ``contact_dt`` = 0.01 s (`sfm._contact`: stable at dt = 0.05 and 0.1 s).
+        * Walls that hold (``walls_hold``): no sub-step moves a centre across an obstacle boundary.
+        * Side preference: agent forces turned 10° counter-clockwise, so that an exactly aligned encounter
+          (a walker behind a slower one, two people head on) resolves to the walker's right instead of a
+          stand-off: the asymmetric interaction of Helbing & Molnár 1995 ("pedestrians prefer to walk on the
+          right-hand side"). Deterministic.
+        * Arrival: within 0.5 m of its goal an agent's desired speed falls linearly to zero (Reynolds 1999's
+          "arrival" steering), so that agents stop on their goals instead of circling them.
+
+        Build obstacles with ``Obstacles.from_geometries(..., merge=True)`` for a simulation, so that a wall
+        built of pieces pushes as one. Keyword arguments override any field.
+        """
+        preset = dict(body_radius=0.2, body_stiffness=1500.0, body_friction=3000.0, contact_dt=0.01,
+                      walls_hold=True, side_preference=math.radians(10.0), arrival_radius=0.5)
+        preset.update(overrides)
+        return cls(**preset)
+
+    @property
+    def contact(self) -> bool:
+        """Whether `step` integrates bodies (stiffness or friction set) or walls that hold."""
+        return self.body_stiffness > 0.0 or self.body_friction > 0.0 or self.walls_hold
 
     def pair_table(self) -> np.ndarray:
         """Interaction parameters by pair, shape ``[N_KINDS, N_KINDS, 3]`` = (A, B, d)[kind_p, kind_q]."""

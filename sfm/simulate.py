@@ -29,6 +29,7 @@ class State:
         ids: ``[N]`` int64, unique and stable across steps.
         time: s.
         next_id: the id the next added agent gets.
+        radius: ``[N]`` m, body radii (read only by the crowd preset's contact, `Params.crowd`).
     """
 
     positions: np.ndarray
@@ -39,6 +40,11 @@ class State:
     ids: np.ndarray
     time: float = 0.0
     next_id: int = 0
+    radius: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.radius is None:  # built directly rather than by create: the preset's default radius
+            object.__setattr__(self, "radius", np.full(len(self.positions), DEFAULT_PARAMS.body_radius))
 
     @classmethod
     def create(
@@ -51,8 +57,10 @@ class State:
         desired_speed: float | np.ndarray | None = None,
         params: Params | None = None,
         time: float = 0.0,
+        radius: float | np.ndarray | None = None,
     ) -> "State":
-        """A validated state; velocities default to zero, desired speed to ``params.desired_speed``."""
+        """A validated state; velocities default to zero, desired speed to ``params.desired_speed``, radii
+        to ``params.body_radius``."""
         params = DEFAULT_PARAMS if params is None else params
         pos = _validate.points("positions", positions)
         n = len(pos)
@@ -66,6 +74,7 @@ class State:
             ids=np.arange(n, dtype=np.int64),
             time=float(time),
             next_id=n,
+            radius=_validate.per_agent("radius", radius, n, params.body_radius),
         )
 
     def __len__(self) -> int:
@@ -80,9 +89,11 @@ class State:
         kinds: np.ndarray | None = None,
         desired_speed: float | np.ndarray | None = None,
         params: Params | None = None,
+        radius: float | np.ndarray | None = None,
     ) -> "State":
         """A new state with more agents appended; they get fresh ids."""
-        new = State.create(positions, goals, velocities, kinds=kinds, desired_speed=desired_speed, params=params)
+        new = State.create(positions, goals, velocities, kinds=kinds, desired_speed=desired_speed, params=params,
+                           radius=radius)
         m = len(new)
         return State(
             positions=np.concatenate([self.positions, new.positions]),
@@ -93,6 +104,7 @@ class State:
             ids=np.concatenate([self.ids, np.arange(self.next_id, self.next_id + m, dtype=np.int64)]),
             time=self.time,
             next_id=self.next_id + m,
+            radius=np.concatenate([self.radius, new.radius]),
         )
 
     def remove(self, which: np.ndarray) -> "State":
@@ -119,6 +131,7 @@ class State:
             kinds=self.kinds[keep],
             desired_speed=self.desired_speed[keep],
             ids=self.ids[keep],
+            radius=self.radius[keep],
         )
 
     def with_goals(self, goals: np.ndarray) -> "State":
@@ -147,9 +160,20 @@ def step(
     obstacles: Obstacles | None = None,
     params: Params | None = None,
 ) -> State:
-    """Advance every agent by ``dt`` (default ``params.dt``) under the total social force."""
+    """Advance every agent by ``dt`` (default ``params.dt``) under the total social force.
+
+    With the paper's parameters (``Params()``) this is `integrate` of `compute_forces` (SPEC 2.5). With the
+    crowd preset (`Params.crowd`) the social forces get the side preference and the arrival slow-down, and
+    bodies, contact and walls that hold are integrated in sub-steps (`sfm._contact`).
+    """
     params = DEFAULT_PARAMS if params is None else params
     dt = params.dt if dt is None else dt
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+    desired = state.desired_speed
+    if params.arrival_radius > 0.0:
+        to_goal = np.hypot(*(state.goals - state.positions).T)
+        desired = desired * np.minimum(to_goal / params.arrival_radius, 1.0)
     forces = compute_forces(
         state.positions,
         state.velocities,
@@ -157,9 +181,21 @@ def step(
         obstacles=obstacles,
         params=params,
         kinds=state.kinds,
-        desired_speed=state.desired_speed,
+        desired_speed=desired,
+        n_bins=1 if params.contact else 4,  # the bins are for features; a simulation needs none
     )
-    return integrate(state, forces, dt, params)
+    if not params.contact and params.side_preference == 0.0:
+        return integrate(state, forces, dt, params)
+    total = forces.total
+    if params.side_preference != 0.0:
+        c, s = np.cos(params.side_preference), np.sin(params.side_preference)
+        a = forces.agent
+        total = forces.goal + forces.obstacle + np.column_stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]])
+    if not params.contact:
+        return integrate(state, replace(forces, total=total), dt, params)
+    from sfm._contact import contact_step
+
+    return contact_step(state, total, dt, obstacles, params)
 
 
 def rollout(

@@ -18,11 +18,13 @@ Two implementations compute the same function:
   * means: float64 sums in point order.
 
 `kmeans` uses the compiled loop for d = 2: per-pedestrian goal candidates, the real-time predictor's case,
-about 10x faster. Over every k-means of the HOTEL and ZARA1 evaluations with per-pedestrian k-means, the two
-gave bit-identical centres (docs/predictor.md). For d > 2 (a window's pedestrians clustered jointly, the
-evaluation's default) the BLAS product and NumPy's pairwise sums order their additions in ways the loop does
-not copy: a near tie can go the other way (7 of about 3 000 sets differed on HOTEL and ZARA1). `kmeans` therefore
-uses NumPy there, and the tables stay exactly reproducible.
+about 5x faster on one thread (50 sets of 1000 points into 20: 27 ms against 137 ms on the loaded 2-core
+VM). Over every k-means of the HOTEL and ZARA1 evaluations with per-pedestrian k-means, the two gave
+bit-identical centres: 3 553 of 3 553 sets (`python -m bench.kmeans_equality --kmeans-mode pedestrian`).
+For d > 2 (a window's pedestrians clustered jointly, the evaluation's default) the BLAS product and NumPy's
+pairwise sums order their additions in ways the loop does not copy, and a near tie can go the other way:
+7 of 1 150 window sets differed (`--kmeans-mode joint`). `kmeans` therefore uses NumPy there, and the
+tables stay exactly reproducible.
 """
 from __future__ import annotations
 

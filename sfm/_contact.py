@@ -1,0 +1,334 @@
+"""Compiled bodies and walls for the crowd preset (SPEC 2.7): contact forces in sub-steps, and walls no step
+crosses. Private: `sfm.step` calls `contact_substeps` when the parameters ask for contact or for walls
+that hold.
+
+* **Bodies** (Helbing, Farkas & Vicsek 2000, per unit mass): two agents whose centres are closer than the
+  sum of their radii, ``g = r_p + r_q − d > 0``, push each other apart with ``k g n`` and rub with
+  ``κ g (Δv · t) t`` (n from q to p, t its left normal, Δv = v_q − v_p). A wall acts the same on an agent
+  closer than its radius: ``k g n − κ g (v · t) t``, with n from the wall's nearest point to the centre.
+  Each boundary chain touches once per local minimum of its distance, as in `sfm._obstacles`, so an agent
+  at a joint between two segments of a chain feels one contact, not two.
+* **Sub-steps.** k = 1500 s⁻² gives two touching bodies an angular frequency √(2k) ≈ 55 s⁻¹. That is beyond
+  explicit stability at dt = 0.05 s (ω dt ≈ 2.7), so contact runs in sub-steps of at most
+  ``Params.contact_dt`` (0.01 s: ω h ≈ 0.55). The social forces of the step stay fixed over its sub-steps.
+  Friction is limited so that one sub-step removes at most half of a pair's tangential relative velocity.
+  Unlimited, κ g h reaches 3 at 0.1 m of overlap, and the rubbing would overshoot and oscillate.
+* **Neighbours**: one list per step of the pairs closer than ``2 r_max + 2 v_max dt``. No pair outside it
+  can touch before the step ends, so the sub-steps only read the list (built from `sfm.neighbors.CellGrid`).
+* **Walls that hold**: each sub-step's displacement is tested against every boundary segment near the
+  agent. If it would cross one, the agent stops just before the first crossing (1 µm along the path, on
+  the side it came from), and its velocity loses its component into the segment. No centre ever ends a
+  sub-step across a boundary, whatever pushed it.
+
+Every agent writes only its own rows and reads its neighbours' previous sub-step: results do not depend on
+the number of threads.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from sfm._obstacles import _inside, _n_segments, _param, _segment
+from sfm.neighbors import row_range
+
+_COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the left), never NaN
+_BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before the segment it would cross
+_MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity removed in one sub-step
+
+
+@njit(cache=True, parallel=True)
+def neighbour_lists(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, n_chunks):
+    """CSR lists ``(start [N + 1], items)`` of the agents closer than √cutoff2 to each agent (original rows;
+    sorted by row so that sums over neighbours run in a fixed order)."""
+    n = pos_s.shape[0]
+    counts = np.zeros(n + 1, np.int64)
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    for chunk in prange(n_chunks):
+        for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            c = 0
+            for dy in range(-reach, reach + 1):
+                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
+                for j in range(a, b):
+                    if j != i:
+                        ex = pos_s[j, 0] - pos_s[i, 0]
+                        ey = pos_s[j, 1] - pos_s[i, 1]
+                        if ex * ex + ey * ey < cutoff2:
+                            c += 1
+            counts[order[i] + 1] = c
+    start = np.cumsum(counts)
+    items = np.empty(start[n], np.int64)
+    for chunk in prange(n_chunks):
+        for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            p = order[i]
+            w = start[p]
+            for dy in range(-reach, reach + 1):
+                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
+                for j in range(a, b):
+                    if j != i:
+                        ex = pos_s[j, 0] - pos_s[i, 0]
+                        ey = pos_s[j, 1] - pos_s[i, 1]
+                        if ex * ex + ey * ey < cutoff2:
+                            items[w] = order[j]
+                            w += 1
+            items[start[p]:start[p + 1]].sort()
+    return start, items
+
+
+@njit(cache=True, parallel=True)
+def contact_substeps(
+    pos,  # [N, 2] m, read
+    vel,  # [N, 2] m/s, read
+    social,  # [N, 2] m/s², the step's social forces (fixed over the sub-steps)
+    radius,  # [N] m
+    max_speed,  # [N] m/s
+    nbr_start,  # [N + 1] CSR offsets (`neighbour_lists`)
+    nbr_items,  # neighbours
+    vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,  # sfm.Obstacles.kernel_args
+    grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items,  # its shape grid (cut-off >= reach)
+    has_walls,  # bool
+    k_body,  # s⁻²
+    kappa,  # 1/(m s)
+    h,  # s, sub-step
+    n_sub,
+    hold,  # bool: walls that hold
+    n_chunks,
+    out_pos,  # [N, 2] written
+    out_vel,  # [N, 2] written
+    out_contact,  # [N, 2] written: the mean contact force over the sub-steps, m/s²
+    out_stopped,  # [N] int64 written: sub-steps in which a wall stopped the agent
+):
+    n = pos.shape[0]
+    x = pos.copy()
+    v = vel.copy()
+    x_new = np.empty_like(x)
+    v_new = np.empty_like(v)
+    out_contact[:, :] = 0.0
+    out_stopped[:] = 0
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    for _ in range(n_sub):
+        for chunk in prange(n_chunks):
+            for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+                fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
+                if has_walls:
+                    wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
+                                           chain_closed, shape_start, shape_solid, shape_bbox, grid_origin,
+                                           grid_cell, grid_nx, grid_ny, grid_start, grid_items, k_body, kappa, h)
+                    fx += wx
+                    fy += wy
+                out_contact[p, 0] += fx / n_sub
+                out_contact[p, 1] += fy / n_sub
+                vx = v[p, 0] + (social[p, 0] + fx) * h
+                vy = v[p, 1] + (social[p, 1] + fy) * h
+                speed = math.sqrt(vx * vx + vy * vy)
+                if speed > max_speed[p]:
+                    s = max_speed[p] / speed
+                    vx *= s
+                    vy *= s
+                px = x[p, 0] + vx * h
+                py = x[p, 1] + vy * h
+                if hold and has_walls:
+                    px, py, vx, vy, stopped = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start,
+                                                    chain_closed, shape_start, shape_bbox, grid_origin, grid_cell,
+                                                    grid_nx, grid_ny, grid_start, grid_items)
+                    out_stopped[p] += stopped
+                x_new[p, 0] = px
+                x_new[p, 1] = py
+                v_new[p, 0] = vx
+                v_new[p, 1] = vy
+        x[:, :] = x_new
+        v[:, :] = v_new
+    out_pos[:, :] = x
+    out_vel[:, :] = v
+
+
+@njit(cache=True, inline="always")
+def _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h):
+    fx = 0.0
+    fy = 0.0
+    for it in range(nbr_start[p], nbr_start[p + 1]):
+        q = nbr_items[it]
+        ex = x[p, 0] - x[q, 0]
+        ey = x[p, 1] - x[q, 1]
+        d = math.sqrt(ex * ex + ey * ey)
+        g = radius[p] + radius[q] - d
+        if g <= 0.0:
+            continue
+        if d < _COINCIDENT:
+            ex = 1.0 if p > q else -1.0
+            ey = 0.0
+            d = 1.0
+        nx_ = ex / d
+        ny_ = ey / d
+        fx += k_body * g * nx_
+        fy += k_body * g * ny_
+        tx = -ny_
+        ty = nx_
+        dvt = (v[q, 0] - v[p, 0]) * tx + (v[q, 1] - v[p, 1]) * ty
+        rate = min(kappa * g, _MAX_FRICTION / h)  # 1/s
+        fx += rate * dvt * tx
+        fy += rate * dvt * ty
+    return fx, fy
+
+
+@njit(cache=True)
+def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
+                  grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items, k_body, kappa, h):
+    fx = 0.0
+    fy = 0.0
+    gx = math.floor((px - grid_origin[0]) / grid_cell)
+    gy = math.floor((py - grid_origin[1]) / grid_cell)
+    if not (0 <= gx < grid_nx and 0 <= gy < grid_ny):
+        return fx, fy
+    cell = int(gy) * grid_nx + int(gx)
+    r2 = r * r
+    for item in range(grid_start[cell], grid_start[cell + 1]):
+        s = grid_items[item]
+        ox = max(shape_bbox[s, 0] - px, 0.0, px - shape_bbox[s, 2])
+        oy = max(shape_bbox[s, 1] - py, 0.0, py - shape_bbox[s, 3])
+        if ox * ox + oy * oy >= r2:
+            continue
+        if shape_solid[s] and ox == 0.0 and oy == 0.0 and _inside(px, py, vertices, chain_start, chain_closed,
+                                                                  shape_start[s], shape_start[s + 1]):
+            continue  # inside a solid (placed there): its obstacle force pushes out; a body would push in
+        for ch in range(shape_start[s], shape_start[s + 1]):
+            nseg = _n_segments(chain_start, chain_closed, ch)
+            closed = chain_closed[ch]
+            for sg in range(nseg):
+                ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
+                u = _param(px, py, ax, ay, bx, by)
+                if u <= 0.0:
+                    # The vertex a: one contact, from the first segment whose nearest point it is.
+                    if closed or sg > 0:
+                        prev = (sg - 1) % nseg
+                        cx, cy, dx, dy = _segment(vertices, chain_start, chain_closed, ch, prev)
+                        if _param(px, py, cx, cy, dx, dy) < 1.0:
+                            continue  # the previous segment's own minimum, or no minimum here
+                    qx, qy = ax, ay
+                elif u >= 1.0:
+                    if closed or sg < nseg - 1:
+                        continue  # vertex b is the next segment's vertex a
+                    qx, qy = bx, by
+                else:
+                    qx = ax + u * (bx - ax)
+                    qy = ay + u * (by - ay)
+                ex = px - qx
+                ey = py - qy
+                d2 = ex * ex + ey * ey
+                if d2 >= r2:
+                    continue
+                d = math.sqrt(d2)
+                if d < _COINCIDENT:  # on the boundary: the segment's normal, to the left of a -> b
+                    ln = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+                    ex = -(by - ay) / ln
+                    ey = (bx - ax) / ln
+                    d = 1.0
+                    g = r
+                else:
+                    g = r - d
+                nx_ = ex / d
+                ny_ = ey / d
+                fx += k_body * g * nx_
+                fy += k_body * g * ny_
+                tx = -ny_
+                ty = nx_
+                vt = vx * tx + vy * ty
+                rate = min(kappa * g, _MAX_FRICTION / h)
+                fx -= rate * vt * tx
+                fy -= rate * vt * ty
+    return fx, fy
+
+
+@njit(cache=True)
+def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin,
+          grid_cell, grid_nx, grid_ny, grid_start, grid_items):
+    """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses no boundary segment, the velocity
+    without its component into the first segment crossed, and 1 if a segment stopped the move."""
+    gx = math.floor((x0 - grid_origin[0]) / grid_cell)
+    gy = math.floor((y0 - grid_origin[1]) / grid_cell)
+    if not (0 <= gx < grid_nx and 0 <= gy < grid_ny):
+        return x1, y1, vx, vy, 0
+    cell = int(gy) * grid_nx + int(gx)
+    mx0 = min(x0, x1)
+    mx1 = max(x0, x1)
+    my0 = min(y0, y1)
+    my1 = max(y0, y1)
+    ddx = x1 - x0
+    ddy = y1 - y0
+    best = 2.0
+    bnx = 0.0
+    bny = 0.0
+    for item in range(grid_start[cell], grid_start[cell + 1]):
+        s = grid_items[item]
+        if shape_bbox[s, 0] > mx1 or shape_bbox[s, 2] < mx0 or shape_bbox[s, 1] > my1 or shape_bbox[s, 3] < my0:
+            continue
+        for ch in range(shape_start[s], shape_start[s + 1]):
+            for sg in range(_n_segments(chain_start, chain_closed, ch)):
+                ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
+                ex = bx - ax
+                ey = by - ay
+                side0 = ex * (y0 - ay) - ey * (x0 - ax)
+                side1 = ex * (y1 - ay) - ey * (x1 - ax)
+                if side0 == 0.0 or (side0 > 0.0) == (side1 > 0.0) and side1 != 0.0:
+                    continue  # starts on the line, or ends strictly on the side it started
+                # Where the move meets the segment's line, and whether that point is on the segment.
+                t = side0 / (side0 - side1)
+                cx = x0 + t * ddx
+                cy = y0 + t * ddy
+                w = ((cx - ax) * ex + (cy - ay) * ey) / (ex * ex + ey * ey)
+                if w < 0.0 or w > 1.0 or t >= best:
+                    continue
+                best = t
+                ln = math.sqrt(ex * ex + ey * ey)
+                sgn = 1.0 if side0 > 0.0 else -1.0
+                bnx = -ey / ln * sgn  # unit normal pointing to the side the agent came from
+                bny = ex / ln * sgn
+    if best > 1.0:
+        return x1, y1, vx, vy, 0
+    length = math.sqrt(ddx * ddx + ddy * ddy)
+    t = max(best - _BACK_OFF / length, 0.0)
+    into = vx * bnx + vy * bny
+    if into < 0.0:
+        vx -= into * bnx
+        vy -= into * bny
+    return x0 + t * ddx, y0 + t * ddy, vx, vy, 1
+
+
+def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
+    """`sfm.step`'s crowd path: the state after ``dt`` under the social forces ``social [N, 2]`` (fixed over
+    the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked."""
+    from dataclasses import replace
+
+    from sfm.forces import _chunks
+    from sfm.geometry import Obstacles
+    from sfm.neighbors import CellGrid
+
+    n = len(state)
+    n_sub = max(1, int(math.ceil(dt / params.contact_dt - 1e-9)))
+    h = dt / n_sub
+    max_speed = params.max_speed_factor * state.desired_speed
+    radius = np.ascontiguousarray(state.radius, dtype=np.float64)
+    r_max = float(radius.max()) if n else 0.0
+    v_max = float(max_speed.max()) if n else 0.0
+    # Pairs that can touch before the step ends: closer than two radii plus what both can walk in dt.
+    cutoff = 2.0 * r_max + 2.0 * v_max * dt + 1e-6
+    grid = CellGrid.build(state.positions, cutoff) if n > 1 else CellGrid.all_pairs(n)
+    order = grid.order
+    nbr_start, nbr_items = neighbour_lists(np.ascontiguousarray(state.positions[order]), *grid.kernel_args(),
+                                           cutoff * cutoff, _chunks(max(n, 1)))
+    obst = obstacles if obstacles is not None else Obstacles.empty()
+    has_walls = obst.n_shapes > 0
+    # Shapes within reach of a sub-step: its contact (r_max) and its move (v_max h).
+    shape_grid = obst.grid(r_max + v_max * h + 1e-6) if has_walls else Obstacles.from_geometries([]).grid(1.0)
+    out_pos = np.empty((n, 2))
+    out_vel = np.empty((n, 2))
+    contact = np.empty((n, 2))
+    stopped = np.empty(n, np.int64)
+    if n:
+        contact_substeps(np.ascontiguousarray(state.positions), np.ascontiguousarray(state.velocities),
+                         np.ascontiguousarray(social), radius, np.ascontiguousarray(max_speed), nbr_start, nbr_items,
+                         *obst.kernel_args(), *shape_grid.kernel_args(), has_walls, params.body_stiffness,
+                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel, contact,
+                         stopped)
+    return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)

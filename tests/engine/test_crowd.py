@@ -1,0 +1,160 @@
+"""The crowd preset (`sfm.Params.crowd`, SPEC 2.7): bodies that do not pass through each other, walls that
+hold whatever pushes, aligned encounters that resolve, arrival, and results independent of the thread
+count. Pass criteria from issue 10: no two centres closer than 0.3 m (0.2 m bodies), zero wall crossings at
+dt 0.01, 0.05 and 0.1 s."""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+from shapely.geometry import LineString
+
+import sfm
+
+CROWD = sfm.Params.crowd()
+MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
+
+
+def _run(state, seconds, dt=0.05, obstacles=None, params=CROWD):
+    """Positions ``[steps + 1, N, 2]`` of a run, and the closest approach of any two centres in it."""
+    steps = int(round(seconds / dt))
+    traj = [state.positions]
+    for _ in range(steps):
+        state = sfm.step(state, dt, obstacles=obstacles, params=params)
+        traj.append(state.positions)
+    traj = np.array(traj)
+    d = np.linalg.norm(traj[:, :, None] - traj[:, None, :], axis=-1)
+    d[:, np.arange(traj.shape[1]), np.arange(traj.shape[1])] = np.inf
+    return state, traj, float(d.min())
+
+
+def _place(rng, n, x0, x1, y0, y1, gap=0.5):
+    """n positions drawn uniformly in the box, each at least ``gap`` from the others (no overlap at t = 0)."""
+    out = []
+    while len(out) < n:
+        p = rng.uniform([x0, y0], [x1, y1])
+        if all(np.hypot(*(p - q)) >= gap for q in out):
+            out.append(p)
+    return np.array(out)
+
+
+def _crossings(traj, y_wall, gap=None):
+    """Moves across the horizontal line y = y_wall outside the opening ``gap = (x0, x1)`` (None: no opening)."""
+    y0, y1 = traj[:-1, :, 1] - y_wall, traj[1:, :, 1] - y_wall
+    cross = np.sign(y0) != np.sign(y1)
+    if gap is None:
+        return int(cross.sum())
+    t = np.where(cross, y0 / np.where(cross, y0 - y1, 1.0), 0.0)
+    x = traj[:-1, :, 0] + t * (traj[1:, :, 0] - traj[:-1, :, 0])
+    return int((cross & ((x <= gap[0]) | (x >= gap[1]))).sum())
+
+
+def test_the_paper_parameters_step_exactly_as_before() -> None:
+    """`Params()` leaves every crowd option off: `step` is `integrate` of `compute_forces` (SPEC 2.5)."""
+    rng = np.random.default_rng(0)
+    state = sfm.State.create(rng.uniform(0, 4, (30, 2)), rng.uniform(0, 4, (30, 2)), rng.normal(0, 0.5, (30, 2)))
+    walls = sfm.Obstacles.from_geometries([LineString([(0, -1), (4, -1)])])
+    forces = sfm.compute_forces(state.positions, state.velocities, state.goals, obstacles=walls)
+    expected = sfm.integrate(state, forces, 0.05)
+    got = sfm.step(state, 0.05, obstacles=walls)
+    np.testing.assert_array_equal(got.positions, expected.positions)
+    np.testing.assert_array_equal(got.velocities, expected.velocities)
+    assert not sfm.Params().contact and CROWD.contact
+
+
+def test_a_walker_goes_around_a_standing_person_and_stops_on_its_goal() -> None:
+    state = sfm.State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]], params=CROWD)  # exactly aligned
+    end, traj, closest = _run(state, 15.0)
+    assert closest >= MIN_GAP
+    assert np.linalg.norm(end.positions[0] - [8.0, 0.0]) < 0.05 and np.linalg.norm(end.velocities[0]) < 0.05
+    assert np.linalg.norm(end.positions[1] - [3.0, 0.0]) < 0.2  # the standing person was not shoved away
+    passed_on = traj[np.argmin(np.abs(traj[:, 0, 0] - 3.0)), 0, 1]
+    assert passed_on < 0  # to the walker's right (side preference), deterministically
+
+
+def test_without_bodies_the_same_walker_walks_through() -> None:
+    """What the preset fixes (issue 10): the paper's forces alone let the walker pass through the person."""
+    state = sfm.State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]])
+    _, _, closest = _run(state, 15.0, params=sfm.Params())
+    assert closest < 0.05
+
+
+def test_aligned_overtaking_keeps_bodies_apart() -> None:
+    state = sfm.State.create([[0.0, 0.0], [1.5, 0.0]], [[40.0, 0.0], [40.0, 0.0]], [[1.6, 0.0], [0.8, 0.0]],
+                             desired_speed=np.array([1.6, 0.8]), params=CROWD)
+    end, traj, closest = _run(state, 20.0)
+    assert closest >= MIN_GAP
+    ahead = traj[:, 0, 0] > traj[:, 1, 0] + 1.0
+    assert ahead.any(), "the fast walker never got past"
+
+
+def test_nobody_passes_a_standing_person_in_a_corridor_narrower_than_two_bodies() -> None:
+    half = 0.35  # a 0.7 m corridor: two bodies need 0.8 m
+    walls = sfm.Obstacles.from_geometries([LineString([(-5, -half), (20, -half)]), LineString([(-5, half), (20, half)])],
+                                          merge=True)
+    state = sfm.State.create([[0.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [3.0, 0.0]], params=CROWD)
+    _, traj, closest = _run(state, 15.0, obstacles=walls)
+    assert closest >= MIN_GAP
+    assert (traj[:, 0, 0] < traj[:, 1, 0] - MIN_GAP).all()  # always behind
+    assert np.abs(traj[:, :, 1]).max() < half  # inside the corridor throughout
+
+
+def test_counterflow_in_a_corridor() -> None:
+    rng = np.random.default_rng(1)
+    left, right = _place(rng, 15, -6, -1, -1.5, 1.5), _place(rng, 15, 1, 6, -1.5, 1.5)
+    state = sfm.State.create(np.vstack([left, right]), np.vstack([left + [14, 0], right - [14, 0]]), params=CROWD)
+    walls = sfm.Obstacles.from_geometries([LineString([(-12, -2), (12, -2)]), LineString([(-12, 2), (12, 2)])])
+    _, traj, closest = _run(state, 12.0, obstacles=walls)
+    assert closest >= MIN_GAP
+    assert _crossings(traj, -2.0) == 0 and _crossings(traj, 2.0) == 0
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.05, 0.1])
+def test_a_crowd_through_a_1_m_door_crosses_no_wall(dt: float) -> None:
+    """60 people pushing through a 1 m door in a thin wall (two line pieces, merged), at three time steps."""
+    rng = np.random.default_rng(2)
+    pos = _place(rng, 60, -4, 4, -7, -0.5)
+    walls = sfm.Obstacles.from_geometries([LineString([(-30, 0), (-0.5, 0)]), LineString([(0.5, 0), (30, 0)])], merge=True)
+    state = sfm.State.create(pos, np.tile([0.0, 8.0], (60, 1)), desired_speed=1.6, params=CROWD)
+    end, traj, closest = _run(state, 40.0, dt, walls)
+    assert _crossings(traj, 0.0, gap=(-0.5, 0.5)) == 0
+    if dt == 0.05:
+        assert closest >= MIN_GAP
+    assert (end.positions[:, 1] > 0).sum() >= 45  # most of them made it through in 40 s
+
+
+def test_a_crowd_pressed_against_a_thin_wall_does_not_break_through() -> None:
+    """RiMEA 12's failure (issue 10): 100 people driven hard at a wall between them and their goals."""
+    rng = np.random.default_rng(3)
+    pos = _place(rng, 100, -3, 3, -6, -0.3)
+    wall = sfm.Obstacles.from_geometries([LineString([(-30, 0), (30, 0)])])  # no way around it
+    state = sfm.State.create(pos, np.tile([0.0, 5.0], (100, 1)), desired_speed=2.5, params=CROWD)
+    for dt in (0.05, 0.1):
+        _, traj, _ = _run(state, 15.0, dt, wall)
+        assert _crossings(traj, 0.0) == 0, dt
+
+
+def test_results_do_not_depend_on_the_thread_count() -> None:
+    rng = np.random.default_rng(4)
+    pos = _place(rng, 200, -4, 4, -12, -0.5)
+    walls = sfm.Obstacles.from_geometries([LineString([(-30, 0), (-0.5, 0)]), LineString([(0.5, 0), (30, 0)])], merge=True)
+    state = sfm.State.create(pos, np.tile([0.0, 8.0], (200, 1)), params=CROWD)
+    runs = []
+    before = numba.get_num_threads()
+    try:
+        for threads in (1, numba.config.NUMBA_NUM_THREADS):
+            numba.set_num_threads(threads)
+            runs.append(_run(state, 3.0, 0.05, walls)[1])
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_radius_is_a_state_field_that_follows_its_agents() -> None:
+    state = sfm.State.create(np.zeros((3, 2)) + [[0, 0], [1, 0], [2, 0]], np.ones((3, 2)), radius=[0.1, 0.2, 0.3])
+    state = state.add([[5.0, 5.0]], [[6.0, 6.0]], radius=0.25).remove(np.array([1]))
+    np.testing.assert_array_equal(state.radius, [0.1, 0.3, 0.25])
+    with pytest.raises(ValueError, match="radius is negative"):
+        sfm.State.create([[0.0, 0.0]], [[1.0, 1.0]], radius=-0.1)
+    with pytest.raises(ValueError, match="side_preference"):
+        sfm.Params.crowd(side_preference=3.0)
