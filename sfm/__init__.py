@@ -6,10 +6,14 @@ Force Representation of Gil & Sanfeliu, for thousands of agents, handed back as 
     import numpy as np, sfm
     forces = sfm.compute_forces(positions, velocities, goals, obstacles=sfm.Obstacles.from_geometries(walls))
     state = sfm.step(sfm.State.create(positions, goals), dt=0.05)
+
+For a crowd simulation, step with ``params=sfm.Params.crowd()`` (bodies, contact, walls that hold) and route
+agents around obstacles with `sfm.Router` (docs/engine.md).
 """
 from sfm.forces import Forces, compute_forces, goal_force
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
+from sfm.routes import RoadMap, Router
 from sfm.simulate import State, integrate, rollout, step
 
 __all__ = [
@@ -20,6 +24,8 @@ __all__ = [
     "Interaction",
     "Obstacles",
     "Params",
+    "RoadMap",
+    "Router",
     "State",
     "compute_forces",
     "goal_force",
