@@ -332,3 +332,60 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
                          params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel, contact,
                          stopped)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
+
+
+@njit(cache=True, parallel=True)
+def ahead_distances(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff, n_chunks,
+                    out):
+    """Per agent, the distance along its walking direction ``dir`` (unit, sorted like ``pos_s``) to the nearest
+    agent in the lane its body sweeps ahead: ahead, and laterally closer than the sum of the two radii
+    (``inf`` when nobody is within ``cutoff``), leaving out an agent that has this one in its own lane ahead
+    (two people facing each other). Original order in ``out``."""
+    n = pos_s.shape[0]
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    for chunk in prange(n_chunks):
+        for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            ex = dir_s[i, 0]
+            ey = dir_s[i, 1]
+            best = math.inf
+            for dy in range(-reach, reach + 1):
+                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
+                for j in range(a, b):
+                    if j == i:
+                        continue
+                    rx = pos_s[j, 0] - pos_s[i, 0]
+                    ry = pos_s[j, 1] - pos_s[i, 1]
+                    along = rx * ex + ry * ey
+                    if along <= 0.0 or along >= cutoff or along >= best:
+                        continue
+                    reach_ij = radius_s[i] + radius_s[j]
+                    if abs(rx * ey - ry * ex) >= reach_ij:
+                        continue
+                    # Two agents in each other's lane face each other: neither follows the other (else both
+                    # would wait for ever); their social forces make them give way.
+                    fx = dir_s[j, 0]
+                    fy = dir_s[j, 1]
+                    if -(rx * fx + ry * fy) > 0.0 and abs(rx * fy - ry * fx) < reach_ij:
+                        continue
+                    best = along
+            out[order[i]] = best
+
+
+def headway_speed(state, params) -> np.ndarray:
+    """``[N]`` m/s: the speed each agent may walk at given the free space ahead in its lane,
+    ``max(0, (s − headway_gap) / headway_time)`` (the speed-headway relation of Seyfried et al. 2005,
+    d = a + T v), with s from `ahead_distances` along the direction to its goal (``inf``: no limit)."""
+    from sfm.forces import _chunks
+    from sfm.neighbors import CellGrid
+
+    to_goal = state.goals - state.positions
+    dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
+    e = np.where(dist[:, None] > 1e-9, to_goal / np.maximum(dist, 1e-9)[:, None], 0.0)
+    v_cap = params.max_speed_factor * float(state.desired_speed.max())
+    cutoff = params.headway_gap + params.headway_time * v_cap + 1e-6
+    grid = CellGrid.build(state.positions, cutoff)
+    o = grid.order
+    ahead = np.empty(len(state))
+    ahead_distances(np.ascontiguousarray(state.positions[o]), np.ascontiguousarray(e[o]),
+                    np.ascontiguousarray(state.radius[o]), *grid.kernel_args(), cutoff, _chunks(len(state)), ahead)
+    return np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time

@@ -86,6 +86,8 @@ class Params:
     walls_hold: bool = False  # no step moves a centre across an obstacle boundary
     side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
     arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
+    headway_time: float = 0.0  # s: desired speed at most (s - headway_gap) / headway_time, s the distance to
+    headway_gap: float = 0.36  # m   the nearest agent in the lane ahead (Seyfried et al. 2005); 0: off
 
     # Numerical guard, not a model parameter: exponents of the repulsions are clipped here so that an
     # agent deep inside an obstacle gets a huge but finite force (exp(300) ~ 2e130). With B = 0.1 m the
@@ -103,7 +105,7 @@ class Params:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Params.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor", "body_radius",
-                     "body_stiffness", "body_friction", "arrival_radius"):
+                     "body_stiffness", "body_friction", "arrival_radius", "headway_time", "headway_gap"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Params.{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0 < self.cone_angle <= math.pi:
@@ -141,7 +143,8 @@ class Params:
         built of pieces pushes as one. Keyword arguments override any field.
         """
         preset = dict(body_radius=0.2, body_stiffness=1500.0, body_friction=3000.0, contact_dt=0.01,
-                      walls_hold=True, side_preference=math.radians(10.0), arrival_radius=0.5)
+                      walls_hold=True, side_preference=math.radians(10.0), arrival_radius=0.5, headway_time=0.3,
+                      headway_gap=0.3)
         preset.update(overrides)
         return cls(**preset)
 

@@ -174,6 +174,10 @@ def step(
     if params.arrival_radius > 0.0:
         to_goal = np.hypot(*(state.goals - state.positions).T)
         desired = desired * np.minimum(to_goal / params.arrival_radius, 1.0)
+    if params.headway_time > 0.0 and len(state) > 1:
+        from sfm._contact import headway_speed
+
+        desired = np.minimum(desired, headway_speed(state, params))
     forces = compute_forces(
         state.positions,
         state.velocities,

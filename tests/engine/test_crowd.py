@@ -116,11 +116,11 @@ def test_a_crowd_through_a_1_m_door_crosses_no_wall(dt: float) -> None:
     pos = _place(rng, 60, -4, 4, -7, -0.5)
     walls = sfm.Obstacles.from_geometries([LineString([(-30, 0), (-0.5, 0)]), LineString([(0.5, 0), (30, 0)])], merge=True)
     state = sfm.State.create(pos, np.tile([0.0, 8.0], (60, 1)), desired_speed=1.6, params=CROWD)
-    end, traj, closest = _run(state, 40.0, dt, walls)
+    end, traj, closest = _run(state, 60.0, dt, walls)
     assert _crossings(traj, 0.0, gap=(-0.5, 0.5)) == 0
     if dt == 0.05:
         assert closest >= MIN_GAP
-    assert (end.positions[:, 1] > 0).sum() >= 45  # most of them made it through in 40 s
+    assert (end.positions[:, 1] > 0).sum() >= 50  # most of them made it through in 60 s
 
 
 def test_a_crowd_pressed_against_a_thin_wall_does_not_break_through() -> None:

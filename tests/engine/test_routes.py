@@ -42,12 +42,12 @@ def test_all_50_reach_an_exit_hidden_behind_a_pillar() -> None:
     rng = np.random.default_rng(0)
     state = sfm.State.create(_place(rng, 50, -3, 3, -8, -2), np.tile(EXIT, (50, 1)), params=CROWD)
     routed = Router.plan(state, PILLAR, clearance=0.4, on_arrival="remove")
-    end, counts = routed.rollout(state, 800, 0.05, obstacles=PILLAR, params=CROWD)  # 40 s
+    end, counts = routed.rollout(state, 1200, 0.05, obstacles=PILLAR, params=CROWD)  # 60 s
     assert len(routed.arrived) == 50 and len(end) == 0
     assert Point(EXIT).distance(box(-2.0, -0.25, 2.0, 0.25)) > 1.0  # the exit is behind the pillar, not at it
     # Heading straight for the exit instead (a route of one waypoint): agents pile up in front of the pillar.
     direct = Router({int(i): EXIT[None] for i in state.ids}, on_arrival="remove")
-    direct.rollout(state, 800, 0.05, obstacles=PILLAR, params=CROWD)
+    direct.rollout(state, 1200, 0.05, obstacles=PILLAR, params=CROWD)
     assert len(direct.arrived) < 50
 
 
