@@ -218,7 +218,9 @@ def _merged(geometries: list) -> list:
         union = unary_union(solids)
         out += list(union.geoms) if hasattr(union, "geoms") else [union]
     if lines:
-        merged = linemerge(unary_union(lines))
+        union = unary_union(lines)
+        # linemerge takes several lines; one line (a single closed ring, say) is already merged
+        merged = linemerge(union) if hasattr(union, "geoms") else union
         out += list(merged.geoms) if hasattr(merged, "geoms") else [merged]
     return out
 

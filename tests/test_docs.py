@@ -35,3 +35,11 @@ def test_results_md_shows_the_table_the_sweep_wrote() -> None:
     md = (folder / "table.md").read_text(encoding="utf-8")
     assert to_markdown(build_table(table["results"])) == md
     assert md.strip() in (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
+
+
+def test_verification_doc_example_gets_everybody_out() -> None:
+    """docs/verification.md's example (the crowd preset and routes) runs as written and does what it says."""
+    code = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "verification.md").read_text(), re.S).group(1)
+    scope: dict = {}
+    exec(compile(code, "docs/verification.md", "exec"), scope)
+    assert len(scope["router"].arrived) == 50 and scope["counts"][-1] == 0

@@ -10,43 +10,14 @@ import pytest
 from shapely.geometry import LineString
 
 import sfm
+from sfm.verification import MIN_GAP, SCENARIOS, crossings, place, run
 
 CROWD = sfm.Params.crowd()
-MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
 
 
 def _run(state, seconds, dt=0.05, obstacles=None, params=CROWD):
     """Positions ``[steps + 1, N, 2]`` of a run, and the closest approach of any two centres in it."""
-    steps = int(round(seconds / dt))
-    traj = [state.positions]
-    for _ in range(steps):
-        state = sfm.step(state, dt, obstacles=obstacles, params=params)
-        traj.append(state.positions)
-    traj = np.array(traj)
-    d = np.linalg.norm(traj[:, :, None] - traj[:, None, :], axis=-1)
-    d[:, np.arange(traj.shape[1]), np.arange(traj.shape[1])] = np.inf
-    return state, traj, float(d.min())
-
-
-def _place(rng, n, x0, x1, y0, y1, gap=0.5):
-    """n positions drawn uniformly in the box, each at least ``gap`` from the others (no overlap at t = 0)."""
-    out = []
-    while len(out) < n:
-        p = rng.uniform([x0, y0], [x1, y1])
-        if all(np.hypot(*(p - q)) >= gap for q in out):
-            out.append(p)
-    return np.array(out)
-
-
-def _crossings(traj, y_wall, gap=None):
-    """Moves across the horizontal line y = y_wall outside the opening ``gap = (x0, x1)`` (None: no opening)."""
-    y0, y1 = traj[:-1, :, 1] - y_wall, traj[1:, :, 1] - y_wall
-    cross = np.sign(y0) != np.sign(y1)
-    if gap is None:
-        return int(cross.sum())
-    t = np.where(cross, y0 / np.where(cross, y0 - y1, 1.0), 0.0)
-    x = traj[:-1, :, 0] + t * (traj[1:, :, 0] - traj[:-1, :, 0])
-    return int((cross & ((x <= gap[0]) | (x >= gap[1]))).sum())
+    return run(state, seconds, dt, obstacles, params)
 
 
 def test_the_paper_parameters_step_exactly_as_before() -> None:
@@ -101,23 +72,23 @@ def test_nobody_passes_a_standing_person_in_a_corridor_narrower_than_two_bodies(
 
 def test_counterflow_in_a_corridor() -> None:
     rng = np.random.default_rng(1)
-    left, right = _place(rng, 15, -6, -1, -1.5, 1.5), _place(rng, 15, 1, 6, -1.5, 1.5)
+    left, right = place(rng, 15, -6, -1, -1.5, 1.5), place(rng, 15, 1, 6, -1.5, 1.5)
     state = sfm.State.create(np.vstack([left, right]), np.vstack([left + [14, 0], right - [14, 0]]), params=CROWD)
     walls = sfm.Obstacles.from_geometries([LineString([(-12, -2), (12, -2)]), LineString([(-12, 2), (12, 2)])])
     _, traj, closest = _run(state, 12.0, obstacles=walls)
     assert closest >= MIN_GAP
-    assert _crossings(traj, -2.0) == 0 and _crossings(traj, 2.0) == 0
+    assert crossings(traj, -2.0) == 0 and crossings(traj, 2.0) == 0
 
 
 @pytest.mark.parametrize("dt", [0.01, 0.05, 0.1])
 def test_a_crowd_through_a_1_m_door_crosses_no_wall(dt: float) -> None:
     """60 people pushing through a 1 m door in a thin wall (two line pieces, merged), at three time steps."""
     rng = np.random.default_rng(2)
-    pos = _place(rng, 60, -4, 4, -7, -0.5)
+    pos = place(rng, 60, -4, 4, -7, -0.5)
     walls = sfm.Obstacles.from_geometries([LineString([(-30, 0), (-0.5, 0)]), LineString([(0.5, 0), (30, 0)])], merge=True)
     state = sfm.State.create(pos, np.tile([0.0, 8.0], (60, 1)), desired_speed=1.6, params=CROWD)
     end, traj, closest = _run(state, 60.0, dt, walls)
-    assert _crossings(traj, 0.0, gap=(-0.5, 0.5)) == 0
+    assert crossings(traj, 0.0, gap=(-0.5, 0.5)) == 0
     if dt == 0.05:
         assert closest >= MIN_GAP
     assert (end.positions[:, 1] > 0).sum() >= 50  # most of them made it through in 60 s
@@ -126,17 +97,17 @@ def test_a_crowd_through_a_1_m_door_crosses_no_wall(dt: float) -> None:
 def test_a_crowd_pressed_against_a_thin_wall_does_not_break_through() -> None:
     """RiMEA 12's failure (issue 10): 100 people driven hard at a wall between them and their goals."""
     rng = np.random.default_rng(3)
-    pos = _place(rng, 100, -3, 3, -6, -0.3)
+    pos = place(rng, 100, -3, 3, -6, -0.3)
     wall = sfm.Obstacles.from_geometries([LineString([(-30, 0), (30, 0)])])  # no way around it
     state = sfm.State.create(pos, np.tile([0.0, 5.0], (100, 1)), desired_speed=2.5, params=CROWD)
     for dt in (0.05, 0.1):
         _, traj, _ = _run(state, 15.0, dt, wall)
-        assert _crossings(traj, 0.0) == 0, dt
+        assert crossings(traj, 0.0) == 0, dt
 
 
 def test_results_do_not_depend_on_the_thread_count() -> None:
     rng = np.random.default_rng(4)
-    pos = _place(rng, 200, -4, 4, -12, -0.5)
+    pos = place(rng, 200, -4, 4, -12, -0.5)
     walls = sfm.Obstacles.from_geometries([LineString([(-30, 0), (-0.5, 0)]), LineString([(0.5, 0), (30, 0)])], merge=True)
     state = sfm.State.create(pos, np.tile([0.0, 8.0], (200, 1)), params=CROWD)
     runs = []
@@ -158,3 +129,10 @@ def test_radius_is_a_state_field_that_follows_its_agents() -> None:
         sfm.State.create([[0.0, 0.0]], [[1.0, 1.0]], radius=-0.1)
     with pytest.raises(ValueError, match="side_preference"):
         sfm.Params.crowd(side_preference=3.0)
+
+
+@pytest.mark.parametrize("name", ["free-flow", "bottleneck-1m", "fundamental-diagram", "corner", "two-rooms"])
+def test_verification_scenarios_pass(name: str) -> None:
+    """The scenarios of `sfm.verification` not covered above, with their criteria (docs/verification.md)."""
+    check = SCENARIOS[name](CROWD)
+    assert check.passed, check.line()

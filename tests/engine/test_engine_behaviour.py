@@ -113,3 +113,6 @@ def test_merging_abutting_wall_pieces_removes_the_double_push_at_the_joint() -> 
     assert len(sfm.Obstacles.from_geometries([left, right], merge=True)) == 1
     with pytest.raises(ValueError, match="obstacle 1"):
         sfm.Obstacles.from_geometries([left, None], merge=True)
+    # A single line (one closed ring here) is merged already, and pushes as it did unmerged.
+    ring = box(-1, -3, 11, 3).exterior
+    np.testing.assert_array_equal(push([ring], merge=True), push([ring]))

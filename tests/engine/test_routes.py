@@ -8,7 +8,8 @@ from shapely.geometry import LineString, Point, box
 
 import sfm
 from sfm.routes import RoadMap, Router
-from tests.engine.test_crowd import CROWD, _place
+from sfm.verification import place
+from tests.engine.test_crowd import CROWD
 
 PILLAR = sfm.Obstacles.from_geometries([box(-2.0, -0.25, 2.0, 0.25)], merge=True)
 EXIT = np.array([0.0, 2.0])
@@ -40,7 +41,7 @@ def test_waypoints_advance_in_order_and_stop_holds_the_last() -> None:
 
 def test_all_50_reach_an_exit_hidden_behind_a_pillar() -> None:
     rng = np.random.default_rng(0)
-    state = sfm.State.create(_place(rng, 50, -3, 3, -8, -2), np.tile(EXIT, (50, 1)), params=CROWD)
+    state = sfm.State.create(place(rng, 50, -3, 3, -8, -2), np.tile(EXIT, (50, 1)), params=CROWD)
     routed = Router.plan(state, PILLAR, clearance=0.4, on_arrival="remove")
     end, counts = routed.rollout(state, 1200, 0.05, obstacles=PILLAR, params=CROWD)  # 60 s
     assert len(routed.arrived) == 50 and len(end) == 0

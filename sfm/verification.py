@@ -1,0 +1,307 @@
+"""Verification scenarios for the crowd preset (issue 10; after the RiMEA guideline and JuPedSim's
+verification tests): each builds a scene, runs it with `sfm.step` and returns what it measured together
+with the pass criterion. `sofgan simulate --scenario NAME` runs one and prints it; `python -m
+bench.verification` runs them all and writes `docs/verification.md`'s table and pictures.
+
+Every scenario takes the parameters (default `sfm.Params.crowd`), the time step and a seed, and returns a
+`Check`. The criteria are those of issue 10. Bodies 0.2 m: no two centres closer than 0.3 m. Walls: no
+centre crosses one. Door flow: within the 1.3-1.9 P/(m s) of the literature (Seyfried et al. 2009,
+Kretz et al. 2006). Fundamental diagram: mean speed falls with density and stays within 0.25 m/s RMS of
+Weidmann (1993) over 0.5-3 P/m².
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from sfm.geometry import Obstacles
+from sfm.params import Params
+from sfm.routes import Router
+from sfm.simulate import State, step
+
+MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
+FLOW_RANGE = (1.3, 1.9)  # P/(m s), specific flow through a bottleneck, the literature's spread
+
+
+@dataclass
+class Check:
+    """The outcome of one scenario: its numbers, the criterion in words, and whether it passed."""
+
+    name: str
+    passed: bool
+    criterion: str
+    numbers: dict = field(default_factory=dict)
+    trajectory: np.ndarray | None = field(default=None, repr=False)  # [T, N, 2] when recorded
+
+    def line(self) -> str:
+        nums = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in self.numbers.items())
+        return f"{'PASS' if self.passed else 'FAIL'}  {self.name}: {nums}  ({self.criterion})"
+
+
+def weidmann(density) -> np.ndarray:
+    """Weidmann's (1993) mean walking speed, m/s, at ``density`` P/m²: 1.34 (1 − exp(−1.913 (1/ρ − 1/5.4)))."""
+    rho = np.asarray(density, dtype=float)
+    return 1.34 * (1.0 - np.exp(-1.913 * (1.0 / rho - 1.0 / 5.4)))
+
+
+def place(rng: np.random.Generator, n: int, x0: float, x1: float, y0: float, y1: float, gap: float = 0.5
+          ) -> np.ndarray:
+    """``[n, 2]`` positions drawn uniformly in the box, each at least ``gap`` from the others (raises when
+    the box cannot hold them after 200 000 draws)."""
+    out: list[np.ndarray] = []
+    for _ in range(200_000):
+        if len(out) == n:
+            break
+        p = rng.uniform([x0, y0], [x1, y1])
+        if all(math.hypot(*(p - q)) >= gap for q in out):
+            out.append(p)
+    if len(out) < n:
+        raise ValueError(f"{n} agents {gap} m apart do not fit in [{x0}, {x1}] x [{y0}, {y1}]")
+    return np.array(out).reshape(n, 2)
+
+
+def run(state: State, seconds: float, dt: float, obstacles: Obstacles | None, params: Params
+        ) -> tuple[State, np.ndarray, float]:
+    """The final state, the positions ``[steps + 1, N, 2]`` and the closest approach of two centres."""
+    steps = int(round(seconds / dt))
+    traj = [state.positions]
+    for _ in range(steps):
+        state = step(state, dt, obstacles=obstacles, params=params)
+        traj.append(state.positions)
+    return state, np.array(traj), closest_approach(np.array(traj))
+
+
+def closest_approach(traj: np.ndarray) -> float:
+    """The smallest distance between two centres over a run ``[T, N, 2]`` (inf for fewer than 2 agents)."""
+    if traj.shape[1] < 2:
+        return math.inf
+    best = math.inf
+    for frame in traj:
+        d = np.hypot(*(frame[:, None] - frame[None]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        best = min(best, float(d.min()))
+    return best
+
+
+def crossings(traj: np.ndarray, y_wall: float, gap: tuple[float, float] | None = None) -> int:
+    """Moves of a run ``[T, N, 2]`` across the line y = y_wall outside the opening ``gap = (x0, x1)``."""
+    y0, y1 = traj[:-1, :, 1] - y_wall, traj[1:, :, 1] - y_wall
+    cross = np.sign(y0) != np.sign(y1)
+    if gap is None:
+        return int(cross.sum())
+    t = np.where(cross, y0 / np.where(cross, y0 - y1, 1.0), 0.0)
+    x = traj[:-1, :, 0] + t * (traj[1:, :, 0] - traj[:-1, :, 0])
+    return int((cross & ((x <= gap[0]) | (x >= gap[1]))).sum())
+
+
+def _walls(*segments) -> Obstacles:
+    from shapely.geometry import LineString
+
+    return Obstacles.from_geometries([LineString(s) for s in segments], merge=True)
+
+
+# ------------------------------------------------------------------------------------------------ scenarios
+def free_flow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """RiMEA test 1: one person walks 40 m along a 2 m corridor at 1.33 m/s; 26-34 s (RiMEA: 'within the
+    time the speed allows')."""
+    walls = _walls([(-1, -1), (45, -1)], [(-1, 1), (45, 1)])
+    state = State.create([[0.0, 0.0]], [[100.0, 0.0]], [[1.33, 0.0]], desired_speed=1.33, params=params)
+    t, n = 0.0, 0
+    while state.positions[0, 0] < 40.0 and n < 10_000:
+        state = step(state, dt, obstacles=walls, params=params)
+        t += dt
+        n += 1
+    return Check("free flow (RiMEA 1)", 26.0 <= t <= 34.0, "40 m at 1.33 m/s in 26-34 s", {"seconds": t})
+
+
+def standing_person(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """A walker exactly behind a standing person in open space: it goes around without touching closer than
+    0.3 m and stops on its goal 5 m beyond."""
+    state = State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]], params=params)
+    end, traj, closest = run(state, 15.0, dt, None, params)
+    reached = float(np.hypot(*(end.positions[0] - [8.0, 0.0])))
+    return Check("standing person", closest >= MIN_GAP and reached < 0.1,
+                 "closest >= 0.3 m, goal reached", {"closest_m": closest, "goal_error_m": reached}, traj)
+
+
+def narrow_corridor(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """A standing person in a 0.7 m corridor (two bodies need 0.8 m): the walker behind never passes."""
+    walls = _walls([(-5, -0.35), (20, -0.35)], [(-5, 0.35), (20, 0.35)])
+    state = State.create([[0.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [3.0, 0.0]], params=params)
+    _, traj, closest = run(state, 15.0, dt, walls, params)
+    behind = bool((traj[:, 0, 0] < traj[:, 1, 0] - MIN_GAP).all())
+    inside = bool(np.abs(traj[:, :, 1]).max() < 0.35)
+    return Check("standing person, 0.7 m corridor", closest >= MIN_GAP and behind and inside,
+                 "never passes, closest >= 0.3 m, stays inside", {"closest_m": closest, "passed": not behind}, traj)
+
+
+def overtaking(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """A 1.6 m/s walker exactly behind a 0.8 m/s one: it overtakes without coming closer than 0.3 m."""
+    state = State.create([[0.0, 0.0], [1.5, 0.0]], [[40.0, 0.0], [40.0, 0.0]], [[1.6, 0.0], [0.8, 0.0]],
+                         desired_speed=np.array([1.6, 0.8]), params=params)
+    _, traj, closest = run(state, 20.0, dt, None, params)
+    ahead = bool((traj[:, 0, 0] > traj[:, 1, 0] + 1.0).any())
+    return Check("aligned overtaking", closest >= MIN_GAP and ahead, "overtakes, closest >= 0.3 m",
+                 {"closest_m": closest, "overtook": ahead}, traj)
+
+
+def counterflow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """15 against 15 in a 4 m corridor."""
+    rng = np.random.default_rng(seed)
+    left, right = place(rng, 15, -6, -1, -1.5, 1.5), place(rng, 15, 1, 6, -1.5, 1.5)
+    walls = _walls([(-12, -2), (12, -2)], [(-12, 2), (12, 2)])
+    state = State.create(np.vstack([left, right]), np.vstack([left + [14, 0], right - [14, 0]]), params=params)
+    _, traj, closest = run(state, 12.0, dt, walls, params)
+    crossed = crossings(traj, -2.0) + crossings(traj, 2.0)
+    return Check("counter-flow", closest >= MIN_GAP and crossed == 0, "closest >= 0.3 m, no wall crossed",
+                 {"closest_m": closest, "wall_crossings": crossed}, traj)
+
+
+def bottleneck(params: Params, dt: float = 0.05, seed: int = 0, width: float = 1.0, agents: int = 100,
+               seconds: float = 90.0) -> Check:
+    """``agents`` people through a door of ``width`` m in a thin wall: the specific flow between the 10th and
+    the 70th passage, closest approach and wall crossings."""
+    rng = np.random.default_rng(seed)
+    pos = place(rng, agents, -5, 5, -12, -0.5)
+    h = width / 2
+    walls = _walls([(-30, 0), (-h, 0)], [(h, 0), (30, 0)])
+    state = State.create(pos, np.tile([0.0, 8.0], (agents, 1)), params=params)
+    end, traj, closest = run(state, seconds, dt, walls, params)
+    through = traj[:, :, 1] > 0
+    first = np.where(through.any(0), through.argmax(0), -1) * dt
+    times = np.sort(first[first >= 0])
+    lo, hi = 10, min(70, len(times) - 1)
+    flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo else 0.0
+    crossed = crossings(traj, 0.0, gap=(-h, h))
+    ok = FLOW_RANGE[0] <= flow <= FLOW_RANGE[1] and crossed == 0 and (dt != 0.05 or closest >= MIN_GAP)
+    return Check(f"bottleneck {width:g} m", ok, "1.3-1.9 P/(m s), no wall crossed, closest >= 0.3 m at dt 0.05",
+                 {"flow": flow, "through": int(len(times)), "closest_m": closest, "wall_crossings": crossed}, traj)
+
+
+def pillar_exit(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """50 people whose exit is hidden behind a flat pillar, routed around it (`sfm.Router`): all get out."""
+    from shapely.geometry import box
+
+    rng = np.random.default_rng(seed)
+    pillar = Obstacles.from_geometries([box(-2.0, -0.25, 2.0, 0.25)], merge=True)
+    state = State.create(place(rng, 50, -3, 3, -8, -2), np.tile([0.0, 2.0], (50, 1)), params=params)
+    router = Router.plan(state, pillar, clearance=0.4, on_arrival="remove")
+    end, _ = router.rollout(state, int(round(60.0 / dt)), dt, obstacles=pillar, params=params)
+    return Check("exit behind a pillar", len(router.arrived) == 50, "all 50 out within 60 s",
+                 {"out": len(router.arrived)})
+
+
+def _inside_count(traj: np.ndarray, region) -> int:
+    """How many (frame, agent) positions of a run lie outside the walkable ``region`` (a shapely polygon)."""
+    from shapely import contains_xy
+
+    return int((~contains_xy(region, traj[..., 0], traj[..., 1])).sum())
+
+
+def corner(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """RiMEA test 6: 20 people walk along a 2 m corridor that turns left by 90 degrees, routed around the
+    corner: all arrive, and nobody leaves the corridor (passes through a wall)."""
+    from shapely.geometry import Polygon
+
+    region = Polygon([(0, 0), (12, 0), (12, 12), (10, 12), (10, 2), (0, 2)])  # 12 m east, then 10 m north
+    walls = Obstacles.from_geometries([region.exterior], merge=True)
+    rng = np.random.default_rng(seed)
+    state = State.create(place(rng, 20, 0.5, 6.0, 0.4, 1.6, gap=0.5), np.tile([11.0, 11.0], (20, 1)), params=params)
+    router = Router.plan(state, walls, clearance=0.35, on_arrival="remove", final_radius=1.0)  # out at the end
+    steps = int(round(60.0 / dt))
+    state = router.update(state)
+    outside = 0
+    for _ in range(steps):
+        state = router.update(step(state, dt, obstacles=walls, params=params))
+        outside += _inside_count(state.positions[None], region)
+        if len(state) == 0:
+            break
+    return Check("corner (RiMEA 6)", len(router.arrived) == 20 and outside == 0, "all 20 arrive, nobody outside",
+                 {"arrived": len(router.arrived), "outside": outside})
+
+
+def two_rooms(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """After RiMEA test 12: 150 people in a 10 m x 10 m room leave through a 1 m x 5 m corridor into a second
+    room of the same size and on to its far side. Thin walls; routes around them. All 150 must arrive and
+    nobody may be outside the walkable area at any step."""
+    from shapely.geometry import Polygon, box
+    from shapely.ops import unary_union
+
+    region = unary_union([box(0, 0, 10, 10), box(10, 4.5, 15, 5.5), box(15, 0, 25, 10)])
+    walls = Obstacles.from_geometries([Polygon(region.exterior).exterior], merge=True)
+    rng = np.random.default_rng(seed)
+    state = State.create(place(rng, 150, 0.5, 9.0, 0.5, 9.5, gap=0.55), np.tile([24.0, 5.0], (150, 1)), params=params)
+    router = Router.plan(state, walls, clearance=0.3, on_arrival="remove", final_radius=1.5)
+    steps = int(round(240.0 / dt))
+    state = router.update(state)
+    outside = 0
+    for _ in range(steps):
+        state = router.update(step(state, dt, obstacles=walls, params=params))
+        outside += _inside_count(state.positions[None], region)
+        if len(state) == 0:
+            break
+    return Check("two rooms and a corridor (RiMEA 12)", len(router.arrived) == 150 and outside == 0,
+                 "150 of 150 arrive, nobody outside", {"arrived": len(router.arrived), "outside": outside})
+
+
+def fundamental_diagram(params: Params, dt: float = 0.05, seed: int = 0,
+                        densities: tuple = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)) -> Check:
+    """Mean speed against density in a periodic 20 m x 4 m corridor (agents leaving at x = 20 m come back at
+    x = 0; ghosts copied across the seam so that nobody sees an edge), averaged over the second 10 s of a
+    20 s run, against Weidmann."""
+    speeds = np.array([corridor_speed(rho, params, dt, seed) for rho in densities])
+    target = weidmann(densities)
+    rms = float(np.sqrt(np.mean((speeds - target) ** 2)))
+    falls = bool(np.all(np.diff(speeds) < 0))
+    numbers = {"rms_m_s": rms, "falls": falls}
+    numbers.update({f"v@{rho:g}": float(v) for rho, v in zip(densities, speeds)})
+    return Check("fundamental diagram", rms <= 0.25 and falls, "speed falls with density, <= 0.25 m/s RMS of Weidmann",
+                 numbers)
+
+
+def corridor_speed(density: float, params: Params, dt: float = 0.05, seed: int = 0, length: float = 20.0,
+                   width: float = 4.0, seconds: float = 20.0) -> float:
+    """Mean speed, m/s, of uni-directional flow at ``density`` P/m² in the periodic corridor of
+    `fundamental_diagram` (a jittered lattice at t = 0)."""
+    rng = np.random.default_rng(seed)
+    n = int(round(density * length * width))
+    walls = _walls([(-10, 0), (length + 10, 0)], [(-10, width), (length + 10, width)])
+    rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
+    cols = int(math.ceil(n / rows))
+    gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)
+    pos = np.column_stack([gx.ravel(), gy.ravel()])[:n] + rng.uniform(-0.03, 0.03, (n, 2))
+    far = np.array([1000.0, 0.0])
+    state = State.create(pos, pos + far, params=params)
+    speeds = []
+    for k in range(int(round(seconds / dt))):
+        x, v = state.positions, state.velocities
+        lo, hi = x[:, 0] < 6.0, x[:, 0] > length - 6.0
+        ghosts = np.vstack([x[lo] + [length, 0.0], x[hi] - [length, 0.0]])
+        full = state.add(ghosts, ghosts + far, np.vstack([v[lo], v[hi]]), params=params)
+        full = step(full, dt, obstacles=walls, params=params)
+        real = full.select(np.arange(len(full)) < n)
+        p = real.positions.copy()
+        p[:, 0] %= length
+        state = replace(real, positions=p, goals=p + far, next_id=n)
+        if k * dt >= seconds / 2:
+            speeds.append(float(np.mean(real.velocities[:, 0])))
+    return float(np.mean(speeds))
+
+
+SCENARIOS: dict[str, Callable[..., Check]] = {
+    "free-flow": free_flow,
+    "standing-person": standing_person,
+    "narrow-corridor": narrow_corridor,
+    "overtaking": overtaking,
+    "counterflow": counterflow,
+    "bottleneck-1m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 1.0),
+    "bottleneck-2m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 2.0, agents=150),
+    "pillar-exit": pillar_exit,
+    "corner": corner,
+    "two-rooms": two_rooms,
+    "fundamental-diagram": fundamental_diagram,
+}
+"""Every scenario by the name `sofgan simulate --scenario` takes."""
