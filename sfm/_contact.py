@@ -45,35 +45,37 @@ def neighbour_lists(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
     n = pos_s.shape[0]
     counts = np.zeros(n + 1, np.int64)
     per_chunk = (n + n_chunks - 1) // n_chunks
+    nothing = np.empty(0, np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            c = 0
-            for dy in range(-reach, reach + 1):
-                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
-                for j in range(a, b):
-                    if j != i:
-                        ex = pos_s[j, 0] - pos_s[i, 0]
-                        ey = pos_s[j, 1] - pos_s[i, 1]
-                        if ex * ex + ey * ey < cutoff2:
-                            c += 1
-            counts[order[i] + 1] = c
+            counts[order[i] + 1] = _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2,
+                                         nothing, 0, False)
     start = np.cumsum(counts)
     items = np.empty(start[n], np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
-            w = start[p]
-            for dy in range(-reach, reach + 1):
-                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
-                for j in range(a, b):
-                    if j != i:
-                        ex = pos_s[j, 0] - pos_s[i, 0]
-                        ey = pos_s[j, 1] - pos_s[i, 1]
-                        if ex * ex + ey * ey < cutoff2:
-                            items[w] = order[j]
-                            w += 1
+            _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, start[p], True)
             items[start[p]:start[p + 1]].sort()
     return start, items
+
+
+@njit(cache=True, inline="always")
+def _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, w, write):
+    """The neighbours of sorted agent i closer than √cutoff2: their count, and (``write``) their original
+    rows written to ``items`` from ``w`` on."""
+    c = 0
+    for dy in range(-reach, reach + 1):
+        a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
+        for j in range(a, b):
+            if j != i:
+                ex = pos_s[j, 0] - pos_s[i, 0]
+                ey = pos_s[j, 1] - pos_s[i, 1]
+                if ex * ex + ey * ey < cutoff2:
+                    if write:
+                        items[w + c] = order[j]
+                    c += 1
+    return c
 
 
 @njit(cache=True, parallel=True)
@@ -159,17 +161,22 @@ def _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h):
             ex = 1.0 if p > q else -1.0
             ey = 0.0
             d = 1.0
-        nx_ = ex / d
-        ny_ = ey / d
-        fx += k_body * g * nx_
-        fy += k_body * g * ny_
-        tx = -ny_
-        ty = nx_
-        dvt = (v[q, 0] - v[p, 0]) * tx + (v[q, 1] - v[p, 1]) * ty
-        rate = min(kappa * g, _MAX_FRICTION / h)  # 1/s
-        fx += rate * dvt * tx
-        fy += rate * dvt * ty
+        cx, cy = _touch(ex / d, ey / d, g, v[q, 0] - v[p, 0], v[q, 1] - v[p, 1], k_body, kappa, h)
+        fx += cx
+        fy += cy
     return fx, fy
+
+
+@njit(cache=True, inline="always")
+def _touch(nx_, ny_, g, dvx, dvy, k_body, kappa, h):
+    """Body force and sliding friction of one contact: overlap ``g``, unit normal n towards this agent, and
+    the other side's velocity minus this agent's (dvx, dvy). ``k g n + κ g (Δv · t) t``, t = n turned left,
+    with the friction rate capped at ``_MAX_FRICTION / h``."""
+    tx = -ny_
+    ty = nx_
+    dvt = dvx * tx + dvy * ty
+    rate = min(kappa * g, _MAX_FRICTION / h)  # 1/s
+    return k_body * g * nx_ + rate * dvt * tx, k_body * g * ny_ + rate * dvt * ty
 
 
 @njit(cache=True)
@@ -227,16 +234,9 @@ def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_
                     g = r
                 else:
                     g = r - d
-                nx_ = ex / d
-                ny_ = ey / d
-                fx += k_body * g * nx_
-                fy += k_body * g * ny_
-                tx = -ny_
-                ty = nx_
-                vt = vx * tx + vy * ty
-                rate = min(kappa * g, _MAX_FRICTION / h)
-                fx -= rate * vt * tx
-                fy -= rate * vt * ty
+                cx, cy = _touch(ex / d, ey / d, g, -vx, -vy, k_body, kappa, h)  # the wall stands still
+                fx += cx
+                fy += cy
     return fx, fy
 
 

@@ -12,6 +12,11 @@ gives it intermediate goals that it can see.
   goal last.
 * `Router` holds the route of every agent (by id) and moves each agent's goal along it. When an agent
   comes within ``arrival_radius`` of a waypoint that is not its last, its next waypoint becomes its goal.
+  An agent that has been slower than 0.1 m/s for ``replan_after`` seconds away from its final goal plans
+  its route again from where it stands (with the `RoadMap` of `plan`). A crowd can push an agent past a
+  waypoint without it coming near it, into a corridor say, and it would then turn back against everybody
+  else for a waypoint behind it. Otherwise an agent carried into a corridor would turn back for a
+  waypoint behind it, against everybody else.
   At its last waypoint it does what ``on_arrival`` says: ``"stop"`` (it keeps that goal and, with the
   crowd preset's ``arrival_radius``, slows to a stop on it) or ``"remove"`` (it leaves the state: an exit).
 
@@ -164,6 +169,9 @@ class Router:
         final_radius: m, reaching the last one (``on_arrival`` applies).
         on_arrival: ``"stop"`` or ``"remove"``.
         arrived: ids of the agents that reached their last waypoint, in the order they did.
+        road: the `RoadMap` to plan again on (`plan` sets it; None: no re-planning).
+        replan_after: s slower than 0.1 m/s, away from the final goal, before an agent plans again.
+        replans: how many times agents planned again.
     """
 
     routes: dict
@@ -171,7 +179,11 @@ class Router:
     final_radius: float = 0.3
     on_arrival: OnArrival = "stop"
     arrived: list = field(default_factory=list)
+    road: RoadMap | None = None
+    replan_after: float = 2.0
+    replans: int = 0
     _next: dict = field(default_factory=dict, repr=False)
+    _slow_since: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.on_arrival not in ON_ARRIVAL:
@@ -193,7 +205,7 @@ class Router:
         goals = state.goals if goals is None else np.asarray(goals, dtype=float)
         road = RoadMap.build(obstacles, clearance)
         routes = {int(i): road.route(p, g) for i, p, g in zip(state.ids, state.positions, goals)}
-        return cls(routes, **options)
+        return cls(routes, road=road, **options)
 
     def update(self, state):
         """The state with every routed agent's goal on its current waypoint (advanced past the waypoints it
@@ -207,6 +219,10 @@ class Router:
             k = self._next[i]
             while k < len(route) - 1 and np.hypot(*(route[k] - p)) < self.arrival_radius:
                 k += 1
+            if self.road is not None and self._stuck(i, state.time, state.velocities[row], p, route[-1]):
+                route = self.routes[i] = self.road.route(p, route[-1])
+                k = 0
+                self.replans += 1
             self._next[i] = k
             goals[row] = route[k]
             if k == len(route) - 1 and np.hypot(*(route[k] - p)) < self.final_radius and i not in self.arrived:
@@ -214,6 +230,18 @@ class Router:
                 leave[row] = self.on_arrival == "remove"
         state = state.with_goals(goals)
         return state.remove(leave) if leave.any() else state
+
+    def _stuck(self, i, t: float, v: np.ndarray, p: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether agent i has been slower than 0.1 m/s, farther than ``final_radius`` from its final goal,
+        for ``replan_after`` seconds up to time t (the clock then starts again)."""
+        if np.hypot(*v) >= 0.1 or np.hypot(*(goal - p)) < self.final_radius:
+            self._slow_since.pop(i, None)
+            return False
+        since = self._slow_since.setdefault(i, t)
+        if t - since < self.replan_after:
+            return False
+        self._slow_since[i] = t
+        return True
 
     def rollout(self, state, steps: int, dt: float | None = None, *, obstacles: Obstacles | None = None,
                 params=None) -> tuple:

@@ -201,6 +201,20 @@ def _inside_count(traj: np.ndarray, region) -> int:
     return int((~contains_xy(region, traj[..., 0], traj[..., 1])).sum())
 
 
+def _routed_exit(state: State, router: Router, walls: Obstacles, region, seconds: float, dt: float,
+                 params: Params) -> int:
+    """Run routed agents that leave on arrival until all have left or ``seconds`` have passed; returns how
+    many (step, agent) positions fell outside the walkable ``region``."""
+    state = router.update(state)
+    outside = 0
+    for _ in range(int(round(seconds / dt))):
+        state = router.update(step(state, dt, obstacles=walls, params=params))
+        outside += _inside_count(state.positions[None], region)
+        if len(state) == 0:
+            break
+    return outside
+
+
 def corner(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     """RiMEA test 6: 20 people walk along a 2 m corridor that turns left by 90 degrees, routed around the
     corner: all arrive, and nobody leaves the corridor (passes through a wall)."""
@@ -211,14 +225,7 @@ def corner(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     rng = np.random.default_rng(seed)
     state = State.create(place(rng, 20, 0.5, 6.0, 0.4, 1.6, gap=0.5), np.tile([11.0, 11.0], (20, 1)), params=params)
     router = Router.plan(state, walls, clearance=0.35, on_arrival="remove", final_radius=1.0)  # out at the end
-    steps = int(round(60.0 / dt))
-    state = router.update(state)
-    outside = 0
-    for _ in range(steps):
-        state = router.update(step(state, dt, obstacles=walls, params=params))
-        outside += _inside_count(state.positions[None], region)
-        if len(state) == 0:
-            break
+    outside = _routed_exit(state, router, walls, region, 60.0, dt, params)
     return Check("corner (RiMEA 6)", len(router.arrived) == 20 and outside == 0, "all 20 arrive, nobody outside",
                  {"arrived": len(router.arrived), "outside": outside})
 
@@ -235,14 +242,7 @@ def two_rooms(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     rng = np.random.default_rng(seed)
     state = State.create(place(rng, 150, 0.5, 9.0, 0.5, 9.5, gap=0.55), np.tile([24.0, 5.0], (150, 1)), params=params)
     router = Router.plan(state, walls, clearance=0.3, on_arrival="remove", final_radius=1.5)
-    steps = int(round(240.0 / dt))
-    state = router.update(state)
-    outside = 0
-    for _ in range(steps):
-        state = router.update(step(state, dt, obstacles=walls, params=params))
-        outside += _inside_count(state.positions[None], region)
-        if len(state) == 0:
-            break
+    outside = _routed_exit(state, router, walls, region, 240.0, dt, params)
     return Check("two rooms and a corridor (RiMEA 12)", len(router.arrived) == 150 and outside == 0,
                  "150 of 150 arrive, nobody outside", {"arrived": len(router.arrived), "outside": outside})
 
