@@ -40,32 +40,38 @@ def _steps_for(n: int) -> tuple[int, int]:
     return 2, 8
 
 
-def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
-    """Time our step in this process; returns the median and the peak memory above the baseline."""
+def worker(n: int, obstacles: bool, seed: int = 0, preset: str = "paper") -> dict:
+    """Time our step in this process, with the paper's parameters or the crowd preset (``Params.crowd``,
+    obstacles merged); returns the median and the peak memory above the baseline."""
     import numba
 
     import sfm
 
+    params = sfm.Params.crowd() if preset == "crowd" else sfm.Params()
     scene = counterflow_scene(n, obstacles=obstacles, seed=seed)
-    obs = sfm.Obstacles.from_geometries([*scene.pillars, *scene.walls]) if obstacles else None
-    state = sfm.State.create(np.array(scene.positions), np.array(scene.goals), desired_speed=scene.desired_speed)
-    sfm.step(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2))), DT, obstacles=obs)  # load the kernels
+    obs = (sfm.Obstacles.from_geometries([*scene.pillars, *scene.walls], merge=preset == "crowd")
+           if obstacles else None)
+    state = sfm.State.create(np.array(scene.positions), np.array(scene.goals), desired_speed=scene.desired_speed,
+                             params=params)
+    sfm.step(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2)) + [[0, 0], [1, 1]], params=params), DT,
+             obstacles=obs, params=params)  # load the kernels
     base = peak_rss_mb()
     warmup, steps = _steps_for(n)
     for _ in range(warmup):
-        state = sfm.step(state, DT, obstacles=obs)
+        state = sfm.step(state, DT, obstacles=obs, params=params)
     times = []
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
     for _ in range(steps):
         t = time.perf_counter()
-        state = sfm.step(state, DT, obstacles=obs)
+        state = sfm.step(state, DT, obstacles=obs, params=params)
         times.append(time.perf_counter() - t)
     cpu_per_wall = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
     speed = np.linalg.norm(state.velocities, axis=1).mean()
     return {
         "n": n,
         "obstacles": obstacles,
+        "preset": preset,
         "segments": obs.n_segments if obs is not None else 0,
         "ms_per_step": 1000 * float(np.median(times)),
         "ms_p90": 1000 * float(np.percentile(times, 90)),
@@ -79,8 +85,8 @@ def worker(n: int, obstacles: bool, seed: int = 0) -> dict:
     }
 
 
-def _run_worker(n: int, obstacles: bool, env: dict | None = None) -> dict:
-    cmd = [sys.executable, "-m", "bench.engine", "--worker", str(n), "1" if obstacles else "0"]
+def _run_worker(n: int, obstacles: bool, env: dict | None = None, preset: str = "paper") -> dict:
+    cmd = [sys.executable, "-m", "bench.engine", "--worker", str(n), "1" if obstacles else "0", preset]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -109,11 +115,13 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
         f"Machine: {meta['machine']}; sofgan engine on {meta['threads']} threads ({meta['threading_layer']}).",
         f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
         "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
-        "both bin sets and the integration for us); ours is the median of 3 fresh processes (range in brackets),",
+        "both bin sets and the integration for us; with the crowd preset, `sfm.Params.crowd()`: contact sub-steps,",
+        "walls that hold, headway, obstacles merged); ours is the median of 3 fresh processes (range in brackets),",
         "each peer ran once in the same invocation. Command: `python -m bench.engine`.",
         "",
-        "| N | obstacles | sofgan ms/step | peak RSS MB | " + " | ".join(f"{n} ms/step (× ours)" for n in names) + " |",
-        "|---:|:---:|---:|---:|" + "---:|" * len(names),
+        "| N | obstacles | sofgan ms/step | sofgan crowd preset ms/step | peak RSS MB | "
+        + " | ".join(f"{n} ms/step (× ours, × crowd)" for n in names) + " |",
+        "|---:|:---:|---:|---:|---:|" + "---:|" * len(names),
     ]
     for r in rows:
         cells = []
@@ -124,10 +132,12 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
             elif p["ms_per_step"] is None:
                 cells.append(f"skipped ({p['skipped']})")
             else:
-                cells.append(f"{p['ms_per_step']:.3g} ({p['ms_per_step'] / r['ms_per_step']:.1f}×)")
+                cells.append(f"{p['ms_per_step']:.3g} ({p['ms_per_step'] / r['ms_per_step']:.1f}×, "
+                             f"{p['ms_per_step'] / r['crowd_ms_per_step']:.1f}×)")
         lines.append(
             f"| {r['n']:,} | {'yes' if r['obstacles'] else 'no'} | {r['ms_per_step']:.3g} "
-            f"({r['ms_min']:.3g}–{r['ms_max']:.3g}) | {r['peak_mb']:.0f} | "
+            f"({r['ms_min']:.3g}–{r['ms_max']:.3g}) | {r['crowd_ms_per_step']:.3g} "
+            f"({r['crowd_ms_min']:.3g}–{r['crowd_ms_max']:.3g}) | {r['peak_mb']:.0f} | "
             + " | ".join(cells) + " |"
         )
     lines += [
@@ -154,6 +164,8 @@ def plot(rows: list[dict], peers: list[dict], path: Path) -> None:
         ours = [r for r in rows if r["obstacles"] == obstacles]
         ax.plot([r["n"] for r in ours], [r["ms_per_step"] for r in ours], "o" + styles[obstacles], color="k",
                 label=f"sofgan {'with' if obstacles else 'no'} obstacles")
+        ax.plot([r["n"] for r in ours], [r["crowd_ms_per_step"] for r in ours], "D" + styles[obstacles],
+                color="0.55", label=f"sofgan crowd preset {'with' if obstacles else 'no'} obstacles")
         for name, color in zip(sorted({p["name"] for p in peers}), ("tab:red", "tab:blue", "tab:green", "tab:orange")):
             pts = [p for p in peers if p["name"] == name and p["obstacles"] == obstacles and p["ms_per_step"]]
             if pts:
@@ -170,10 +182,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--peer-steps", type=int, default=20, help="timed steps per peer (default 20)")
     parser.add_argument("--repeats", type=int, default=3, help="fresh worker processes per configuration")
     parser.add_argument("--out", type=Path, default=RESULTS)
-    parser.add_argument("--worker", nargs=2, metavar=("N", "OBSTACLES"), help=argparse.SUPPRESS)
+    parser.add_argument("--worker", nargs="+", metavar="N OBSTACLES [PRESET]", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        print(json.dumps(worker(int(args.worker[0]), args.worker[1] == "1")))
+        preset = args.worker[2] if len(args.worker) > 2 else "paper"
+        print(json.dumps(worker(int(args.worker[0]), args.worker[1] == "1", preset=preset)))
         return
 
     from tqdm import tqdm
@@ -187,6 +200,8 @@ def main(argv: list[str] | None = None) -> None:
         times = sorted(r["ms_per_step"] for r in runs)
         row.update(ms_per_step=float(np.median(times)), ms_min=times[0], ms_max=times[-1], repeats=len(runs),
                    peak_mb=max(r["peak_mb"] for r in runs))
+        crowd = sorted(_run_worker(n, obst, preset="crowd")["ms_per_step"] for _ in range(args.repeats))
+        row.update(crowd_ms_per_step=float(np.median(crowd)), crowd_ms_min=crowd[0], crowd_ms_max=crowd[-1])
         rows.append(row)
         if not args.no_peers:
             from bench.peers import run_all
