@@ -182,8 +182,15 @@ class Router:
     road: RoadMap | None = None
     replan_after: float = 2.0
     replans: int = 0
-    _next: dict = field(default_factory=dict, repr=False)
-    _slow_since: dict = field(default_factory=dict, repr=False)
+    # The routes as arrays, one row per routed id (sorted), so that `update` needs no loop over agents:
+    # waypoints padded with the last one [M, K, 2], route lengths, current waypoint, time slow since (NaN:
+    # not slow), arrived.
+    _ids: np.ndarray = field(default=None, repr=False)
+    _way: np.ndarray = field(default=None, repr=False)
+    _len: np.ndarray = field(default=None, repr=False)
+    _k: np.ndarray = field(default=None, repr=False)
+    _slow: np.ndarray = field(default=None, repr=False)
+    _done: np.ndarray = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.on_arrival not in ON_ARRIVAL:
@@ -196,7 +203,24 @@ class Router:
             if r.ndim != 2 or r.shape[1] != 2 or len(r) == 0 or not np.isfinite(r).all():
                 raise ValueError(f"the route of agent {i} must be finite waypoints of shape (K >= 1, 2), got {r.shape}")
             self.routes[i] = r
-            self._next.setdefault(i, 0)
+        self._ids = np.array(sorted(int(i) for i in self.routes), dtype=np.int64)
+        m = len(self._ids)
+        self._way = np.zeros((m, max([len(r) for r in self.routes.values()] or [1]), 2))
+        self._len = np.zeros(m, np.int64)
+        for row, i in enumerate(self._ids.tolist()):
+            self._set_route(row, self.routes[i])
+        self._k = np.zeros(m, np.int64)
+        self._slow = np.full(m, np.nan)
+        self._done = np.zeros(m, bool)
+
+    def _set_route(self, row: int, route: np.ndarray) -> None:
+        if len(route) > self._way.shape[1]:  # a longer route than any so far: pad every row further
+            extra = len(route) - self._way.shape[1]
+            self._way = np.concatenate([self._way, np.repeat(self._way[:, -1:], extra, axis=1)], axis=1)
+        self._way[row, :len(route)] = route
+        self._way[row, len(route):] = route[-1]
+        self._len[row] = len(route)
+        self.routes[int(self._ids[row])] = route
 
     @classmethod
     def plan(cls, state, obstacles: Obstacles | None, goals=None, *, clearance: float = 0.3, **options) -> "Router":
@@ -209,39 +233,46 @@ class Router:
 
     def update(self, state):
         """The state with every routed agent's goal on its current waypoint (advanced past the waypoints it
-        has reached), and the agents that arrived removed if ``on_arrival == "remove"``."""
+        has reached), and the agents that arrived removed if ``on_arrival == "remove"``. Agents without a
+        route keep their goals."""
         goals = state.goals.copy()
         leave = np.zeros(len(state), bool)
-        for row, (i, p) in enumerate(zip(state.ids.tolist(), state.positions)):
-            route = self.routes.get(i)
-            if route is None:
-                continue
-            k = self._next[i]
-            while k < len(route) - 1 and np.hypot(*(route[k] - p)) < self.arrival_radius:
-                k += 1
-            if self.road is not None and self._stuck(i, state.time, state.velocities[row], p, route[-1]):
-                route = self.routes[i] = self.road.route(p, route[-1])
-                k = 0
-                self.replans += 1
-            self._next[i] = k
-            goals[row] = route[k]
-            if k == len(route) - 1 and np.hypot(*(route[k] - p)) < self.final_radius and i not in self.arrived:
-                self.arrived.append(i)
-                leave[row] = self.on_arrival == "remove"
+        if len(self._ids) and len(state):
+            at = np.minimum(np.searchsorted(self._ids, state.ids), len(self._ids) - 1)
+            rows = np.flatnonzero(self._ids[at] == state.ids)
+            m, p = at[rows], state.positions[rows]
+            k, last = self._k[m], self._len[m] - 1
+            for _ in range(self._way.shape[1]):  # past every waypoint already within reach
+                ahead = (k < last) & (np.hypot(*(self._way[m, k] - p).T) < self.arrival_radius)
+                if not ahead.any():
+                    break
+                k = k + ahead
+            if self.road is not None:
+                for j in np.flatnonzero(self._stuck(m, state.time, state.velocities[rows], p)):
+                    self._set_route(m[j], self.road.route(p[j], self._way[m[j], self._len[m[j]] - 1]))
+                    k[j] = 0
+                    self.replans += 1
+            self._k[m] = k
+            goals[rows] = self._way[m, k]
+            arrive = ((k == self._len[m] - 1) & (np.hypot(*(self._way[m, k] - p).T) < self.final_radius)
+                      & ~self._done[m])
+            self._done[m[arrive]] = True
+            self.arrived.extend(state.ids[rows[arrive]].tolist())
+            leave[rows[arrive]] = self.on_arrival == "remove"
         state = state.with_goals(goals)
         return state.remove(leave) if leave.any() else state
 
-    def _stuck(self, i, t: float, v: np.ndarray, p: np.ndarray, goal: np.ndarray) -> bool:
-        """Whether agent i has been slower than 0.1 m/s, farther than ``final_radius`` from its final goal,
-        for ``replan_after`` seconds up to time t (the clock then starts again)."""
-        if np.hypot(*v) >= 0.1 or np.hypot(*(goal - p)) < self.final_radius:
-            self._slow_since.pop(i, None)
-            return False
-        since = self._slow_since.setdefault(i, t)
-        if t - since < self.replan_after:
-            return False
-        self._slow_since[i] = t
-        return True
+    def _stuck(self, m: np.ndarray, t: float, v: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Which of the routed rows ``m`` (at ``p`` with velocities ``v``) have been slower than 0.1 m/s,
+        farther than ``final_radius`` from their final goal, for ``replan_after`` seconds up to time t (their
+        clock then starts again)."""
+        final = self._way[m, self._len[m] - 1]
+        slow = (np.hypot(*v.T) < 0.1) & (np.hypot(*(final - p).T) >= self.final_radius)
+        since = np.where(slow, np.where(np.isnan(self._slow[m]), t, self._slow[m]), np.nan)
+        stuck = slow & (t - since >= self.replan_after)
+        since[stuck] = t
+        self._slow[m] = since
+        return stuck
 
     def rollout(self, state, steps: int, dt: float | None = None, *, obstacles: Obstacles | None = None,
                 params=None) -> tuple:

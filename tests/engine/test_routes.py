@@ -59,3 +59,21 @@ def test_bad_routes_are_named() -> None:
         Router({3: [[0.0, 0.0, 1.0]]})
     with pytest.raises(ValueError, match="clearance"):
         RoadMap.build(PILLAR, clearance=0.0)
+
+
+def test_agents_without_a_route_keep_their_goals_and_update_scales() -> None:
+    import time
+
+    state = sfm.State.create([[0.0, 0.0], [5.0, 5.0]], [[1.0, 1.0], [9.0, 9.0]], params=CROWD)
+    router = Router({0: [[3.0, 0.0], [3.0, 3.0]]})
+    out = router.update(state)
+    np.testing.assert_array_equal(out.goals, [[3.0, 0.0], [9.0, 9.0]])
+    # 5 000 routed agents: one update is array work, not a loop over agents
+    rng = np.random.default_rng(0)
+    big = sfm.State.create(rng.uniform(0, 100, (5000, 2)), rng.uniform(0, 100, (5000, 2)), params=CROWD)
+    many = Router({i: rng.uniform(0, 100, (4, 2)) for i in range(5000)})
+    many.update(big)
+    t = time.perf_counter()
+    for _ in range(10):
+        many.update(big)
+    assert (time.perf_counter() - t) / 10 < 0.02
