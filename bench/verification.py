@@ -21,6 +21,7 @@ import numpy as np
 from bench._common import RESULTS, machine
 
 DTS = (0.01, 0.05, 0.1)
+SLOW = {"large-room"}  # 1000 people for minutes of simulated time: crowd preset at dt 0.05 s only (40 s)
 OUT = RESULTS / "verification"
 
 
@@ -40,12 +41,13 @@ def table(out: Path) -> tuple[str, dict]:
     keep = {}
     t0 = time.perf_counter()
     for name, fn in SCENARIOS.items():
-        checks = [fn(crowd, dt) for dt in DTS]
-        base = fn(paper, 0.05)
+        dts = (0.05,) if name in SLOW else DTS
+        checks = {dt: fn(crowd, dt) for dt in dts}
+        base = _cell(fn(paper, 0.05)) if name not in SLOW else "not run (slow)"
         keep[name] = checks
-        lines.append(f"| `{name}` | {checks[0].criterion} | " + " | ".join(_cell(c) for c in checks)
-                     + f" | {_cell(base)} |")
-        print(f"{name}: " + "; ".join(c.line() for c in checks), flush=True)
+        cells = [_cell(checks[dt]) if dt in checks else "not run (slow)" for dt in DTS]
+        lines.append(f"| `{name}` | {checks[0.05].criterion} | " + " | ".join(cells) + f" | {base} |")
+        print(f"{name}: " + "; ".join(c.line() for c in checks.values()), flush=True)
     head = (f"Machine: {machine()}. Command: `python -m bench.verification` ({time.perf_counter() - t0:.0f} s). "
             "`sofgan simulate --scenario NAME [--dt DT] [--paper]` runs one row.\n\n")
     text = head + "\n".join(lines) + "\n"
@@ -116,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     text, checks = table(args.out)
     fundamental_diagram_png(args.out)
-    bottleneck_png(checks["bottleneck-1m"][1], args.out)
+    bottleneck_png(checks["bottleneck-1m"][0.05], args.out)
     print(text)
     print(f"wrote {args.out}/table.md, fundamental_diagram.png, bottleneck.png")
 

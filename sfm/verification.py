@@ -247,6 +247,53 @@ def two_rooms(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  "150 of 150 arrive, nobody outside", {"arrived": len(router.arrived), "outside": outside})
 
 
+def demographics(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """RiMEA test 7: 50 adults get walking speeds from the guideline's distribution for 20-50-year-olds
+    (uniform between 1.2 and 1.6 m/s here, a stand-in for its table). Walking apart in the open, each must
+    keep its own speed: the measured speeds follow the assigned ones (within 2 %)."""
+    rng = np.random.default_rng(seed)
+    speeds = rng.uniform(1.2, 1.6, 50)
+    start = np.column_stack([np.zeros(50), np.arange(50) * 3.0])  # 3 m apart: nobody meets anybody
+    state = State.create(start, start + [200.0, 0.0], start * 0 + [[1.0, 0.0]] * speeds[:, None],
+                         desired_speed=speeds, params=params)
+    _, traj, _ = run(state, 20.0, dt, None, params)
+    half = len(traj) // 2  # the second half of the run: everybody is up to speed
+    measured = (traj[-1, :, 0] - traj[half, :, 0]) / ((len(traj) - 1 - half) * dt)
+    worst = float(np.max(np.abs(measured / speeds - 1.0)))
+    return Check("demographics (RiMEA 7)", worst <= 0.02, "each keeps its assigned speed (within 2 %)",
+                 {"worst_relative_error": worst, "mean_speed": float(measured.mean())})
+
+
+def large_room(params: Params, dt: float = 0.05, seed: int = 0, agents: int = 1000) -> Check:
+    """RiMEA test 9: ``agents`` people leave a 30 m x 20 m room through four 1 m exits, two in each long
+    wall near the corners, each person to its nearest exit; then again with the exits of one wall closed.
+    The guideline expects the second evacuation to take about twice as long: the ratio must be 1.6-2.4."""
+    from shapely.geometry import LineString
+
+    rng = np.random.default_rng(seed)
+    pos = place(rng, agents, 1.0, 29.0, 1.0, 19.0, gap=0.5)
+    times = []
+    for doors in (((4.0, 0.0), (26.0, 0.0), (4.0, 20.0), (26.0, 20.0)), ((4.0, 0.0), (26.0, 0.0))):
+        walls = []
+        for y in (0.0, 20.0):
+            xs = sorted(d[0] for d in doors if d[1] == y)
+            cuts = [0.0] + [c for x in xs for c in (x - 0.5, x + 0.5)] + [30.0]
+            walls += [LineString([(a, y), (b, y)]) for a, b in zip(cuts[::2], cuts[1::2])]
+        walls += [LineString([(0, 0), (0, 20)]), LineString([(30, 0), (30, 20)])]
+        obstacles = Obstacles.from_geometries(walls, merge=True)
+        exits = np.array([(x, -1.5 if y == 0.0 else 21.5) for x, y in doors])
+        nearest = exits[np.argmin(np.hypot(*(pos[:, None] - exits[None]).transpose(2, 0, 1)), axis=1)]
+        state = State.create(pos, nearest, params=params)
+        router = Router.plan(state, obstacles, clearance=0.3, on_arrival="remove", final_radius=1.0)
+        _, counts = router.rollout(state, int(round(900.0 / dt)), dt, obstacles=obstacles, params=params)
+        out = np.flatnonzero(counts == 0)
+        times.append(float(out[0] * dt) if len(out) else math.inf)
+    ratio = times[1] / times[0]
+    return Check("large room, 4 and 2 exits (RiMEA 9)", 1.6 <= ratio <= 2.4 and math.isfinite(times[1]),
+                 "everybody out; 2 exits take 1.6-2.4x as long as 4",
+                 {"four_exits_s": times[0], "two_exits_s": times[1], "ratio": ratio})
+
+
 def fundamental_diagram(params: Params, dt: float = 0.05, seed: int = 0,
                         densities: tuple = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)) -> Check:
     """Mean speed against density in a periodic 20 m x 4 m corridor (agents leaving at x = 20 m come back at
@@ -302,6 +349,8 @@ SCENARIOS: dict[str, Callable[..., Check]] = {
     "pillar-exit": pillar_exit,
     "corner": corner,
     "two-rooms": two_rooms,
+    "demographics": demographics,
+    "large-room": large_room,
     "fundamental-diagram": fundamental_diagram,
 }
 """Every scenario by the name `sofgan simulate --scenario` takes."""

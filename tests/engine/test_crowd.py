@@ -131,8 +131,18 @@ def test_radius_is_a_state_field_that_follows_its_agents() -> None:
         sfm.Params.crowd(side_preference=3.0)
 
 
-@pytest.mark.parametrize("name", ["free-flow", "bottleneck-1m", "fundamental-diagram", "corner", "two-rooms"])
+@pytest.mark.parametrize("name", ["free-flow", "bottleneck-1m", "fundamental-diagram", "corner", "two-rooms",
+                                  "demographics"])
 def test_verification_scenarios_pass(name: str) -> None:
     """The scenarios of `sfm.verification` not covered above, with their criteria (docs/verification.md)."""
     check = SCENARIOS[name](CROWD)
+    assert check.passed, check.line()
+
+
+def test_a_large_room_empties_about_twice_as_fast_through_four_exits_as_through_two() -> None:
+    """RiMEA 9, 1000 people (about 1.5 min). With fewer, walking to the exits dominates and the ratio
+    falls below 2: 300 people gave 1.48."""
+    from sfm.verification import large_room
+
+    check = large_room(CROWD)
     assert check.passed, check.line()
