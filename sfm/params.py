@@ -138,6 +138,9 @@ class Params:
           right-hand side"). Deterministic.
         * Arrival: within 0.5 m of its goal an agent's desired speed falls linearly to zero (Reynolds 1999's
           "arrival" steering), so that agents stop on their goals instead of circling them.
+        * Speed and headway: desired speed at most (s − 0.3 m) / 0.3 s, s the distance to the nearest agent
+          in the lane ahead (the form of Seyfried et al. 2005, d = a + T v; T and a fitted to Weidmann's
+          fundamental diagram, docs/verification.md). Two agents facing each other do not wait for each other.
 
         Build obstacles with ``Obstacles.from_geometries(..., merge=True)`` for a simulation, so that a wall
         built of pieces pushes as one. Keyword arguments override any field.
