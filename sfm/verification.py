@@ -273,6 +273,7 @@ def large_room(params: Params, dt: float = 0.05, seed: int = 0, agents: int = 10
     rng = np.random.default_rng(seed)
     pos = place(rng, agents, 1.0, 29.0, 1.0, 19.0, gap=0.5)
     times = []
+    crossed = 0
     for doors in (((4.0, 0.0), (26.0, 0.0), (4.0, 20.0), (26.0, 20.0)), ((4.0, 0.0), (26.0, 0.0))):
         walls = []
         for y in (0.0, 20.0):
@@ -285,13 +286,41 @@ def large_room(params: Params, dt: float = 0.05, seed: int = 0, agents: int = 10
         nearest = exits[np.argmin(np.hypot(*(pos[:, None] - exits[None]).transpose(2, 0, 1)), axis=1)]
         state = State.create(pos, nearest, params=params)
         router = Router.plan(state, obstacles, clearance=0.3, on_arrival="remove", final_radius=1.0)
-        _, counts = router.rollout(state, int(round(900.0 / dt)), dt, obstacles=obstacles, params=params)
-        out = np.flatnonzero(counts == 0)
-        times.append(float(out[0] * dt) if len(out) else math.inf)
+        state = router.update(state)
+        t_out = math.inf
+        for n in range(int(round(900.0 / dt))):
+            before_ids, before = state.ids, state.positions
+            state = router.update(step(state, dt, obstacles=obstacles, params=params))
+            # ids stay sorted as agents leave: the rows of the agents still here, one step earlier
+            crossed += _room_crossings(before[np.searchsorted(before_ids, state.ids)], state.positions, doors)
+            if len(state) == 0:
+                t_out = (n + 1) * dt
+                break
+        times.append(t_out)
     ratio = times[1] / times[0]
-    return Check("large room, 4 and 2 exits (RiMEA 9)", 1.6 <= ratio <= 2.4 and math.isfinite(times[1]),
-                 "everybody out; 2 exits take 1.6-2.4x as long as 4",
-                 {"four_exits_s": times[0], "two_exits_s": times[1], "ratio": ratio})
+    return Check("large room, 4 and 2 exits (RiMEA 9)",
+                 1.6 <= ratio <= 2.4 and math.isfinite(times[1]) and crossed == 0,
+                 "everybody out, no wall crossed; 2 exits take 1.6-2.4x as long as 4",
+                 {"four_exits_s": times[0], "two_exits_s": times[1], "ratio": ratio, "wall_crossings": crossed})
+
+
+def _room_crossings(p0: np.ndarray, p1: np.ndarray, doors) -> int:
+    """Moves ``p0 -> p1`` ``[n, 2]`` across a wall of `large_room`'s 30 m x 20 m room anywhere but a door."""
+    count = 0
+    for y in (0.0, 20.0):
+        cross = np.sign(p0[:, 1] - y) != np.sign(p1[:, 1] - y)
+        t = np.where(cross, (y - p0[:, 1]) / np.where(cross, p1[:, 1] - p0[:, 1], 1.0), 0.0)
+        x = p0[:, 0] + t * (p1[:, 0] - p0[:, 0])
+        in_door = np.zeros(len(x), bool)
+        for dx, dy in doors:
+            in_door |= (dy == y) & (np.abs(x - dx) < 0.5)
+        count += int((cross & (x > 0.0) & (x < 30.0) & ~in_door).sum())
+    for x_wall in (0.0, 30.0):
+        cross = np.sign(p0[:, 0] - x_wall) != np.sign(p1[:, 0] - x_wall)
+        t = np.where(cross, (x_wall - p0[:, 0]) / np.where(cross, p1[:, 0] - p0[:, 0], 1.0), 0.0)
+        yy = p0[:, 1] + t * (p1[:, 1] - p0[:, 1])
+        count += int((cross & (yy > 0.0) & (yy < 20.0)).sum())
+    return count
 
 
 def fundamental_diagram(params: Params, dt: float = 0.05, seed: int = 0,
