@@ -117,6 +117,28 @@ def free_flow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     return Check("free flow (RiMEA 1)", 26.0 <= t <= 34.0, "40 m at 1.33 m/s in 26-34 s", {"seconds": t})
 
 
+def rotated_free_flow(params: Params, dt: float = 0.05, seed: int = 0, angle: float = 30.0) -> Check:
+    """JuPedSim's rotated free flow: RiMEA 1 with the corridor and the walk turned by ``angle`` degrees. The
+    time must match the unrotated run's within one step (the engine has no preferred axis)."""
+    c, s_ = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    rot = np.array([[c, -s_], [s_, c]])
+    turn = lambda pts: [tuple(rot @ np.asarray(q, float)) for q in pts]  # noqa: E731
+    from shapely.geometry import LineString
+
+    walls = Obstacles.from_geometries([LineString(turn([(-1, -1), (45, -1)])), LineString(turn([(-1, 1), (45, 1)]))],
+                                      merge=True)
+    e = rot @ np.array([1.0, 0.0])
+    state = State.create([[0.0, 0.0]], [rot @ [100.0, 0.0]], [1.33 * e], desired_speed=1.33, params=params)
+    t, n = 0.0, 0
+    while float(state.positions[0] @ e) < 40.0 and n < 10_000:
+        state = step(state, dt, obstacles=walls, params=params)
+        t += dt
+        n += 1
+    straight = free_flow(params, dt, seed).numbers["seconds"]
+    return Check(f"free flow rotated {angle:g}°", abs(t - straight) <= dt + 1e-9 and 26.0 <= t <= 34.0,
+                 "the unrotated time within one step", {"seconds": t, "unrotated_s": straight})
+
+
 def standing_person(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     """A walker exactly behind a standing person in open space: it goes around without touching closer than
     0.3 m and stops on its goal 5 m beyond."""
@@ -369,6 +391,7 @@ def corridor_speed(density: float, params: Params, dt: float = 0.05, seed: int =
 
 SCENARIOS: dict[str, Callable[..., Check]] = {
     "free-flow": free_flow,
+    "rotated-free-flow": rotated_free_flow,
     "standing-person": standing_person,
     "narrow-corridor": narrow_corridor,
     "overtaking": overtaking,
