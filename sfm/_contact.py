@@ -204,6 +204,8 @@ def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_
             closed = chain_closed[ch]
             for sg in range(nseg):
                 ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
+                if min(ax, bx) - r > px or px > max(ax, bx) + r or min(ay, by) - r > py or py > max(ay, by) + r:
+                    continue  # farther than r from the segment's box: no contact from it (the walls of a room)
                 u = _param(px, py, ax, ay, bx, by)
                 if u <= 0.0:
                     # The vertex a: one contact, from the first segment whose nearest point it is.
@@ -266,6 +268,8 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_sta
         for ch in range(shape_start[s], shape_start[s + 1]):
             for sg in range(_n_segments(chain_start, chain_closed, ch)):
                 ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
+                if max(ax, bx) < mx0 or min(ax, bx) > mx1 or max(ay, by) < my0 or min(ay, by) > my1:
+                    continue  # the move's box and the segment's do not meet: no crossing
                 ex = bx - ax
                 ey = by - ay
                 side0 = ex * (y0 - ay) - ey * (x0 - ax)
