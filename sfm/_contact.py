@@ -98,16 +98,12 @@ def contact_substeps(
     n_chunks,
     out_pos,  # [N, 2] written
     out_vel,  # [N, 2] written
-    out_contact,  # [N, 2] written: the mean contact force over the sub-steps, m/s²
-    out_stopped,  # [N] int64 written: sub-steps in which a wall stopped the agent
 ):
     n = pos.shape[0]
     x = pos.copy()
     v = vel.copy()
     x_new = np.empty_like(x)
     v_new = np.empty_like(v)
-    out_contact[:, :] = 0.0
-    out_stopped[:] = 0
     per_chunk = (n + n_chunks - 1) // n_chunks
     for _ in range(n_sub):
         for chunk in prange(n_chunks):
@@ -119,8 +115,6 @@ def contact_substeps(
                                            grid_cell, grid_nx, grid_ny, grid_start, grid_items, k_body, kappa, h)
                     fx += wx
                     fy += wy
-                out_contact[p, 0] += fx / n_sub
-                out_contact[p, 1] += fy / n_sub
                 vx = v[p, 0] + (social[p, 0] + fx) * h
                 vy = v[p, 1] + (social[p, 1] + fy) * h
                 speed = math.sqrt(vx * vx + vy * vy)
@@ -131,10 +125,9 @@ def contact_substeps(
                 px = x[p, 0] + vx * h
                 py = x[p, 1] + vy * h
                 if hold and has_walls:
-                    px, py, vx, vy, stopped = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start,
-                                                    chain_closed, shape_start, shape_bbox, grid_origin, grid_cell,
-                                                    grid_nx, grid_ny, grid_start, grid_items)
-                    out_stopped[p] += stopped
+                    px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
+                                           shape_start, shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny,
+                                           grid_start, grid_items)
                 x_new[p, 0] = px
                 x_new[p, 1] = py
                 v_new[p, 0] = vx
@@ -245,12 +238,12 @@ def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_
 @njit(cache=True)
 def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin,
           grid_cell, grid_nx, grid_ny, grid_start, grid_items):
-    """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses no boundary segment, the velocity
-    without its component into the first segment crossed, and 1 if a segment stopped the move."""
+    """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses no boundary segment, and the
+    velocity without its component into the first segment crossed."""
     gx = math.floor((x0 - grid_origin[0]) / grid_cell)
     gy = math.floor((y0 - grid_origin[1]) / grid_cell)
     if not (0 <= gx < grid_nx and 0 <= gy < grid_ny):
-        return x1, y1, vx, vy, 0
+        return x1, y1, vx, vy
     cell = int(gy) * grid_nx + int(gx)
     mx0 = min(x0, x1)
     mx1 = max(x0, x1)
@@ -289,14 +282,14 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_sta
                 bnx = -ey / ln * sgn  # unit normal pointing to the side the agent came from
                 bny = ex / ln * sgn
     if best > 1.0:
-        return x1, y1, vx, vy, 0
+        return x1, y1, vx, vy
     length = math.sqrt(ddx * ddx + ddy * ddy)
     t = max(best - _BACK_OFF / length, 0.0)
     into = vx * bnx + vy * bny
     if into < 0.0:
         vx -= into * bnx
         vy -= into * bny
-    return x0 + t * ddx, y0 + t * ddy, vx, vy, 1
+    return x0 + t * ddx, y0 + t * ddy, vx, vy
 
 
 def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
@@ -324,17 +317,14 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     obst = obstacles if obstacles is not None else Obstacles.empty()
     has_walls = obst.n_shapes > 0
     # Shapes within reach of a sub-step: its contact (r_max) and its move (v_max h).
-    shape_grid = obst.grid(r_max + v_max * h + 1e-6) if has_walls else Obstacles.from_geometries([]).grid(1.0)
+    shape_grid = obst.grid(r_max + v_max * h + 1e-6 if has_walls else 1.0)
     out_pos = np.empty((n, 2))
     out_vel = np.empty((n, 2))
-    contact = np.empty((n, 2))
-    stopped = np.empty(n, np.int64)
     if n:
         contact_substeps(np.ascontiguousarray(state.positions), np.ascontiguousarray(state.velocities),
                          np.ascontiguousarray(social), radius, np.ascontiguousarray(max_speed), nbr_start, nbr_items,
                          *obst.kernel_args(), *shape_grid.kernel_args(), has_walls, params.body_stiffness,
-                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel, contact,
-                         stopped)
+                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 

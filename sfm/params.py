@@ -77,8 +77,8 @@ class Params:
     dt: float = 0.05  # s, SPEC 2.5 default simulator step
     max_speed_factor: float = 1.3  # SPEC 2.5: max speed = 1.3 x desired speed
 
-    # The crowd-simulation preset (SPEC 2.7, `Params.crowd`): bodies, contact, walls, side preference and
-    # arrival. All off here: `compute_forces` never reads them, and `step` with these defaults is SPEC 2.5.
+    # The crowd-simulation preset (SPEC 2.7, `Params.crowd`): bodies, contact, walls, side preference,
+    # arrival and headway. All off here: `compute_forces` never reads them, and `step` with these defaults is SPEC 2.5.
     body_radius: float = 0.2  # m, the default radius of `State.create` (read only when contact is on)
     body_stiffness: float = 0.0  # s⁻², k of the body force k g n per unit mass; 0: no contact
     body_friction: float = 0.0  # 1/(m s), κ of the sliding friction κ g Δv_t t per unit mass
@@ -86,8 +86,10 @@ class Params:
     walls_hold: bool = False  # no step moves a centre across an obstacle boundary
     side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
     arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
-    headway_time: float = 0.0  # s: desired speed at most (s - headway_gap) / headway_time, s the distance to
-    headway_gap: float = 0.36  # m   the nearest agent in the lane ahead (Seyfried et al. 2005); 0: off
+    # Speed-headway rule: desired speed at most (s - headway_gap) / headway_time, s the distance to the nearest
+    # agent in the lane ahead (Seyfried et al. 2005's form). headway_time 0: off.
+    headway_time: float = 0.0  # s
+    headway_gap: float = 0.36  # m (Seyfried et al. 2005's single-file value; the crowd preset takes 0.3)
 
     # Numerical guard, not a model parameter: exponents of the repulsions are clipped here so that an
     # agent deep inside an obstacle gets a huge but finite force (exp(300) ~ 2e130). With B = 0.1 m the

@@ -216,7 +216,7 @@ def pillar_exit(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"out": len(router.arrived)})
 
 
-def _inside_count(traj: np.ndarray, region) -> int:
+def _outside_count(traj: np.ndarray, region) -> int:
     """How many (frame, agent) positions of a run lie outside the walkable ``region`` (a shapely polygon)."""
     from shapely import contains_xy
 
@@ -231,7 +231,7 @@ def _routed_exit(state: State, router: Router, walls: Obstacles, region, seconds
     outside = 0
     for _ in range(int(round(seconds / dt))):
         state = router.update(step(state, dt, obstacles=walls, params=params))
-        outside += _inside_count(state.positions[None], region)
+        outside += _outside_count(state.positions[None], region)
         if len(state) == 0:
             break
     return outside

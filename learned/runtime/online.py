@@ -39,9 +39,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from learned.features.tracks import StepForces
 from learned.model.sampling import N_CANDIDATES, SamplingOptions
 from learned.protocol.data import DT
-from learned.features.tracks import StepForces
 from learned.runtime.predictor import ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id
 
 GRID_EPS = 1e-6  # s: a frame this close to a grid time is on it (float time stamps of a regular tracker)
