@@ -19,6 +19,70 @@ from sfm.neighbors import row_range
 COINCIDENT = 1e-9
 
 
+# The per-neighbour loops live in their own functions: LLVM vectorises them there, and did not inside the
+# kernel's prange body (the same loops ran as scalar code, 30 ns a pair). Kinds are 0 or 1 (a select, not
+# a table gather: gathers stopped the vectorisation too).
+
+
+@njit(cache=True, error_model="numpy")
+def _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, t_buf):
+    """``min_q t_qp`` over the first m neighbours approaching inside the cone (SPEC 2.3), inf if none;
+    ``t_buf`` is scratch."""
+    for k in range(m):
+        ux = ux_s[k]
+        uy = uy_s[k]
+        rw = ex_s[k] * ux + ey_s[k] * uy
+        w2 = ux * ux + uy * uy
+        if wide_cone:
+            cone = (rw >= 0.0) | (rw * rw <= cos2 * dd[k] * w2)
+        else:
+            cone = (rw >= 0.0) & (rw * rw >= cos2 * dd[k] * w2)
+        ok = cone & (w2 > 0.0)
+        t = rw / (w2 if ok else 1.0)
+        t_buf[k] = t if ok else math.inf
+    t_first = math.inf
+    for k in range(m):
+        t_first = t_buf[k] if t_buf[k] < t_first else t_first
+    return t_first
+
+
+@njit(cache=True, error_model="numpy")
+def _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, dd, kq, tp, scale, a0, a1, ib0, ib1, d0, d1, predicted_delta,
+                    max_exponent, arg, fxb, fyb):
+    """Eq. 3 before the exponential: its argument in ``arg`` and ``A |v_p| / t_p * d'/|d'|`` in (fxb, fyb)."""
+    for k in range(m):
+        robot = kq[k] != 0
+        rx = ex_s[k]
+        ry = ey_s[k]
+        d = math.sqrt(dd[k])
+        qx = rx - ux_s[k] * tp
+        qy = ry - uy_s[k] * tp
+        qn = math.sqrt(qx * qx + qy * qy)
+        tiny = qn < COINCIDENT
+        qx = rx if tiny else qx
+        qy = ry if tiny else qy
+        qn = d if tiny else qn
+        delta = (qn if predicted_delta else d) - (d1 if robot else d0)
+        arg[k] = min(-delta * (ib1 if robot else ib0), max_exponent)
+        coef = (a1 if robot else a0) * scale / qn
+        fxb[k] = coef * qx
+        fyb[k] = coef * qy
+
+
+@njit(cache=True, error_model="numpy")
+def _helbing_terms(m, ex_s, ey_s, dd, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb):
+    """Eq. 2 before the exponential, as `_zanlungo_terms`."""
+    for k in range(m):
+        robot = kq[k] != 0
+        rx = ex_s[k]
+        ry = ey_s[k]
+        d = math.sqrt(dd[k])
+        arg[k] = min(((d1 if robot else d0) - d) * (ib1 if robot else ib0), max_exponent)
+        coef = (a1 if robot else a0) / d
+        fxb[k] = coef * rx
+        fyb[k] = coef * ry
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def agent_forces(
     pos_s,  # [N, 2] positions sorted by cell, m
@@ -57,10 +121,16 @@ def agent_forces(
     table_d = np.ascontiguousarray(pair_table[:, :, 2])
     per_chunk = (n + n_chunks - 1) // n_chunks
     for chunk in prange(n_chunks):
-        # Scratch for the neighbours within the cut-off of one agent: their sorted index and distance²,
-        # then their force vectors.
-        nbr = np.empty(capacity, np.int64)
+        # Scratch for the neighbours within the cut-off of one agent: their relative position (p minus q),
+        # relative velocity (q minus p), distance² and kind, copied once so that the loops below read
+        # contiguous memory (they vectorise; gathers through a neighbour index did not), then their force
+        # vectors.
+        ex_s = np.empty(capacity)
+        ey_s = np.empty(capacity)
+        ux_s = np.empty(capacity)
+        uy_s = np.empty(capacity)
         dd = np.empty(capacity)
+        kq = np.empty(capacity, np.int64)
         fxb = np.empty(capacity)
         fyb = np.empty(capacity)
         arg = np.empty(capacity)
@@ -85,26 +155,14 @@ def agent_forces(
                     ex = px - pos_s[j, 0]
                     ey = py - pos_s[j, 1]
                     d2 = ex * ex + ey * ey
-                    nbr[m] = j
+                    ex_s[m] = ex
+                    ey_s[m] = ey
+                    ux_s[m] = vel_s[j, 0] - vx
+                    uy_s[m] = vel_s[j, 1] - vy
                     dd[m] = d2
+                    kq[m] = kind_s[j]
                     m += (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
-            t_first = math.inf
-            if zanlungo:
-                # min_q t_qp over the neighbours approaching inside the cone (SPEC 2.3).
-                for k in range(m):
-                    j = nbr[k]
-                    ex = px - pos_s[j, 0]
-                    ey = py - pos_s[j, 1]
-                    ux = vel_s[j, 0] - vx
-                    uy = vel_s[j, 1] - vy
-                    rw = ex * ux + ey * uy
-                    w2 = ux * ux + uy * uy
-                    if wide_cone:
-                        cone = (rw >= 0.0) | (rw * rw <= cos2 * dd[k] * w2)
-                    else:
-                        cone = (rw >= 0.0) & (rw * rw >= cos2 * dd[k] * w2)
-                    t = rw / w2
-                    t_first = t if (cone & (w2 > 0.0) & (t < t_first)) else t_first
+            t_first = _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, arg) if zanlungo else math.inf
             out_ttc[p] = t_first
             tx = 0.0
             ty = 0.0
@@ -113,34 +171,16 @@ def agent_forces(
             if zanlungo:
                 active = active and t_first < math.inf and speed > 0.0
             if active:
-                tp = max(t_min, t_first)
-                scale = speed / tp
-                # Three simple loops instead of one: geometry (sqrt, division), exp, then the sums, so
-                # that the first two run as SIMD code.
-                for k in range(m):
-                    j = nbr[k]
-                    kk = kind_s[j]
-                    rx = px - pos_s[j, 0]
-                    ry = py - pos_s[j, 1]
-                    d = math.sqrt(dd[k])
-                    if zanlungo:
-                        qx = rx - (vel_s[j, 0] - vx) * tp
-                        qy = ry - (vel_s[j, 1] - vy) * tp
-                        qn = math.sqrt(qx * qx + qy * qy)
-                        tiny = qn < COINCIDENT
-                        qx = rx if tiny else qx
-                        qy = ry if tiny else qy
-                        qn = d if tiny else qn
-                        delta = (qn if predicted_delta else d) - table_d[kp, kk]
-                        arg[k] = min(-delta * table_inv_B[kp, kk], max_exponent)
-                        coef = table_A[kp, kk] * scale / qn
-                        fxb[k] = coef * qx
-                        fyb[k] = coef * qy
-                    else:
-                        arg[k] = min((table_d[kp, kk] - d) * table_inv_B[kp, kk], max_exponent)
-                        coef = table_A[kp, kk] / d
-                        fxb[k] = coef * rx
-                        fyb[k] = coef * ry
+                # The interaction parameters of this agent with a person (kind 0) and with a robot (kind 1).
+                a0, a1 = table_A[kp, 0], table_A[kp, 1]
+                ib0, ib1 = table_inv_B[kp, 0], table_inv_B[kp, 1]
+                d0, d1 = table_d[kp, 0], table_d[kp, 1]
+                if zanlungo:
+                    tp = max(t_min, t_first)
+                    _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, dd, kq, tp, speed / tp, a0, a1, ib0, ib1, d0, d1,
+                                    predicted_delta, max_exponent, arg, fxb, fyb)
+                else:
+                    _helbing_terms(m, ex_s, ey_s, dd, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb)
                 exp_inplace(arg, m, bits)
                 for k in range(m):
                     fxb[k] *= arg[k]
@@ -151,6 +191,11 @@ def agent_forces(
                 m = 0
             out_total[p, 0] = tx
             out_total[p, 1] = ty
+            if m_bins == 1 and not heading_frame:
+                # One world-frame bin holds every force, summed in the same order as the total.
+                out_bins[p, 0, 0] = tx
+                out_bins[p, 0, 1] = ty
+                continue
             # Bins: directions classified in a SIMD loop, then a short scalar scatter.
             ch = cos_h[p]
             sh = sin_h[p]
