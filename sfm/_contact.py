@@ -88,7 +88,10 @@ def contact_substeps(
     nbr_start,  # [N + 1] CSR offsets (`neighbour_lists`)
     nbr_items,  # neighbours
     vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,  # sfm.Obstacles.kernel_args
-    grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items,  # its shape grid (cut-off >= reach)
+    shape_of_chain,  # [chains] the shape of each chain
+    wall_start,  # [N + 1] CSR offsets of each agent's wall segments (`wall_lists`)
+    wall_chain,  # the chain of each listed segment
+    wall_segment,  # its index in the chain
     has_walls,  # bool
     k_body,  # s⁻²
     kappa,  # 1/(m s)
@@ -111,8 +114,9 @@ def contact_substeps(
                 fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
                 if has_walls:
                     wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
-                                           chain_closed, shape_start, shape_solid, shape_bbox, grid_origin,
-                                           grid_cell, grid_nx, grid_ny, grid_start, grid_items, k_body, kappa, h)
+                                           chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain,
+                                           wall_start[p], wall_start[p + 1], wall_chain, wall_segment, k_body,
+                                           kappa, h)
                     fx += wx
                     fy += wy
                 vx = v[p, 0] + (social[p, 0] + fx) * h
@@ -126,8 +130,8 @@ def contact_substeps(
                 py = x[p, 1] + vy * h
                 if hold and has_walls:
                     px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
-                                           shape_start, shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny,
-                                           grid_start, grid_items)
+                                           shape_of_chain, shape_bbox, wall_start[p], wall_start[p + 1],
+                                           wall_chain, wall_segment)
                 x_new[p, 0] = px
                 x_new[p, 1] = py
                 v_new[p, 0] = vx
@@ -172,79 +176,130 @@ def _touch(nx_, ny_, g, dvx, dvy, k_body, kappa, h):
     return k_body * g * nx_ + rate * dvt * tx, k_body * g * ny_ + rate * dvt * ty
 
 
-@njit(cache=True)
-def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
-                  grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items, k_body, kappa, h):
-    fx = 0.0
-    fy = 0.0
+@njit(cache=True, parallel=True)
+def wall_lists(pos, reach, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin, grid_cell,
+               grid_nx, grid_ny, grid_start, grid_items, n_chunks):
+    """CSR lists ``(start [N + 1], chain, segment)`` of the boundary segments whose box, widened by ``reach``,
+    holds each agent, in shape, chain and segment order (the order the sub-steps sum contacts in). With
+    ``reach`` at least the largest radius plus the farthest an agent can walk in the step, no other segment
+    can touch an agent or be crossed by it before the step ends, so the sub-steps scan only these (most
+    agents: none) instead of every segment of the shapes near them (a room's walls are near everybody)."""
+    n = pos.shape[0]
+    counts = np.zeros(n + 1, np.int64)
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    nothing = np.empty(0, np.int64)
+    for chunk in prange(n_chunks):
+        for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            counts[p + 1] = _near_segments(pos[p, 0], pos[p, 1], reach, vertices, chain_start, chain_closed,
+                                           shape_start, shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny,
+                                           grid_start, grid_items, nothing, nothing, 0, False)
+    start = np.cumsum(counts)
+    chains = np.empty(start[n], np.int64)
+    segments = np.empty(start[n], np.int64)
+    for chunk in prange(n_chunks):
+        for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            _near_segments(pos[p, 0], pos[p, 1], reach, vertices, chain_start, chain_closed, shape_start,
+                           shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items, chains,
+                           segments, start[p], True)
+    return start, chains, segments
+
+
+@njit(cache=True, inline="always")
+def _near_segments(px, py, reach, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin,
+                   grid_cell, grid_nx, grid_ny, grid_start, grid_items, chains, segments, w, write):
+    """The segments within ``reach`` (by box) of (px, py): their count, and (``write``) their chain and index
+    written from ``w`` on."""
+    c = 0
     gx = math.floor((px - grid_origin[0]) / grid_cell)
     gy = math.floor((py - grid_origin[1]) / grid_cell)
     if not (0 <= gx < grid_nx and 0 <= gy < grid_ny):
-        return fx, fy
+        return c
     cell = int(gy) * grid_nx + int(gx)
-    r2 = r * r
     for item in range(grid_start[cell], grid_start[cell + 1]):
         s = grid_items[item]
-        ox = max(shape_bbox[s, 0] - px, 0.0, px - shape_bbox[s, 2])
-        oy = max(shape_bbox[s, 1] - py, 0.0, py - shape_bbox[s, 3])
-        if ox * ox + oy * oy >= r2:
+        if (shape_bbox[s, 0] - reach > px or px > shape_bbox[s, 2] + reach or shape_bbox[s, 1] - reach > py
+                or py > shape_bbox[s, 3] + reach):
             continue
-        if shape_solid[s] and ox == 0.0 and oy == 0.0 and _inside(px, py, vertices, chain_start, chain_closed,
-                                                                  shape_start[s], shape_start[s + 1]):
-            continue  # inside a solid (placed there): its obstacle force pushes out; a body would push in
         for ch in range(shape_start[s], shape_start[s + 1]):
-            nseg = _n_segments(chain_start, chain_closed, ch)
-            closed = chain_closed[ch]
-            for sg in range(nseg):
+            for sg in range(_n_segments(chain_start, chain_closed, ch)):
                 ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
-                if min(ax, bx) - r > px or px > max(ax, bx) + r or min(ay, by) - r > py or py > max(ay, by) + r:
-                    continue  # farther than r from the segment's box: no contact from it (the walls of a room)
-                u = _param(px, py, ax, ay, bx, by)
-                if u <= 0.0:
-                    # The vertex a: one contact, from the first segment whose nearest point it is.
-                    if closed or sg > 0:
-                        prev = (sg - 1) % nseg
-                        cx, cy, dx, dy = _segment(vertices, chain_start, chain_closed, ch, prev)
-                        if _param(px, py, cx, cy, dx, dy) < 1.0:
-                            continue  # the previous segment's own minimum, or no minimum here
-                    qx, qy = ax, ay
-                elif u >= 1.0:
-                    if closed or sg < nseg - 1:
-                        continue  # vertex b is the next segment's vertex a
-                    qx, qy = bx, by
-                else:
-                    qx = ax + u * (bx - ax)
-                    qy = ay + u * (by - ay)
-                ex = px - qx
-                ey = py - qy
-                d2 = ex * ex + ey * ey
-                if d2 >= r2:
+                if (min(ax, bx) - reach > px or px > max(ax, bx) + reach or min(ay, by) - reach > py
+                        or py > max(ay, by) + reach):
                     continue
-                d = math.sqrt(d2)
-                if d < _COINCIDENT:  # on the boundary: the segment's normal, to the left of a -> b
-                    ln = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
-                    ex = -(by - ay) / ln
-                    ey = (bx - ax) / ln
-                    d = 1.0
-                    g = r
-                else:
-                    g = r - d
-                cx, cy = _touch(ex / d, ey / d, g, -vx, -vy, k_body, kappa, h)  # the wall stands still
-                fx += cx
-                fy += cy
+                if write:
+                    chains[w + c] = ch
+                    segments[w + c] = sg
+                c += 1
+    return c
+
+
+@njit(cache=True)
+def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
+                  shape_of_chain, w0, w1, wall_chain, wall_segment, k_body, kappa, h):
+    fx = 0.0
+    fy = 0.0
+    r2 = r * r
+    shape = -1
+    skip = False
+    for it in range(w0, w1):
+        ch = wall_chain[it]
+        sg = wall_segment[it]
+        if shape_of_chain[ch] != shape:
+            s = shape_of_chain[ch]
+            shape = s
+            ox = max(shape_bbox[s, 0] - px, 0.0, px - shape_bbox[s, 2])
+            oy = max(shape_bbox[s, 1] - py, 0.0, py - shape_bbox[s, 3])
+            # Inside a solid (placed there): its obstacle force pushes out; a body would push in.
+            skip = ox * ox + oy * oy >= r2 or (shape_solid[s] and ox == 0.0 and oy == 0.0 and _inside(
+                px, py, vertices, chain_start, chain_closed, shape_start[s], shape_start[s + 1]))
+        if skip:
+            continue
+        nseg = _n_segments(chain_start, chain_closed, ch)
+        closed = chain_closed[ch]
+        ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
+        if min(ax, bx) - r > px or px > max(ax, bx) + r or min(ay, by) - r > py or py > max(ay, by) + r:
+            continue  # farther than r from the segment's box: no contact from it
+        u = _param(px, py, ax, ay, bx, by)
+        if u <= 0.0:
+            # The vertex a: one contact, from the first segment whose nearest point it is.
+            if closed or sg > 0:
+                prev = (sg - 1) % nseg
+                cx, cy, dx, dy = _segment(vertices, chain_start, chain_closed, ch, prev)
+                if _param(px, py, cx, cy, dx, dy) < 1.0:
+                    continue  # the previous segment's own minimum, or no minimum here
+            qx, qy = ax, ay
+        elif u >= 1.0:
+            if closed or sg < nseg - 1:
+                continue  # vertex b is the next segment's vertex a
+            qx, qy = bx, by
+        else:
+            qx = ax + u * (bx - ax)
+            qy = ay + u * (by - ay)
+        ex = px - qx
+        ey = py - qy
+        d2 = ex * ex + ey * ey
+        if d2 >= r2:
+            continue
+        d = math.sqrt(d2)
+        if d < _COINCIDENT:  # on the boundary: the segment's normal, to the left of a -> b
+            ln = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            ex = -(by - ay) / ln
+            ey = (bx - ax) / ln
+            d = 1.0
+            g = r
+        else:
+            g = r - d
+        cx, cy = _touch(ex / d, ey / d, g, -vx, -vy, k_body, kappa, h)  # the wall stands still
+        fx += cx
+        fy += cy
     return fx, fy
 
 
 @njit(cache=True)
-def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin,
-          grid_cell, grid_nx, grid_ny, grid_start, grid_items):
-    """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses no boundary segment, and the
-    velocity without its component into the first segment crossed."""
-    gx = math.floor((x0 - grid_origin[0]) / grid_cell)
-    gy = math.floor((y0 - grid_origin[1]) / grid_cell)
-    if not (0 <= gx < grid_nx and 0 <= gy < grid_ny):
-        return x1, y1, vx, vy
-    cell = int(gy) * grid_nx + int(gx)
+def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, w0, w1,
+          wall_chain, wall_segment):
+    """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses none of the agent's listed boundary
+    segments (`wall_lists`), and the velocity without its component into the first segment crossed."""
     mx0 = min(x0, x1)
     mx1 = max(x0, x1)
     my0 = min(y0, y1)
@@ -254,33 +309,32 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_sta
     best = 2.0
     bnx = 0.0
     bny = 0.0
-    for item in range(grid_start[cell], grid_start[cell + 1]):
-        s = grid_items[item]
+    for it in range(w0, w1):
+        ch = wall_chain[it]
+        s = shape_of_chain[ch]
         if shape_bbox[s, 0] > mx1 or shape_bbox[s, 2] < mx0 or shape_bbox[s, 1] > my1 or shape_bbox[s, 3] < my0:
             continue
-        for ch in range(shape_start[s], shape_start[s + 1]):
-            for sg in range(_n_segments(chain_start, chain_closed, ch)):
-                ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
-                if max(ax, bx) < mx0 or min(ax, bx) > mx1 or max(ay, by) < my0 or min(ay, by) > my1:
-                    continue  # the move's box and the segment's do not meet: no crossing
-                ex = bx - ax
-                ey = by - ay
-                side0 = ex * (y0 - ay) - ey * (x0 - ax)
-                side1 = ex * (y1 - ay) - ey * (x1 - ax)
-                if side0 == 0.0 or (side0 > 0.0) == (side1 > 0.0) and side1 != 0.0:
-                    continue  # starts on the line, or ends strictly on the side it started
-                # Where the move meets the segment's line, and whether that point is on the segment.
-                t = side0 / (side0 - side1)
-                cx = x0 + t * ddx
-                cy = y0 + t * ddy
-                w = ((cx - ax) * ex + (cy - ay) * ey) / (ex * ex + ey * ey)
-                if w < 0.0 or w > 1.0 or t >= best:
-                    continue
-                best = t
-                ln = math.sqrt(ex * ex + ey * ey)
-                sgn = 1.0 if side0 > 0.0 else -1.0
-                bnx = -ey / ln * sgn  # unit normal pointing to the side the agent came from
-                bny = ex / ln * sgn
+        ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, wall_segment[it])
+        if max(ax, bx) < mx0 or min(ax, bx) > mx1 or max(ay, by) < my0 or min(ay, by) > my1:
+            continue  # the move's box and the segment's do not meet: no crossing
+        ex = bx - ax
+        ey = by - ay
+        side0 = ex * (y0 - ay) - ey * (x0 - ax)
+        side1 = ex * (y1 - ay) - ey * (x1 - ax)
+        if side0 == 0.0 or (side0 > 0.0) == (side1 > 0.0) and side1 != 0.0:
+            continue  # starts on the line, or ends strictly on the side it started
+        # Where the move meets the segment's line, and whether that point is on the segment.
+        t = side0 / (side0 - side1)
+        cx = x0 + t * ddx
+        cy = y0 + t * ddy
+        w = ((cx - ax) * ex + (cy - ay) * ey) / (ex * ex + ey * ey)
+        if w < 0.0 or w > 1.0 or t >= best:
+            continue
+        best = t
+        ln = math.sqrt(ex * ex + ey * ey)
+        sgn = 1.0 if side0 > 0.0 else -1.0
+        bnx = -ey / ln * sgn  # unit normal pointing to the side the agent came from
+        bny = ex / ln * sgn
     if best > 1.0:
         return x1, y1, vx, vy
     length = math.sqrt(ddx * ddx + ddy * ddy)
@@ -315,16 +369,22 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     nbr_start, nbr_items = neighbour_lists(np.ascontiguousarray(state.positions[order]), *grid.kernel_args(),
                                            cutoff * cutoff, _chunks(max(n, 1)))
     obst = obstacles if obstacles is not None else Obstacles.empty()
-    has_walls = obst.n_shapes > 0
-    # Shapes within reach of a sub-step: its contact (r_max) and its move (v_max h).
-    shape_grid = obst.grid(r_max + v_max * h + 1e-6 if has_walls else 1.0)
+    has_walls = obst.n_shapes > 0 and n > 0
+    positions = np.ascontiguousarray(state.positions)
+    if has_walls:
+        # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt).
+        reach = r_max + v_max * dt + 1e-6
+        walls = wall_lists(positions, reach, *obst.kernel_args()[:4], obst.shape_bbox,
+                           *obst.grid(reach).kernel_args(), _chunks(n))
+    else:
+        walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))
     out_pos = np.empty((n, 2))
     out_vel = np.empty((n, 2))
     if n:
-        contact_substeps(np.ascontiguousarray(state.positions), np.ascontiguousarray(state.velocities),
-                         np.ascontiguousarray(social), radius, np.ascontiguousarray(max_speed), nbr_start, nbr_items,
-                         *obst.kernel_args(), *shape_grid.kernel_args(), has_walls, params.body_stiffness,
-                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
+        contact_substeps(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
+                         np.ascontiguousarray(max_speed), nbr_start, nbr_items, *obst.kernel_args(),
+                         obst.shape_of_chain, *walls, has_walls, params.body_stiffness, params.body_friction, h,
+                         n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 

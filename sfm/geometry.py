@@ -15,6 +15,7 @@ shapes that can be within the cut-off (:meth:`Obstacles.grid`).
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -192,6 +193,11 @@ class Obstacles:
         module docstring as `sfm._obstacles.obstacle_forces` takes it."""
         return (self.vertices, self.chain_start, self.chain_closed, self.shape_start, self.shape_solid,
                 self.shape_bbox)
+
+    @functools.cached_property
+    def shape_of_chain(self) -> np.ndarray:
+        """``[chains]`` the shape each boundary chain belongs to."""
+        return np.repeat(np.arange(self.n_shapes, dtype=np.int64), np.diff(self.shape_start))
 
     def grid(self, cutoff: float) -> ObstacleGrid:
         """The shape grid for this cut-off, built on first use and cached."""
