@@ -58,7 +58,8 @@ def neighbour_lists(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
             _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, start[p], True)
-            items[start[p]:start[p + 1]].sort()
+            if start[p + 1] - start[p] > 1:
+                items[start[p]:start[p + 1]].sort()
     return start, items
 
 
@@ -114,7 +115,10 @@ def contact_substeps(
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
-                if has_walls:
+                # Most agents have no wall within reach: skip the calls (their many array arguments cost more
+                # than the work).
+                near_wall = has_walls and wall_start[p] < wall_start[p + 1]
+                if near_wall:
                     wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
                                            chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain,
                                            wall_start[p], wall_start[p + 1], wall_chain, wall_segment, k_body,
@@ -130,7 +134,7 @@ def contact_substeps(
                     vy *= s
                 px = x[p, 0] + vx * h
                 py = x[p, 1] + vy * h
-                if hold and has_walls:
+                if hold and near_wall:
                     px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
                                            shape_of_chain, shape_bbox, wall_start[p], wall_start[p + 1],
                                            wall_chain, wall_segment)

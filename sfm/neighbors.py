@@ -53,8 +53,8 @@ class CellGrid:
         n = len(positions)
         if n == 0:
             return cls.all_pairs(0)
-        lo = positions.min(axis=0)
-        extent = positions.max(axis=0) - lo
+        lo, hi = _bounds(positions)  # NumPy's min(axis=0) over [N, 2] is strided: 40x slower here
+        extent = hi - lo
         side = cutoff / 4.0 if cell is None else float(cell)
         max_cells = 4 * n + 16
         side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) / max_cells), 1e-6)
@@ -100,6 +100,18 @@ class CellGrid:
             order=np.arange(n, dtype=np.int64),
             cell_of=np.zeros(n, dtype=np.int64),
         )
+
+
+@njit(cache=True)
+def _bounds(positions):
+    """``(lo [2], hi [2])``: the smallest and the largest x and y of ``positions`` ``[N >= 1, 2]``."""
+    lo = positions[0].copy()
+    hi = positions[0].copy()
+    for i in range(1, positions.shape[0]):
+        for a in range(2):
+            lo[a] = min(lo[a], positions[i, a])
+            hi[a] = max(hi[a], positions[i, a])
+    return lo, hi
 
 
 @njit(cache=True)
