@@ -438,14 +438,34 @@ def headway_speed(state, params) -> np.ndarray:
     from sfm.forces import _chunks
     from sfm.neighbors import CellGrid
 
-    to_goal = state.goals - state.positions
-    dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
-    e = np.where(dist[:, None] > 1e-9, to_goal / np.maximum(dist, 1e-9)[:, None], 0.0)
     v_cap = params.max_speed_factor * float(state.desired_speed.max())
     cutoff = params.headway_gap + params.headway_time * v_cap + 1e-6
     grid = CellGrid.build(state.positions, cutoff)
-    o = grid.order
+    pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(len(state)))
     ahead = np.empty(len(state))
-    ahead_distances(np.ascontiguousarray(state.positions[o]), np.ascontiguousarray(e[o]),
-                    np.ascontiguousarray(state.radius[o]), *grid.kernel_args(), cutoff, _chunks(len(state)), ahead)
+    ahead_distances(pos_s, dir_s, radius_s, *grid.kernel_args(), cutoff, _chunks(len(state)), ahead)
     return np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time
+
+
+@njit(cache=True, parallel=True)
+def _lane_inputs(pos, goals, radius, order, n_chunks):
+    """Positions, unit directions to the goals (zero on the goal) and radii, in the grid's sorted order."""
+    n = pos.shape[0]
+    pos_s = np.empty((n, 2))
+    dir_s = np.empty((n, 2))
+    radius_s = np.empty(n)
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    for chunk in prange(n_chunks):
+        for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            p = order[i]
+            tx = goals[p, 0] - pos[p, 0]
+            ty = goals[p, 1] - pos[p, 1]
+            dist = math.hypot(tx, ty)
+            scale = max(dist, 1e-9)
+            far = dist > 1e-9
+            pos_s[i, 0] = pos[p, 0]
+            pos_s[i, 1] = pos[p, 1]
+            dir_s[i, 0] = tx / scale if far else 0.0
+            dir_s[i, 1] = ty / scale if far else 0.0
+            radius_s[i] = radius[p]
+    return pos_s, dir_s, radius_s

@@ -60,6 +60,8 @@ def _inside(px, py, vertices, chain_start, chain_closed, c0, c1):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _push(fx, fy, ch_, sh_, thresholds, heading_frame, acc):
+    if thresholds.shape[0] == 1 and not heading_frame:
+        return  # one world-frame bin: the kernel writes the total there (the same sum, in the same order)
     lx = ch_ * fx + sh_ * fy
     ly = -sh_ * fx + ch_ * fy
     b = bin_of(lx, ly, thresholds)
@@ -216,6 +218,10 @@ def obstacle_forces(
                             _push(fx, fy, ch_, sh_, thresholds, heading_frame, acc)
             out_total[p, 0] = tx
             out_total[p, 1] = ty
+            if m_bins == 1 and not heading_frame:
+                out_bins[p, 0, 0] = tx
+                out_bins[p, 0, 1] = ty
+                continue
             for b in range(m_bins):
                 out_bins[p, b, 0] = acc[b, 0]
                 out_bins[p, b, 1] = acc[b, 1]
