@@ -183,36 +183,36 @@ def _touch(nx_, ny_, g, dvx, dvy, k_body, kappa, h):
 
 
 @njit(cache=True, parallel=True)
-def wall_lists(pos, reach, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin, grid_cell,
-               grid_nx, grid_ny, grid_start, grid_items, n_chunks):
+def wall_lists(pos, reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell, grid_nx, grid_ny, grid_start,
+               grid_items, n_chunks):
     """CSR lists ``(start [N + 1], chain, segment)`` of the boundary segments whose box, widened by ``reach``,
-    holds each agent, in shape, chain and segment order (the order the sub-steps sum contacts in). With
-    ``reach`` at least the largest radius plus the farthest an agent can walk in the step, no other segment
-    can touch an agent or be crossed by it before the step ends, so the sub-steps scan only these (most
-    agents: none) instead of every segment of the shapes near them (a room's walls are near everybody)."""
+    holds each agent, in shape, chain and segment order (the order the sub-steps sum contacts in), from the
+    segment grid (`sfm.Obstacles.segment_grid`, cut-off ``reach``). With ``reach`` at least the largest
+    radius plus the farthest an agent can walk in the step, no other segment can touch an agent or be
+    crossed by it before the step ends, so the sub-steps scan only these (most agents: none)."""
     n = pos.shape[0]
     counts = np.zeros(n + 1, np.int64)
     per_chunk = (n + n_chunks - 1) // n_chunks
     nothing = np.empty(0, np.int64)
     for chunk in prange(n_chunks):
         for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            counts[p + 1] = _near_segments(pos[p, 0], pos[p, 1], reach, vertices, chain_start, chain_closed,
-                                           shape_start, shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny,
-                                           grid_start, grid_items, nothing, nothing, 0, False)
+            counts[p + 1] = _near_segments(pos[p, 0], pos[p, 1], reach, seg_chain, seg_index, seg_box, grid_origin,
+                                           grid_cell, grid_nx, grid_ny, grid_start, grid_items, nothing, nothing, 0,
+                                           False)
     start = np.cumsum(counts)
     chains = np.empty(start[n], np.int64)
     segments = np.empty(start[n], np.int64)
     for chunk in prange(n_chunks):
         for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            _near_segments(pos[p, 0], pos[p, 1], reach, vertices, chain_start, chain_closed, shape_start,
-                           shape_bbox, grid_origin, grid_cell, grid_nx, grid_ny, grid_start, grid_items, chains,
-                           segments, start[p], True)
+            if start[p + 1] > start[p]:
+                _near_segments(pos[p, 0], pos[p, 1], reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell,
+                               grid_nx, grid_ny, grid_start, grid_items, chains, segments, start[p], True)
     return start, chains, segments
 
 
 @njit(cache=True, inline="always")
-def _near_segments(px, py, reach, vertices, chain_start, chain_closed, shape_start, shape_bbox, grid_origin,
-                   grid_cell, grid_nx, grid_ny, grid_start, grid_items, chains, segments, w, write):
+def _near_segments(px, py, reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell, grid_nx, grid_ny,
+                   grid_start, grid_items, chains, segments, w, write):
     """The segments within ``reach`` (by box) of (px, py): their count, and (``write``) their chain and index
     written from ``w`` on."""
     c = 0
@@ -222,20 +222,13 @@ def _near_segments(px, py, reach, vertices, chain_start, chain_closed, shape_sta
         return c
     cell = int(gy) * grid_nx + int(gx)
     for item in range(grid_start[cell], grid_start[cell + 1]):
-        s = grid_items[item]
-        if (shape_bbox[s, 0] - reach > px or px > shape_bbox[s, 2] + reach or shape_bbox[s, 1] - reach > py
-                or py > shape_bbox[s, 3] + reach):
+        g = grid_items[item]
+        if seg_box[g, 0] - reach > px or px > seg_box[g, 2] + reach or seg_box[g, 1] - reach > py or py > seg_box[g, 3] + reach:
             continue
-        for ch in range(shape_start[s], shape_start[s + 1]):
-            for sg in range(_n_segments(chain_start, chain_closed, ch)):
-                ax, ay, bx, by = _segment(vertices, chain_start, chain_closed, ch, sg)
-                if (min(ax, bx) - reach > px or px > max(ax, bx) + reach or min(ay, by) - reach > py
-                        or py > max(ay, by) + reach):
-                    continue
-                if write:
-                    chains[w + c] = ch
-                    segments[w + c] = sg
-                c += 1
+        if write:
+            chains[w + c] = seg_chain[g]
+            segments[w + c] = seg_index[g]
+        c += 1
     return c
 
 
@@ -380,8 +373,7 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     if has_walls:
         # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt).
         reach = r_max + v_max * dt + 1e-6
-        walls = wall_lists(positions, reach, *obst.kernel_args()[:4], obst.shape_bbox,
-                           *obst.grid(reach).kernel_args(), _chunks(n))
+        walls = wall_lists(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(), _chunks(n))
     else:
         walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))
     out_pos = np.empty((n, 2))

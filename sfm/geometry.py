@@ -199,6 +199,28 @@ class Obstacles:
         """``[chains]`` the shape each boundary chain belongs to."""
         return np.repeat(np.arange(self.n_shapes, dtype=np.int64), np.diff(self.shape_start))
 
+    @functools.cached_property
+    def segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every boundary segment in shape, chain and segment order: ``(chain [K], index in the chain [K],
+        box [K, 4])`` with boxes ``(x0, y0, x1, y1)``."""
+        counts = np.diff(self.chain_start)
+        n_seg = np.where(self.chain_closed, counts, counts - 1)
+        chain = np.repeat(np.arange(len(n_seg), dtype=np.int64), n_seg)
+        index = np.arange(len(chain), dtype=np.int64) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg)
+        a = self.chain_start[chain] + index
+        b = self.chain_start[chain] + (index + 1) % counts[chain]
+        va, vb = self.vertices[a], self.vertices[b]
+        box = np.ascontiguousarray(np.concatenate([np.minimum(va, vb), np.maximum(va, vb)], axis=1))
+        return chain, index, box
+
+    def segment_grid(self, cutoff: float) -> ObstacleGrid:
+        """A grid like `grid` over the boundary segments (items index `segments`), built on first use and
+        cached: the few segments near a point, where a shape's grid gives its whole boundary (a room's walls)."""
+        key = ("segments", float(cutoff))
+        if key not in self._grids:
+            self._grids[key] = _build_grid(self.segments[2], float(cutoff))
+        return self._grids[key]
+
     def grid(self, cutoff: float) -> ObstacleGrid:
         """The shape grid for this cut-off, built on first use and cached."""
         key = float(cutoff)

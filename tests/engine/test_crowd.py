@@ -146,3 +146,34 @@ def test_a_large_room_empties_about_twice_as_fast_through_four_exits_as_through_
 
     check = large_room(CROWD)
     assert check.passed, check.line()
+
+
+def test_the_wall_lists_hold_exactly_the_segments_in_reach() -> None:
+    """`sfm._contact.wall_lists` from the segment grid against a brute force over every segment (the box of
+    the segment widened by the reach holds the agent), in shape, chain and segment order."""
+    from shapely.geometry import Polygon
+
+    from sfm._contact import wall_lists
+    from sfm.forces import _chunks
+
+    rng = np.random.default_rng(4)
+    shapes = [LineString([(0, 0), (10, 0), (10, 10), (0, 10), (0, 0)]), LineString([(2, 2), (4, 3), (5, 7)])]
+    shapes += [Polygon(rng.uniform(1, 9, 2) + rng.uniform(-0.6, 0.6, (5, 2))).convex_hull for _ in range(6)]
+    obstacles = sfm.Obstacles.from_geometries(shapes)
+    chain, index, box = obstacles.segments
+    assert len(chain) == obstacles.n_segments
+    for c, s, b in zip(chain, index, box):  # each box is its segment's, from the chain's vertices
+        a0, nv = obstacles.chain_start[c], obstacles.chain_start[c + 1] - obstacles.chain_start[c]
+        ends = obstacles.vertices[[a0 + s, a0 + (s + 1) % nv]]
+        np.testing.assert_array_equal(b, [*ends.min(axis=0), *ends.max(axis=0)])
+    pos = rng.uniform(-1, 11, (400, 2))
+    reach = 0.35
+    start, got_chain, got_index = wall_lists(pos, reach, chain, index, box,
+                                             *obstacles.segment_grid(reach).kernel_args(), _chunks(len(pos)))
+    for p in range(len(pos)):
+        near = ((box[:, 0] - reach <= pos[p, 0]) & (pos[p, 0] <= box[:, 2] + reach)
+                & (box[:, 1] - reach <= pos[p, 1]) & (pos[p, 1] <= box[:, 3] + reach))
+        want = np.flatnonzero(near)
+        np.testing.assert_array_equal(got_chain[start[p]:start[p + 1]], chain[want])
+        np.testing.assert_array_equal(got_index[start[p]:start[p + 1]], index[want])
+    assert 0 < start[-1] < len(pos) * len(chain) // 4  # some agents are near walls, most are not
