@@ -170,6 +170,40 @@ def overtaking(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"closest_m": closest, "overtook": ahead}, traj)
 
 
+def offset_overtaking(params: Params, dt: float = 0.05, seed: int = 0, offset: float = 0.25) -> Check:
+    """JuPedSim's offset overtaking: as `overtaking` with the slow walker ``offset`` m to the side (less than
+    two radii: their bodies would still collide on a straight line)."""
+    state = State.create([[0.0, 0.0], [1.5, offset]], [[40.0, 0.0], [40.0, offset]], [[1.6, 0.0], [0.8, 0.0]],
+                         desired_speed=np.array([1.6, 0.8]), params=params)
+    _, traj, closest = run(state, 20.0, dt, None, params)
+    ahead = bool((traj[:, 0, 0] > traj[:, 1, 0] + 1.0).any())
+    return Check(f"offset overtaking ({offset:g} m)", closest >= MIN_GAP and ahead, "overtakes, closest >= 0.3 m",
+                 {"closest_m": closest, "overtook": ahead}, traj)
+
+
+def around_pillar(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+    """JuPedSim's goal around a pillar: a walker whose straight path to its goal, 4 m beyond a 1 m x 1 m
+    pillar, runs through the pillar's centre. Routed (`sfm.Router`), it goes around and stops on the goal,
+    and its centre never enters the pillar. (On the forces alone it stops in front of the pillar, where the
+    goal force and the pillar's push balance exactly: the local minimum routes exist for.)"""
+    from shapely.geometry import Point, box
+
+    block = box(-0.5, -0.5, 0.5, 0.5)
+    pillar = Obstacles.from_geometries([block], merge=True)
+    state = State.create([[-5.0, 0.0]], [[4.5, 0.0]], params=params)
+    router = Router.plan(state, pillar, clearance=0.4)
+    end = router.update(state)
+    path = [end.positions[0]]
+    for _ in range(int(round(20.0 / dt))):
+        end = router.update(step(end, dt, obstacles=pillar, params=params))
+        path.append(end.positions[0])
+    traj = np.array(path)[:, None]
+    entered = int(sum(block.contains(Point(*q)) for q in traj[:, 0]))
+    reached = float(np.hypot(*(end.positions[0] - [4.5, 0.0])))
+    return Check("around a pillar", reached < 0.1 and entered == 0, "goal reached within 0.1 m, pillar never entered",
+                 {"goal_error_m": reached, "inside_pillar": entered}, traj)
+
+
 def counterflow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     """15 against 15 in a 4 m corridor."""
     rng = np.random.default_rng(seed)
@@ -395,9 +429,11 @@ SCENARIOS: dict[str, Callable[..., Check]] = {
     "standing-person": standing_person,
     "narrow-corridor": narrow_corridor,
     "overtaking": overtaking,
+    "offset-overtaking": offset_overtaking,
     "counterflow": counterflow,
     "bottleneck-1m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 1.0),
     "bottleneck-2m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 2.0, agents=150),
+    "around-pillar": around_pillar,
     "pillar-exit": pillar_exit,
     "corner": corner,
     "two-rooms": two_rooms,

@@ -132,7 +132,7 @@ def test_radius_is_a_state_field_that_follows_its_agents() -> None:
 
 
 @pytest.mark.parametrize("name", ["free-flow", "rotated-free-flow", "bottleneck-1m", "fundamental-diagram",
-                                  "corner", "two-rooms", "demographics"])
+                                  "corner", "two-rooms", "demographics", "offset-overtaking", "around-pillar"])
 def test_verification_scenarios_pass(name: str) -> None:
     """The scenarios of `sfm.verification` not covered above, with their criteria (docs/verification.md)."""
     check = SCENARIOS[name](CROWD)
