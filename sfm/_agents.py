@@ -83,6 +83,19 @@ def _helbing_terms(m, ex_s, ey_s, dd, kq, a0, a1, ib0, ib1, d0, d1, max_exponent
         fyb[k] = coef * ry
 
 
+@njit(cache=True, error_model="numpy")
+def _classify(m, fxb, fyb, ch, sh, thresholds, heading_frame, bins_k):
+    """The bin of each of the first m forces (SPEC 2.6, heading (ch, sh)) in ``bins_k``; with
+    ``heading_frame`` the forces are turned into that frame in place."""
+    for k in range(m):
+        lx = ch * fxb[k] + sh * fyb[k]
+        ly = -sh * fxb[k] + ch * fyb[k]
+        bins_k[k] = bin_of(lx, ly, thresholds)
+        if heading_frame:
+            fxb[k] = lx
+            fyb[k] = ly
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def agent_forces(
     pos_s,  # [N, 2] positions sorted by cell, m
@@ -197,15 +210,7 @@ def agent_forces(
                 out_bins[p, 0, 1] = ty
                 continue
             # Bins: directions classified in a SIMD loop, then a short scalar scatter.
-            ch = cos_h[p]
-            sh = sin_h[p]
-            for k in range(m):
-                lx = ch * fxb[k] + sh * fyb[k]
-                ly = -sh * fxb[k] + ch * fyb[k]
-                bins_k[k] = bin_of(lx, ly, thresholds)
-                if heading_frame:
-                    fxb[k] = lx
-                    fyb[k] = ly
+            _classify(m, fxb, fyb, cos_h[p], sin_h[p], thresholds, heading_frame, bins_k)
             acc[:, :] = 0.0
             for k in range(m):
                 acc[bins_k[k], 0] += fxb[k]
