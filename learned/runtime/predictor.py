@@ -432,10 +432,13 @@ class Predictor:
         last = sf.last_pos
         predicted = np.zeros(len(ids), bool)
         predicted[sf.rows] = True
+        samples, force_samples = (np.asarray(t, dtype=np.float64) for t in (traj, ftraj))
+        samples += last[None, :, None]  # in place: at N = 2000 a fresh [20, P, 12, 2] costs 4.5 ms
+        force_samples += last[None, :, None]
         result = PredictionResult(
             ids=tuple(ids[i] for i in sf.rows),
-            samples=last[None, :, None] + traj,
-            force_samples=last[None, :, None] + ftraj,
+            samples=samples,
+            force_samples=force_samples,
             times=float(time) + DT * np.arange(1, self.pred_len + 1),
             time=float(time),
             last_positions=last,
