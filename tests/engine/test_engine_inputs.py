@@ -132,3 +132,22 @@ def test_state_validation():
         state.remove(np.array([5]))
     with pytest.raises(ValueError, match="steps must be a non-negative integer"):
         sfm.rollout(state, -1)
+
+
+def test_goal_force_takes_scalars_and_other_dtypes():
+    """`sfm.goal_force` (SPEC 2.1) broadcasts a scalar speed and k and reads float32 arrays as float64; an
+    agent on its goal gets ``-k v``."""
+    rng = np.random.default_rng(3)
+    pos = rng.normal(size=(50, 2))
+    goals = pos + rng.normal(size=(50, 2))
+    goals[:3] = pos[:3]
+    vel = rng.normal(size=(50, 2))
+    e = (goals - pos) / np.maximum(np.linalg.norm(goals - pos, axis=1), 1e-300)[:, None]
+    e[:3] = 0.0
+    want = 1.52 * (1.3 * e - vel)
+    np.testing.assert_allclose(sfm.goal_force(pos, vel, goals, 1.3, 1.52), want, rtol=1e-12, atol=1e-12)
+    got32 = sfm.goal_force(pos.astype(np.float32), vel.astype(np.float32), goals.astype(np.float32),
+                           np.full(50, 1.3), np.full(50, 1.52))
+    assert got32.dtype == np.float64
+    np.testing.assert_allclose(got32, want, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(sfm.goal_force(pos[:3], vel[:3], goals[:3], 1.3, 1.52), -1.52 * vel[:3])
