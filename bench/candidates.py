@@ -52,7 +52,8 @@ def accuracy(counts, scenes, seed: int, threads: int) -> list[dict]:
             per_scene[s] = {"agent": [r["agent_mode"]["ade"], r["agent_mode"]["fde"]],
                             "scene": [r["scene_mode"]["ade"], r["scene_mode"]["fde"]],
                             "pedestrians": r["num_pedestrians"], "seconds": time.perf_counter() - t0}
-        avg = {m: [float(np.mean([per_scene[s][m][i] for s in scenes])) for i in (0, 1)] for m in ("agent", "scene")}
+        avg = {m: [float(np.mean([per_scene[s][m][i] for s in scenes])) for i in (0, 1)]
+               for m in ("agent", "scene")}
         rows.append({"candidates": count, "scenes": per_scene, "avg": avg})
         print(f"{count!s:>6} candidates: agent {avg['agent'][0]:.3f}/{avg['agent'][1]:.3f}  "
               f"scene {avg['scene'][0]:.3f}/{avg['scene'][1]:.3f}", flush=True)
@@ -78,8 +79,8 @@ def latency(counts, sizes, reps: int, threads: int) -> list[dict]:
                 ms.append(1e3 * (time.perf_counter() - t0))
             rows.append({"n": n, "candidates": count, "p50_ms": float(np.percentile(ms, 50)),
                          "p95_ms": float(np.percentile(ms, 95))})
-            print(f"N = {n:>4}, {count:>5} candidates: p50 {rows[-1]['p50_ms']:.1f} ms, p95 {rows[-1]['p95_ms']:.1f} ms",
-                  flush=True)
+            print(f"N = {n:>4}, {count:>5} candidates: p50 {rows[-1]['p50_ms']:.1f} ms, "
+                  f"p95 {rows[-1]['p95_ms']:.1f} ms", flush=True)
     predictor.close()
     return rows
 
@@ -92,7 +93,8 @@ def markdown(acc: list[dict], lat: list[dict], meta: dict) -> str:
             "**Accuracy** on the validation splits (shipped SoFGAN weights of each scene, 20 samples, seed "
             f"{meta['seed']}; mean over {', '.join(scenes)}). ADE/FDE in metres.",
             "",
-            "| candidates | agent mode ADE/FDE | scene mode ADE/FDE | " + " | ".join(f"{s} agent" for s in scenes) + " |",
+            "| candidates | agent mode ADE/FDE | scene mode ADE/FDE | "
+            + " | ".join(f"{s} agent" for s in scenes) + " |",
             "|---:|---|---|" + "---|" * len(scenes),
         ]
         for r in acc:
@@ -111,8 +113,8 @@ def markdown(acc: list[dict], lat: list[dict], meta: dict) -> str:
             "|---:|" + "---|" * len(sizes),
         ]
         for count in sorted({r["candidates"] for r in lat}):
-            cells = [next(f"{r['p50_ms']:.1f} / {r['p95_ms']:.1f}" for r in lat if r["n"] == n and r["candidates"] == count)
-                     for n in sizes]
+            cells = [next(f"{r['p50_ms']:.1f} / {r['p95_ms']:.1f}" for r in lat
+                          if r["n"] == n and r["candidates"] == count) for n in sizes]
             lines.append(f"| {count} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -185,8 +187,10 @@ def main(argv: list[str] | None = None) -> None:
     old = {}
     if args.merge and (args.out / "candidates.json").is_file():
         old = json.loads((args.out / "candidates.json").read_text())
-    acc = accuracy(args.counts, args.scenes, args.seed, args.threads) if args.part != "latency" else old.get("accuracy", [])
-    lat = latency(args.counts, args.sizes, args.reps, args.threads) if args.part != "accuracy" else old.get("latency", [])
+    acc = (accuracy(args.counts, args.scenes, args.seed, args.threads) if args.part != "latency"
+           else old.get("accuracy", []))
+    lat = (latency(args.counts, args.sizes, args.reps, args.threads) if args.part != "accuracy"
+           else old.get("latency", []))
     command = "python -m bench.candidates " + " ".join(sys.argv[1:] if argv is None else argv)
     if old:  # the other part's rows came from this earlier command
         command = f"{old['meta']['command'].strip()}`, then `{command.strip()}"

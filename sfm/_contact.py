@@ -223,7 +223,8 @@ def _near_segments(px, py, reach, seg_chain, seg_index, seg_box, grid_origin, gr
     cell = int(gy) * grid_nx + int(gx)
     for item in range(grid_start[cell], grid_start[cell + 1]):
         g = grid_items[item]
-        if seg_box[g, 0] - reach > px or px > seg_box[g, 2] + reach or seg_box[g, 1] - reach > py or py > seg_box[g, 3] + reach:
+        if (seg_box[g, 0] - reach > px or px > seg_box[g, 2] + reach or seg_box[g, 1] - reach > py
+                or py > seg_box[g, 3] + reach):
             continue
         if write:
             chains[w + c] = seg_chain[g]
