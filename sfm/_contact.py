@@ -38,6 +38,7 @@ from sfm.neighbors import row_range
 _COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the left), never NaN
 _BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before the segment it would cross
 _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity removed in one sub-step
+_WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
 
 
 @njit(cache=True, parallel=True)
@@ -372,8 +373,10 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     has_walls = obst.n_shapes > 0 and n > 0
     positions = np.ascontiguousarray(state.positions)
     if has_walls:
-        # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt).
-        reach = r_max + v_max * dt + 1e-6
+        # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt),
+        # rounded up to whole 5 cm: a longer reach only lists segments that then do nothing, and the grids
+        # cached per reach stay few when the fastest agent leaves or arrives.
+        reach = _WALL_REACH_STEP * math.ceil((r_max + v_max * dt + 1e-6) / _WALL_REACH_STEP)
         walls = wall_lists(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(), _chunks(n))
     else:
         walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))

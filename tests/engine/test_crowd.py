@@ -177,3 +177,14 @@ def test_the_wall_lists_hold_exactly_the_segments_in_reach() -> None:
         np.testing.assert_array_equal(got_chain[start[p]:start[p + 1]], chain[want])
         np.testing.assert_array_equal(got_index[start[p]:start[p + 1]], index[want])
     assert 0 < start[-1] < len(pos) * len(chain) // 4  # some agents are near walls, most are not
+
+
+def test_wall_grids_stay_few_when_the_fastest_speed_changes() -> None:
+    """The wall lists' reach is rounded up to 5 cm (`sfm._contact`), so a run whose fastest agent changes
+    every step (agents leaving, arriving) caches a few segment grids, not one per speed."""
+    walls = sfm.Obstacles.from_geometries([LineString([(-5, -1), (5, -1)]), LineString([(-5, 1), (5, 1)])], merge=True)
+    for speed in np.linspace(1.2, 1.4, 21):
+        state = sfm.State.create([[0.0, 0.0], [1.0, 0.5]], [[4.0, 0.0], [4.0, 0.5]], desired_speed=speed, params=CROWD)
+        sfm.step(state, 0.05, obstacles=walls, params=CROWD)
+    segment_grids = [key for key in walls._grids if isinstance(key, tuple) and key[0] == "segments"]
+    assert 1 <= len(segment_grids) <= 2  # reach 0.2 + 1.3 * speed * 0.05 spans 0.278 .. 0.291 m
