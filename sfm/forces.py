@@ -116,7 +116,8 @@ def compute_forces(
             f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}"
         )
 
-    goal = goal_force(positions, velocities, goals, speed0, k_)
+    goal = np.empty((n, 2))
+    _goal_force(positions, velocities, goals, speed0, np.ascontiguousarray(k_, dtype=np.float64), goal)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
     bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
     agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search)
@@ -207,11 +208,22 @@ def _chunks(n: int) -> int:
 def goal_force(
     positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, desired_speed: np.ndarray, k: np.ndarray
 ) -> np.ndarray:
-    """``k (s e - v)`` with ``e`` the unit vector to the goal (zero on the goal), ``[N, 2]`` (SPEC 2.1)."""
-    positions, velocities, goals = (np.ascontiguousarray(a, dtype=np.float64) for a in (positions, velocities, goals))
+    """``k (s e - v)`` with ``e`` the unit vector to the goal (zero on the goal), ``[N, 2]`` float64 (SPEC 2.1).
+
+    Args:
+        positions, velocities, goals: ``[N, 2]`` each.
+        desired_speed: s, scalar or ``[N]`` m/s, >= 0.
+        k: scalar or ``[N]`` 1/s, >= 0.
+
+    Raises:
+        ValueError: naming the array and row of a NaN/inf, a wrong shape or length, or a negative value.
+    """
+    positions = _validate.points("positions", positions)
     n = len(positions)
-    desired_speed, k = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (n,)))
-                        for a in (desired_speed, k))
+    velocities = _validate.points("velocities", velocities, n)
+    goals = _validate.points("goals", goals, n)
+    desired_speed = _validate.per_agent("desired_speed", desired_speed, n, 0.0)
+    k = _validate.per_agent("k", k, n, 0.0)
     out = np.empty((n, 2))
     _goal_force(positions, velocities, goals, desired_speed, k, out)
     return out

@@ -11,7 +11,8 @@ Layout (all C-contiguous):
 * ``shape_bbox`` ``[S, 4]`` (xmin, ymin, xmax, ymax).
 
 A uniform grid over the shapes' bounding boxes, widened by the cut-off, lets each agent visit only the
-shapes that can be within the cut-off (:meth:`Obstacles.grid`).
+shapes that can be within the cut-off (:meth:`Obstacles.grid`); the same grid over the boundary segments'
+boxes (:meth:`Obstacles.segment_grid`) gives the few segments near a point, for the crowd preset's walls.
 """
 from __future__ import annotations
 
@@ -35,14 +36,15 @@ _MIN_SEGMENT = 1e-9
 
 @dataclass(frozen=True)
 class ObstacleGrid:
-    """Shapes registered in the cells that their bounding box, widened by ``cutoff``, overlaps.
+    """Boxes (of shapes, or of segments) registered in the cells that the box, widened by ``cutoff``, overlaps.
 
     Attributes:
         origin: ``[2]`` world position of the lower-left corner of cell (0, 0).
         cell: cell side in m.
         shape: (nx, ny) number of cells.
         cell_start: ``[nx * ny + 1]`` offsets into ``items``; cell (ix, iy) is ``iy * nx + ix``.
-        items: shape indices.
+        items: shape indices (`Obstacles.grid`) or segment indices (`Obstacles.segment_grid`), ascending
+            within a cell.
     """
 
     origin: np.ndarray

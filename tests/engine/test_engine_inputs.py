@@ -151,3 +151,11 @@ def test_goal_force_takes_scalars_and_other_dtypes():
     assert got32.dtype == np.float64
     np.testing.assert_allclose(got32, want, rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(sfm.goal_force(pos[:3], vel[:3], goals[:3], 1.3, 1.52), -1.52 * vel[:3])
+    with pytest.raises(ValueError, match="velocities has 1 rows"):
+        sfm.goal_force(pos, vel[:1], goals, 1.3, 1.52)  # no silent broadcast (nor a read past the array)
+    with pytest.raises(ValueError, match="goals must have shape"):
+        sfm.goal_force(pos, vel, goals[0], 1.3, 1.52)
+    with pytest.raises(ValueError, match="desired_speed must be a scalar or have shape"):
+        sfm.goal_force(pos, vel, goals, np.full(3, 1.3), 1.52)
+    with pytest.raises(ValueError, match="k is negative"):
+        sfm.goal_force(pos, vel, goals, 1.3, -1.0)
