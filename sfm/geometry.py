@@ -310,14 +310,14 @@ def _build_grid(bbox: np.ndarray, cutoff: float) -> ObstacleGrid:
     iy0 = np.clip(np.floor((bbox[:, 1] - cutoff - lo[1]) / cell).astype(np.int64), 0, ny - 1)
     ix1 = np.clip(np.floor((bbox[:, 2] + cutoff - lo[0]) / cell).astype(np.int64), 0, nx - 1)
     iy1 = np.clip(np.floor((bbox[:, 3] + cutoff - lo[1]) / cell).astype(np.int64), 0, ny - 1)
-    cells, shapes = [], []
-    for s in range(len(bbox)):
-        gx, gy = np.meshgrid(np.arange(ix0[s], ix1[s] + 1), np.arange(iy0[s], iy1[s] + 1))
-        ids = (gy * nx + gx).ravel()
-        cells.append(ids)
-        shapes.append(np.full(ids.size, s, dtype=np.int64))
-    cells_a = np.concatenate(cells)
-    shapes_a = np.concatenate(shapes)
+    # Every (box, cell) pair at once, box by box and row by row (no Python loop over the boxes: a map's
+    # 20 000 segments took 0.36 s that way).
+    width = ix1 - ix0 + 1
+    count = width * (iy1 - iy0 + 1)
+    shapes_a = np.repeat(np.arange(len(bbox), dtype=np.int64), count)
+    local = np.arange(int(count.sum()), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    w = width[shapes_a]
+    cells_a = (iy0[shapes_a] + local // w) * nx + ix0[shapes_a] + local % w
     order = np.argsort(cells_a, kind="stable")
     counts = np.bincount(cells_a, minlength=nx * ny)
     cell_start = np.zeros(nx * ny + 1, dtype=np.int64)

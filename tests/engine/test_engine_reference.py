@@ -141,3 +141,23 @@ def test_engine_equals_reference_through_the_cell_grid(delta):
     assert_rows_close(got.agent, want["agent"], want["agent_scale"], "agent")
     assert_rows_close(got.agent_bins, want["agent_bins"], want["agent_scale"], "agent_bins")
     assert_rows_close(got.total, want["total"], want["agent_scale"] + want["obstacle_scale"] + want["goal_scale"], "total")
+
+
+def test_obstacle_grid_cells_list_exactly_the_boxes_that_reach_them():
+    """`sfm.geometry._build_grid` against its definition: cell c lists, in ascending order, every box whose
+    extent widened by the cut-off overlaps c (clipped to the grid)."""
+    from sfm.geometry import _build_grid
+
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(-20, 20, (40, 2))
+    bbox = np.hstack([lo, lo + rng.exponential(2.0, (40, 2)) * (rng.random((40, 1)) < 0.8)])
+    cutoff = 0.7
+    g = _build_grid(bbox, cutoff)
+    for c in range(g.nx * g.ny):
+        ix, iy = c % g.nx, c // g.nx
+        cx0, cy0 = np.floor((bbox[:, :2] - cutoff - g.origin) / g.cell).T
+        cx1, cy1 = np.floor((bbox[:, 2:] + cutoff - g.origin) / g.cell).T
+        want = np.flatnonzero((np.clip(cx0, 0, g.nx - 1) <= ix) & (ix <= np.clip(cx1, 0, g.nx - 1))
+                              & (np.clip(cy0, 0, g.ny - 1) <= iy) & (iy <= np.clip(cy1, 0, g.ny - 1)))
+        np.testing.assert_array_equal(g.items[g.cell_start[c]:g.cell_start[c + 1]], want)
+    assert g.cell_start[-1] > len(bbox)  # boxes span several cells
