@@ -120,6 +120,16 @@ def markdown(acc: list[dict], lat: list[dict], meta: dict) -> str:
     return "\n".join(lines)
 
 
+def _finish(ax, ylabel: str, title: str) -> None:
+    """The axes both panels share: candidates on a log x axis, grid, legend."""
+    ax.set_xscale("log")
+    ax.set_xlabel("CVAE goal candidates clustered into 20")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
 def plot(acc: list[dict], lat: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -137,12 +147,8 @@ def plot(acc: list[dict], lat: list[dict], path: Path) -> None:
                                 alpha=1.0 if i else 0.6)
                 direct = next(r for r in acc if r["candidates"] == "direct")["avg"][mode][i]
                 ax.axhline(direct, color=line.get_color(), ls=":", lw=1)
-        ax.set_xscale("log")
-        ax.set_xlabel("CVAE goal candidates clustered into 20")
-        ax.set_ylabel("validation error (m); dotted: 20 direct")
-        ax.set_title("Accuracy (mean of the five validation splits)", fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        _finish(ax, "validation error (m); dotted: 20 direct",
+                f"Accuracy (mean of the {len(acc[0]['scenes'])} validation splits)")
     if lat:
         ax = axes[1]
         for n in sorted({r["n"] for r in lat}):
@@ -151,13 +157,8 @@ def plot(acc: list[dict], lat: list[dict], path: Path) -> None:
                             label=f"N = {n}, p95")
             ax.plot([r["candidates"] for r in rows], [r["p50_ms"] for r in rows], "o:", ms=3, color=line.get_color(),
                     label=f"N = {n}, p50")
-        ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("CVAE goal candidates clustered into 20")
-        ax.set_ylabel("ms per frame")
-        ax.set_title("Latency of Predictor.predict, k-means", fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        _finish(ax, "ms per frame", "Latency of Predictor.predict, k-means")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
