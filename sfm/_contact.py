@@ -95,8 +95,7 @@ def contact_substeps(
     shape_of_chain,  # [chains] the shape of each chain
     wall_start,  # [N + 1] CSR offsets of each agent's wall segments (`wall_lists`)
     wall_chain,  # the chain of each listed segment
-    wall_segment,  # its index in the chain
-    has_walls,  # bool
+    wall_segment,  # its index in the chain (no obstacles: every list empty)
     k_body,  # s⁻²
     kappa,  # 1/(m s)
     h,  # s, sub-step
@@ -118,7 +117,7 @@ def contact_substeps(
                 fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
                 # Most agents have no wall within reach: skip the calls (their many array arguments cost more
                 # than the work).
-                near_wall = has_walls and wall_start[p] < wall_start[p + 1]
+                near_wall = wall_start[p] < wall_start[p + 1]
                 if near_wall:
                     wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
                                            chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain,
@@ -370,9 +369,8 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     nbr_start, nbr_items = neighbour_lists(np.ascontiguousarray(state.positions[order]), *grid.kernel_args(),
                                            cutoff * cutoff, _chunks(max(n, 1)))
     obst = obstacles if obstacles is not None else Obstacles.empty()
-    has_walls = obst.n_shapes > 0 and n > 0
     positions = np.ascontiguousarray(state.positions)
-    if has_walls:
+    if obst.n_shapes > 0 and n > 0:
         # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt),
         # rounded up to whole 5 cm: a longer reach only lists segments that then do nothing, and the grids
         # cached per reach stay few when the fastest agent leaves or arrives.
@@ -385,7 +383,7 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     if n:
         contact_substeps(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
                          np.ascontiguousarray(max_speed), nbr_start, nbr_items, *obst.kernel_args(),
-                         obst.shape_of_chain, *walls, has_walls, params.body_stiffness, params.body_friction, h,
+                         obst.shape_of_chain, *walls, params.body_stiffness, params.body_friction, h,
                          n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
 
