@@ -25,7 +25,7 @@ COINCIDENT = 1e-9
 
 
 @njit(cache=True, error_model="numpy")
-def _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, t_buf):
+def _first_approach(m, ex_s, ey_s, ux_s, uy_s, cos2, wide_cone, t_buf):
     """``min_q t_qp`` over the first m neighbours approaching inside the cone (SPEC 2.3), inf if none;
     ``t_buf`` is scratch."""
     for k in range(m):
@@ -33,10 +33,11 @@ def _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, t_buf):
         uy = uy_s[k]
         rw = ex_s[k] * ux + ey_s[k] * uy
         w2 = ux * ux + uy * uy
+        dd = ex_s[k] * ex_s[k] + ey_s[k] * ey_s[k]  # recomputed: cheaper than one more array to compact
         if wide_cone:
-            cone = (rw >= 0.0) | (rw * rw <= cos2 * dd[k] * w2)
+            cone = (rw >= 0.0) | (rw * rw <= cos2 * dd * w2)
         else:
-            cone = (rw >= 0.0) & (rw * rw >= cos2 * dd[k] * w2)
+            cone = (rw >= 0.0) & (rw * rw >= cos2 * dd * w2)
         ok = cone & (w2 > 0.0)
         t = rw / (w2 if ok else 1.0)
         t_buf[k] = t if ok else math.inf
@@ -47,14 +48,14 @@ def _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, t_buf):
 
 
 @njit(cache=True, error_model="numpy")
-def _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, dd, kq, tp, scale, a0, a1, ib0, ib1, d0, d1, predicted_delta,
+def _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, kq, tp, scale, a0, a1, ib0, ib1, d0, d1, predicted_delta,
                     max_exponent, arg, fxb, fyb):
     """Eq. 3 before the exponential: its argument in ``arg`` and ``A |v_p| / t_p * d'/|d'|`` in (fxb, fyb)."""
     for k in range(m):
         robot = kq[k] != 0
         rx = ex_s[k]
         ry = ey_s[k]
-        d = math.sqrt(dd[k])
+        d = math.sqrt(rx * rx + ry * ry)
         qx = rx - ux_s[k] * tp
         qy = ry - uy_s[k] * tp
         qn = math.sqrt(qx * qx + qy * qy)
@@ -70,13 +71,13 @@ def _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, dd, kq, tp, scale, a0, a1, ib0, i
 
 
 @njit(cache=True, error_model="numpy")
-def _helbing_terms(m, ex_s, ey_s, dd, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb):
+def _helbing_terms(m, ex_s, ey_s, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb):
     """Eq. 2 before the exponential, as `_zanlungo_terms`."""
     for k in range(m):
         robot = kq[k] != 0
         rx = ex_s[k]
         ry = ey_s[k]
-        d = math.sqrt(dd[k])
+        d = math.sqrt(rx * rx + ry * ry)
         arg[k] = min(((d1 if robot else d0) - d) * (ib1 if robot else ib0), max_exponent)
         coef = (a1 if robot else a0) / d
         fxb[k] = coef * rx
@@ -98,9 +99,12 @@ def _classify(m, fxb, fyb, ch, sh, thresholds, heading_frame, bins_k):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def agent_forces(
-    pos_s,  # [N, 2] positions sorted by cell, m
-    vel_s,  # [N, 2] velocities, same order, m/s
+    x_s,  # [N] x of the positions sorted by cell, m (one array per coordinate: contiguous loads)
+    y_s,  # [N] y, same order
+    vx_s,  # [N] velocities, same order, m/s
+    vy_s,  # [N]
     kind_s,  # [N] int64 kinds, same order
+    mixed,  # bool: some kind is not 0 (else the kinds need not be copied: all neighbours are people)
     order,  # [N] original index of each sorted agent
     cell_of,  # [N] cell of each sorted agent
     cell_start,  # [nx * ny + 1]
@@ -125,7 +129,7 @@ def agent_forces(
     out_bins,  # [N, M, 2] original order
     out_ttc,  # [N] t_p of SPEC 2.3 (inf when no agent approaches), original order
 ):
-    n = pos_s.shape[0]
+    n = x_s.shape[0]
     m_bins = thresholds.shape[0]
     cos2 = cos_cone * cos_cone
     wide_cone = cos_cone < 0.0  # a cone wider than pi/2: r.w may be negative inside it
@@ -135,15 +139,13 @@ def agent_forces(
     per_chunk = (n + n_chunks - 1) // n_chunks
     for chunk in prange(n_chunks):
         # Scratch for the neighbours within the cut-off of one agent: their relative position (p minus q),
-        # relative velocity (q minus p), distance² and kind, copied once so that the loops below read
-        # contiguous memory (they vectorise; gathers through a neighbour index did not), then their force
-        # vectors.
+        # relative velocity (q minus p) and kind, copied once so that the loops below read contiguous memory
+        # (they vectorise; gathers through a neighbour index did not), then their force vectors.
         ex_s = np.empty(capacity)
         ey_s = np.empty(capacity)
         ux_s = np.empty(capacity)
         uy_s = np.empty(capacity)
-        dd = np.empty(capacity)
-        kq = np.empty(capacity, np.int64)
+        kq = np.zeros(capacity, np.int64)
         fxb = np.empty(capacity)
         fyb = np.empty(capacity)
         arg = np.empty(capacity)
@@ -152,30 +154,33 @@ def agent_forces(
         acc = np.zeros((m_bins, 2))
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
-            px = pos_s[i, 0]
-            py = pos_s[i, 1]
-            vx = vel_s[i, 0]
-            vy = vel_s[i, 1]
+            px = x_s[i]
+            py = y_s[i]
+            vx = vx_s[i]
+            vy = vy_s[i]
             kp = kind_s[i]
             c = cell_of[i]
             m = 0
             for dy in range(-reach, reach + 1):
                 start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
-                for j in range(start, end):
+                for j_ in range(start, end):
                     # Branch-free compaction: write every candidate, advance only for neighbours. About
                     # half the candidates of a window are within the cut-off, so a branch here would be
-                    # mispredicted half of the time.
-                    ex = px - pos_s[j, 0]
-                    ey = py - pos_s[j, 1]
+                    # mispredicted half of the time. Unsigned indices: Numba then omits its negative-index
+                    # wraparound on every access (the loop was 53 instructions a candidate, then 29).
+                    j = np.uint64(j_)
+                    slot = np.uint64(m)
+                    ex = px - x_s[j]
+                    ey = py - y_s[j]
                     d2 = ex * ex + ey * ey
-                    ex_s[m] = ex
-                    ey_s[m] = ey
-                    ux_s[m] = vel_s[j, 0] - vx
-                    uy_s[m] = vel_s[j, 1] - vy
-                    dd[m] = d2
-                    kq[m] = kind_s[j]
+                    ex_s[slot] = ex
+                    ey_s[slot] = ey
+                    ux_s[slot] = vx_s[j] - vx
+                    uy_s[slot] = vy_s[j] - vy
+                    if mixed:
+                        kq[slot] = kind_s[j]
                     m += (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
-            t_first = _first_approach(m, ex_s, ey_s, ux_s, uy_s, dd, cos2, wide_cone, arg) if zanlungo else math.inf
+            t_first = _first_approach(m, ex_s, ey_s, ux_s, uy_s, cos2, wide_cone, arg) if zanlungo else math.inf
             out_ttc[p] = t_first
             tx = 0.0
             ty = 0.0
@@ -190,10 +195,10 @@ def agent_forces(
                 d0, d1 = table_d[kp, 0], table_d[kp, 1]
                 if zanlungo:
                     tp = max(t_min, t_first)
-                    _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, dd, kq, tp, speed / tp, a0, a1, ib0, ib1, d0, d1,
+                    _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, kq, tp, speed / tp, a0, a1, ib0, ib1, d0, d1,
                                     predicted_delta, max_exponent, arg, fxb, fyb)
                 else:
-                    _helbing_terms(m, ex_s, ey_s, dd, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb)
+                    _helbing_terms(m, ex_s, ey_s, kq, a0, a1, ib0, ib1, d0, d1, max_exponent, arg, fxb, fyb)
                 exp_inplace(arg, m, bits)
                 for k in range(m):
                     fxb[k] *= arg[k]

@@ -58,6 +58,8 @@ def neighbour_lists(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
+            if start[p + 1] == start[p]:
+                continue  # nobody near: most agents of a sparse crowd, so no second scan for them
             _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, start[p], True)
             if start[p + 1] - start[p] > 1:
                 items[start[p]:start[p + 1]].sort()
@@ -364,7 +366,8 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     v_max = float(max_speed.max()) if n else 0.0
     # Pairs that can touch before the step ends: closer than two radii plus what both can walk in dt.
     cutoff = 2.0 * r_max + 2.0 * v_max * dt + 1e-6
-    grid = CellGrid.build(state.positions, cutoff) if n > 1 else CellGrid.all_pairs(n)
+    # Cells as large as the cut-off: at this short range a finer grid mostly visits empty cells.
+    grid = CellGrid.build(state.positions, cutoff, cell=cutoff) if n > 1 else CellGrid.all_pairs(n)
     order = grid.order
     nbr_start, nbr_items = neighbour_lists(np.ascontiguousarray(state.positions[order]), *grid.kernel_args(),
                                            cutoff * cutoff, _chunks(max(n, 1)))
@@ -433,8 +436,12 @@ def headway_speed(state, params) -> np.ndarray:
     from sfm.neighbors import CellGrid
 
     v_cap = params.max_speed_factor * float(state.desired_speed.max())
+    # Nobody farther ahead than this can slow anybody down (the cap there is above every top speed). The
+    # lanes are 2 r_max wide, so the grid must hold every agent within hypot(cutoff, 2 r_max): a grid of the
+    # cut-off alone would decide by the cell layout whether a neighbour at the corner of a lane counts.
     cutoff = params.headway_gap + params.headway_time * v_cap + 1e-6
-    grid = CellGrid.build(state.positions, cutoff)
+    window = math.hypot(cutoff, 2.0 * float(state.radius.max()))
+    grid = CellGrid.build(state.positions, window, cell=window)  # short range: cells of the window's size
     pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(len(state)))
     ahead = np.empty(len(state))
     ahead_distances(pos_s, dir_s, radius_s, *grid.kernel_args(), cutoff, _chunks(len(state)), ahead)

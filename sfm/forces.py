@@ -152,10 +152,14 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
     else:
         grid = CellGrid.all_pairs(n)
     order = grid.order
+    kinds_s = np.ascontiguousarray(kinds[order])
     agent_forces(
-        np.ascontiguousarray(positions[order]),
-        np.ascontiguousarray(velocities[order]),
-        np.ascontiguousarray(kinds[order]),
+        positions[order, 0],  # fancy indexing: fresh contiguous arrays
+        positions[order, 1],
+        velocities[order, 0],
+        velocities[order, 1],
+        kinds_s,
+        bool(kinds_s.any()),
         *grid.kernel_args(),
         params.pair_table(),
         params.agent_model == "zanlungo",
