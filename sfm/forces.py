@@ -95,29 +95,18 @@ def compute_forces(
     Raises:
         ValueError: naming the array and row of any NaN/inf, wrong shape, mismatched length or negative speed.
     """
-    params = DEFAULT_PARAMS if params is None else params
-    if not isinstance(params, Params):
-        raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
-    positions = _validate.points("positions", positions)
+    params, positions, velocities, goals, kinds_, speed0, k_ = checked_inputs(positions, velocities, goals, obstacles,
+                                                                        params, kinds, desired_speed, k)
     n = len(positions)
-    velocities = _validate.points("velocities", velocities, n)
-    goals = _validate.points("goals", goals, n)
-    kinds_ = _validate.kinds(kinds, n, N_KINDS)
-    speed0 = _validate.per_agent("desired_speed", desired_speed, n, params.desired_speed)
-    k_ = params.k_by_kind()[kinds_] if k is None else _validate.per_agent("k", k, n, 0.0)
     headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
     thresholds = bin_thresholds(n_bins)
     if bin_frame not in ("world", "heading"):
         raise ValueError(f"bin_frame must be 'world' or 'heading', got {bin_frame!r}")
     if neighbor_search not in ("grid", "all_pairs"):
         raise ValueError(f"neighbor_search must be 'grid' or 'all_pairs', got {neighbor_search!r}")
-    if obstacles is not None and not isinstance(obstacles, Obstacles):
-        raise ValueError(
-            f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}"
-        )
 
     goal = np.empty((n, 2))
-    _goal_force(positions, velocities, goals, speed0, np.ascontiguousarray(k_, dtype=np.float64), goal)
+    _goal_force(positions, velocities, goals, speed0, k_, goal)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
     bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
     agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search)
@@ -134,6 +123,42 @@ def compute_forces(
         time_to_collision=ttc,
         bin_frame=bin_frame,
     )
+
+
+def step_forces(positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, kinds: np.ndarray,
+                desired_speed: np.ndarray, k: np.ndarray, obstacles: Obstacles | None, params: Params
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``goal``, ``agent`` and ``obstacle`` fields of `compute_forces` ``[N, 2]``, equal bit for bit, without
+    the bins, headings and times to collision that a simulation step does not read (`sfm.step`). The inputs
+    are those `checked_inputs` returns."""
+    n = len(positions)
+    goal = np.empty((n, 2))
+    _goal_force(positions, velocities, goals, desired_speed, k, goal)
+    # One world-frame bin is the total, and the kernels then read no heading: any unit vector will do.
+    bins = (np.ones(n), np.zeros(n), bin_thresholds(1), False)
+    agent, _, _ = _agent_terms(positions, velocities, kinds, params, bins, "grid")
+    obstacle, _ = _obstacle_terms(positions, obstacles, params, bins)
+    return goal, agent, obstacle
+
+
+def checked_inputs(positions, velocities, goals, obstacles, params, kinds, desired_speed, k) -> tuple:
+    """``(params, positions, velocities, goals, kinds, desired_speed, k)`` checked and as the kernels take
+    them (float64 or int64, C-contiguous, per agent); a ValueError names the first bad input."""
+    params = DEFAULT_PARAMS if params is None else params
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
+    positions = _validate.points("positions", positions)
+    n = len(positions)
+    velocities = _validate.points("velocities", velocities, n)
+    goals = _validate.points("goals", goals, n)
+    kinds_ = _validate.kinds(kinds, n, N_KINDS)
+    speed0 = _validate.per_agent("desired_speed", desired_speed, n, params.desired_speed)
+    k_ = params.k_by_kind()[kinds_] if k is None else _validate.per_agent("k", k, n, 0.0)
+    if obstacles is not None and not isinstance(obstacles, Obstacles):
+        raise ValueError(
+            f"obstacles must be an sfm.Obstacles (see Obstacles.from_geometries), got {type(obstacles).__name__}"
+        )
+    return params, positions, velocities, goals, kinds_, speed0, np.ascontiguousarray(k_, dtype=np.float64)
 
 
 def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarray, params: Params, bins: tuple,

@@ -6,12 +6,14 @@ never confuses who is who.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from sfm import _validate
-from sfm.forces import Forces, compute_forces
+from sfm.forces import Forces, checked_inputs, step_forces
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
 
@@ -144,7 +146,11 @@ def integrate(state: State, forces: Forces, dt: float, params: Params | None = N
     params = DEFAULT_PARAMS if params is None else params
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-    v = state.velocities + forces.total * dt
+    return _integrate(state, forces.total, dt, params)
+
+
+def _integrate(state: State, total: np.ndarray, dt: float, params: Params) -> State:
+    v = state.velocities + total * dt
     max_speed = params.max_speed_factor * state.desired_speed
     speed = np.hypot(v[:, 0], v[:, 1])
     too_fast = speed > max_speed
@@ -170,36 +176,48 @@ def step(
     dt = params.dt if dt is None else dt
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-    desired = state.desired_speed
+    _, positions, velocities, goals, kinds, desired, k = checked_inputs(
+        state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed, None)
     if params.arrival_radius > 0.0:
-        to_goal = np.hypot(*(state.goals - state.positions).T)
-        desired = desired * np.minimum(to_goal / params.arrival_radius, 1.0)
+        desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
     if params.headway_time > 0.0 and len(state) > 1:
         from sfm._contact import headway_speed
 
         desired = np.minimum(desired, headway_speed(state, params))
-    forces = compute_forces(
-        state.positions,
-        state.velocities,
-        state.goals,
-        obstacles=obstacles,
-        params=params,
-        kinds=state.kinds,
-        desired_speed=desired,
-        n_bins=1 if params.contact else 4,  # the bins are for features; a simulation needs none
-    )
-    if not params.contact and params.side_preference == 0.0:
-        return integrate(state, forces, dt, params)
-    total = forces.total
-    if params.side_preference != 0.0:
-        c, s = np.cos(params.side_preference), np.sin(params.side_preference)
-        a = forces.agent
-        total = forces.goal + forces.obstacle + np.column_stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]])
+    goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params)
+    total = _total(goal, agent, obstacle, params.side_preference)
     if not params.contact:
-        return integrate(state, replace(forces, total=total), dt, params)
+        return _integrate(state, total, dt, params)
     from sfm._contact import contact_step
 
     return contact_step(state, total, dt, obstacles, params)
+
+
+@njit(cache=True)
+def _arrival_speeds(positions, goals, desired, radius):
+    """Desired speeds falling linearly to zero within ``radius`` of the goal (`Params.arrival_radius`)."""
+    out = np.empty_like(desired)
+    for p in range(positions.shape[0]):
+        to_goal = math.hypot(goals[p, 0] - positions[p, 0], goals[p, 1] - positions[p, 1])
+        out[p] = desired[p] * min(to_goal / radius, 1.0)
+    return out
+
+
+@njit(cache=True)
+def _total(goal, agent, obstacle, side_preference):
+    """``goal + agent + obstacle`` (eq. 4); with a side preference the agent force turned by that angle
+    first (`Params.crowd`), summed as ``goal + obstacle + turned agent``."""
+    out = np.empty_like(goal)
+    c = math.cos(side_preference)
+    s = math.sin(side_preference)
+    for p in range(goal.shape[0]):
+        if side_preference == 0.0:
+            out[p, 0] = goal[p, 0] + agent[p, 0] + obstacle[p, 0]
+            out[p, 1] = goal[p, 1] + agent[p, 1] + obstacle[p, 1]
+        else:
+            out[p, 0] = goal[p, 0] + obstacle[p, 0] + (c * agent[p, 0] - s * agent[p, 1])
+            out[p, 1] = goal[p, 1] + obstacle[p, 1] + (s * agent[p, 0] + c * agent[p, 1])
+    return out
 
 
 def rollout(
