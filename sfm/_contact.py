@@ -28,6 +28,7 @@ the number of threads.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
@@ -42,46 +43,78 @@ _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple 
 
 
 @njit(cache=True, parallel=True)
-def neighbour_lists(pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, n_chunks):
-    """CSR lists ``(start [N + 1], items)`` of the agents closer than √cutoff2 to each agent (original rows;
-    sorted by row so that sums over neighbours run in a fixed order)."""
+def near_scan(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2, lane_cutoff,
+              lanes, n_chunks, ahead):
+    """One scan of each agent's neighbourhood for both short-range rules of a crowd step (positions, unit
+    directions to the goals and radii sorted by the grid's cells).
+
+    Returns the CSR contact lists ``(start [N + 1], items)``: the agents closer than √touch2 to each agent
+    (original rows, sorted so that sums over neighbours run in a fixed order). With ``lanes``, writes to
+    ``ahead`` (original order) the distance along the walking direction to the nearest agent in the lane
+    the body sweeps ahead: ahead, closer along it than ``lane_cutoff`` and laterally closer than the sum of
+    the two radii (``inf`` when none), leaving out an agent that has this one ahead in its own lane (two
+    people facing each other). The grid must hold every agent within √touch2 and within
+    ``hypot(lane_cutoff, 2 r_max)`` (the lane's corners)."""
     n = pos_s.shape[0]
     counts = np.zeros(n + 1, np.int64)
     per_chunk = (n + n_chunks - 1) // n_chunks
     nothing = np.empty(0, np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            counts[order[i] + 1] = _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2,
-                                         nothing, 0, False)
+            c, best = _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2,
+                            lane_cutoff, lanes, nothing, 0, False)
+            counts[order[i] + 1] = c
+            ahead[order[i]] = best
     start = np.cumsum(counts)
     items = np.empty(start[n], np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
             if start[p + 1] == start[p]:
-                continue  # nobody near: most agents of a sparse crowd, so no second scan for them
-            _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, start[p], True)
+                continue  # nobody in touch: most agents of a sparse crowd, so no second scan for them
+            _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2,
+                  lane_cutoff, False, items, start[p], True)
             if start[p + 1] - start[p] > 1:
                 items[start[p]:start[p + 1]].sort()
     return start, items
 
 
 @njit(cache=True, inline="always")
-def _scan(i, pos_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff2, items, w, write):
-    """The neighbours of sorted agent i closer than √cutoff2: their count, and (``write``) their original
-    rows written to ``items`` from ``w`` on."""
+def _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2, lane_cutoff,
+          lanes, items, w, write):
+    """Sorted agent i's contacts (their count; with ``write`` their original rows written to ``items`` from
+    ``w`` on) and, with ``lanes``, its distance to the nearest agent in its lane ahead (see `near_scan`)."""
     c = 0
+    best = math.inf
+    ex = dir_s[i, 0]
+    ey = dir_s[i, 1]
     for dy in range(-reach, reach + 1):
         a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
         for j in range(a, b):
-            if j != i:
-                ex = pos_s[j, 0] - pos_s[i, 0]
-                ey = pos_s[j, 1] - pos_s[i, 1]
-                if ex * ex + ey * ey < cutoff2:
-                    if write:
-                        items[w + c] = order[j]
-                    c += 1
-    return c
+            if j == i:
+                continue
+            rx = pos_s[j, 0] - pos_s[i, 0]
+            ry = pos_s[j, 1] - pos_s[i, 1]
+            if rx * rx + ry * ry < touch2:
+                if write:
+                    items[w + c] = order[j]
+                c += 1
+            if not lanes:
+                continue
+            along = rx * ex + ry * ey
+            if along <= 0.0 or along >= lane_cutoff or along >= best:
+                continue
+            reach_ij = radius_s[i] + radius_s[j]
+            if abs(rx * ey - ry * ex) >= reach_ij:
+                continue
+            # Two agents in each other's lane face each other: neither follows the other (else both would
+            # wait for ever); their social forces make them give way.
+            fx = dir_s[j, 0]
+            fy = dir_s[j, 1]
+            if -(rx * fx + ry * fy) > 0.0 and abs(rx * fy - ry * fx) < reach_ij:
+                continue
+            best = along
+    return c, best
 
 
 @njit(cache=True, parallel=True)
@@ -91,7 +124,7 @@ def contact_substeps(
     social,  # [N, 2] m/s², the step's social forces (fixed over the sub-steps)
     radius,  # [N] m
     max_speed,  # [N] m/s
-    nbr_start,  # [N + 1] CSR offsets (`neighbour_lists`)
+    nbr_start,  # [N + 1] CSR offsets (`near_scan`)
     nbr_items,  # neighbours
     vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,  # sfm.Obstacles.kernel_args
     shape_of_chain,  # [chains] the shape of each chain
@@ -108,12 +141,15 @@ def contact_substeps(
     out_vel,  # [N, 2] written
 ):
     n = pos.shape[0]
-    x = pos.copy()
-    v = vel.copy()
-    x_new = np.empty_like(x)
-    v_new = np.empty_like(v)
+    # Sub-steps alternate between two buffers (no copies); the last one writes into out_pos and out_vel.
+    spare_x = np.empty_like(pos)
+    spare_v = np.empty_like(vel)
     per_chunk = (n + n_chunks - 1) // n_chunks
-    for _ in range(n_sub):
+    for sub in range(n_sub):
+        x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
+        v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
+        x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
+        v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
@@ -144,10 +180,6 @@ def contact_substeps(
                 x_new[p, 1] = py
                 v_new[p, 0] = vx
                 v_new[p, 1] = vy
-        x[:, :] = x_new
-        v[:, :] = v_new
-    out_pos[:, :] = x
-    out_vel[:, :] = v
 
 
 @njit(cache=True, inline="always")
@@ -348,35 +380,28 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_
     return x0 + t * ddx, y0 + t * ddy, vx, vy
 
 
-def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
+def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: NearField):
     """`sfm.step`'s crowd path: the state after ``dt`` under the social forces ``social [N, 2]`` (fixed over
-    the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked."""
+    the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked;
+    ``near`` is the step's `near_field`."""
     from dataclasses import replace
 
     from sfm.forces import _chunks
     from sfm.geometry import Obstacles
-    from sfm.neighbors import CellGrid
 
     n = len(state)
     n_sub = max(1, int(math.ceil(dt / params.contact_dt - 1e-9)))
     h = dt / n_sub
     max_speed = params.max_speed_factor * state.desired_speed
     radius = np.ascontiguousarray(state.radius, dtype=np.float64)
-    r_max = float(radius.max()) if n else 0.0
-    v_max = float(max_speed.max()) if n else 0.0
-    # Pairs that can touch before the step ends: closer than two radii plus what both can walk in dt.
-    cutoff = 2.0 * r_max + 2.0 * v_max * dt + 1e-6
-    # Cells as large as the cut-off: at this short range a finer grid mostly visits empty cells.
-    grid = CellGrid.build(state.positions, cutoff, cell=cutoff) if n > 1 else CellGrid.all_pairs(n)
-    order = grid.order
-    nbr_start, nbr_items = neighbour_lists(np.ascontiguousarray(state.positions[order]), *grid.kernel_args(),
-                                           cutoff * cutoff, _chunks(max(n, 1)))
     obst = obstacles if obstacles is not None else Obstacles.empty()
     positions = np.ascontiguousarray(state.positions)
     if obst.n_shapes > 0 and n > 0:
         # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt),
         # rounded up to whole 5 cm: a longer reach only lists segments that then do nothing, and the grids
         # cached per reach stay few when the fastest agent leaves or arrives.
+        r_max = float(radius.max())
+        v_max = float(max_speed.max())
         reach = _WALL_REACH_STEP * math.ceil((r_max + v_max * dt + 1e-6) / _WALL_REACH_STEP)
         walls = wall_lists(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(), _chunks(n))
     else:
@@ -385,67 +410,58 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params):
     out_vel = np.empty((n, 2))
     if n:
         contact_substeps(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
-                         np.ascontiguousarray(max_speed), nbr_start, nbr_items, *obst.kernel_args(),
-                         obst.shape_of_chain, *walls, params.body_stiffness, params.body_friction, h,
-                         n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
+                         np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
+                         *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
+                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 
-@njit(cache=True, parallel=True)
-def ahead_distances(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, cutoff, n_chunks,
-                    out):
-    """Per agent, the distance along its walking direction ``dir`` (unit, sorted like ``pos_s``) to the nearest
-    agent in the lane its body sweeps ahead: ahead, and laterally closer than the sum of the two radii
-    (``inf`` when nobody is within ``cutoff``), leaving out an agent that has this one in its own lane ahead
-    (two people facing each other). Original order in ``out``."""
-    n = pos_s.shape[0]
-    per_chunk = (n + n_chunks - 1) // n_chunks
-    for chunk in prange(n_chunks):
-        for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            ex = dir_s[i, 0]
-            ey = dir_s[i, 1]
-            best = math.inf
-            for dy in range(-reach, reach + 1):
-                a, b = row_range(cell_start, cell_of[i], nx, ny, row_reach[dy + reach], dy)
-                for j in range(a, b):
-                    if j == i:
-                        continue
-                    rx = pos_s[j, 0] - pos_s[i, 0]
-                    ry = pos_s[j, 1] - pos_s[i, 1]
-                    along = rx * ex + ry * ey
-                    if along <= 0.0 or along >= cutoff or along >= best:
-                        continue
-                    reach_ij = radius_s[i] + radius_s[j]
-                    if abs(rx * ey - ry * ex) >= reach_ij:
-                        continue
-                    # Two agents in each other's lane face each other: neither follows the other (else both
-                    # would wait for ever); their social forces make them give way.
-                    fx = dir_s[j, 0]
-                    fy = dir_s[j, 1]
-                    if -(rx * fx + ry * fy) > 0.0 and abs(rx * fy - ry * fx) < reach_ij:
-                        continue
-                    best = along
-            out[order[i]] = best
+@dataclass(frozen=True)
+class NearField:
+    """What `near_field` finds around every agent at the start of a step.
+
+    Attributes:
+        speed_cap: ``[N]`` m/s, the speed-headway cap (``inf``: no limit), or None when the headway rule is off.
+        contact_start: ``[N + 1]`` CSR offsets of the contact lists (pairs that can touch within the step).
+        contact_items: their neighbours, original rows.
+    """
+
+    speed_cap: np.ndarray | None
+    contact_start: np.ndarray
+    contact_items: np.ndarray
 
 
-def headway_speed(state, params) -> np.ndarray:
-    """``[N]`` m/s: the speed each agent may walk at given the free space ahead in its lane,
-    ``max(0, (s − headway_gap) / headway_time)`` (the speed-headway relation of Seyfried et al. 2005,
-    d = a + T v), with s from `ahead_distances` along the direction to its goal (``inf``: no limit)."""
+def near_field(state, params, dt: float) -> NearField:
+    """The crowd step's short-range neighbours, from one grid and one scan (`near_scan`).
+
+    * Headway (``params.headway_time > 0``): each agent's cap ``max(0, (s − headway_gap) / headway_time)``
+      (the speed-headway relation of Seyfried et al. 2005, d = a + T v), s the free distance ahead in its lane
+      along the direction to its goal. Nobody farther ahead than ``headway_gap + headway_time v_max`` can slow
+      anybody down (the cap there is above every top speed).
+    * Contact (``params.contact``): the pairs closer than ``2 r_max + 2 v_max dt``. No other pair can touch
+      before the step ends, so the sub-steps only read these lists.
+    """
     from sfm.forces import _chunks
     from sfm.neighbors import CellGrid
 
-    v_cap = params.max_speed_factor * float(state.desired_speed.max())
-    # Nobody farther ahead than this can slow anybody down (the cap there is above every top speed). The
-    # lanes are 2 r_max wide, so the grid must hold every agent within hypot(cutoff, 2 r_max): a grid of the
-    # cut-off alone would decide by the cell layout whether a neighbour at the corner of a lane counts.
-    cutoff = params.headway_gap + params.headway_time * v_cap + 1e-6
-    window = math.hypot(cutoff, 2.0 * float(state.radius.max()))
+    n = len(state)
+    lanes = params.headway_time > 0.0 and n > 1
+    r_max = float(state.radius.max()) if n else 0.0
+    v_max = params.max_speed_factor * float(state.desired_speed.max()) if n else 0.0
+    touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if params.contact else 0.0
+    lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
+    # The lanes are 2 r_max wide: the grid must hold every agent within hypot(lane_cutoff, 2 r_max), else the
+    # cell layout would decide whether a neighbour at the corner of a lane counts.
+    window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
+    if n < 2 or window == 0.0:
+        return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
     grid = CellGrid.build(state.positions, window, cell=window)  # short range: cells of the window's size
-    pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(len(state)))
-    ahead = np.empty(len(state))
-    ahead_distances(pos_s, dir_s, radius_s, *grid.kernel_args(), cutoff, _chunks(len(state)), ahead)
-    return np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time
+    pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(n))
+    ahead = np.empty(n)
+    start, items = near_scan(pos_s, dir_s, radius_s, *grid.kernel_args(), touch * touch, lane_cutoff, lanes,
+                             _chunks(n), ahead)
+    cap = np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time if lanes else None
+    return NearField(cap, start, items)
 
 
 @njit(cache=True, parallel=True)

@@ -180,17 +180,20 @@ def step(
         state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed, None)
     if params.arrival_radius > 0.0:
         desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
-    if params.headway_time > 0.0 and len(state) > 1:
-        from sfm._contact import headway_speed
+    near = None
+    if params.headway_time > 0.0 or params.contact:
+        from sfm._contact import near_field
 
-        desired = np.minimum(desired, headway_speed(state, params))
+        near = near_field(state, params, dt)  # headway lanes and contact pairs, in one scan
+        if near.speed_cap is not None:
+            desired = np.minimum(desired, near.speed_cap)
     goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params)
     total = _total(goal, agent, obstacle, params.side_preference)
     if not params.contact:
         return _integrate(state, total, dt, params)
     from sfm._contact import contact_step
 
-    return contact_step(state, total, dt, obstacles, params)
+    return contact_step(state, total, dt, obstacles, params, near)
 
 
 @njit(cache=True)

@@ -190,27 +190,29 @@ def test_wall_grids_stay_few_when_the_fastest_speed_changes() -> None:
     assert 1 <= len(segment_grids) <= 2  # reach 0.2 + 1.3 * speed * 0.05 spans 0.278 .. 0.291 m
 
 
-def test_headway_speeds_and_contact_lists_equal_a_brute_force_over_all_pairs() -> None:
-    """The speed-headway cap (`sfm._contact.headway_speed`) and the contact neighbour lists against a NumPy
-    brute force over every pair, on a dense crowd with mixed radii. The lane rule: q counts for p when it is
-    ahead along p's direction to its goal (0 < along < cutoff), laterally closer than r_p + r_q, and p is not
-    ahead in q's own lane (two people facing each other). Its corner (along near the cut-off, lateral near
-    r_p + r_q) lies beyond the cut-off circle, so a grid of the cut-off alone would miss some of these."""
-    from sfm._contact import headway_speed, neighbour_lists
-    from sfm.forces import _chunks
-    from sfm.neighbors import CellGrid
+def test_headway_caps_and_contact_lists_equal_a_brute_force_over_all_pairs() -> None:
+    """The near field of a crowd step (`sfm._contact.near_field`: the speed-headway caps and the contact
+    lists, from one scan) against a NumPy brute force over every pair, on a dense crowd with mixed radii.
+
+    The lane rule: q counts for p when it is ahead along p's direction to its goal (0 < along < cut-off),
+    laterally closer than r_p + r_q, and p is not ahead in q's own lane (two people facing each other). The
+    lane's corners (along near the cut-off, lateral near r_p + r_q) lie beyond the cut-off circle: a grid of
+    the cut-off alone missed some of them. Contact pairs: closer than 2 r_max + 2 v_max dt."""
+    from sfm._contact import near_field
 
     rng = np.random.default_rng(7)
-    n = 1500
+    n, dt = 1500, 0.05
     pos = rng.uniform(0, 20, (n, 2))  # 3.75 P/m²
     goals = pos + rng.normal(0, 1, (n, 2)) * 5
     radius = rng.uniform(0.15, 0.35, n)
     # Slow walkers with wide bodies: the cut-off (0.53 m) is short against the lanes (up to 0.7 m wide).
     state = sfm.State.create(pos, goals, desired_speed=rng.uniform(0.3, 0.6, n), params=CROWD, radius=radius)
+    near = near_field(state, CROWD, dt)
 
     to_goal = goals - pos
     e = to_goal / np.linalg.norm(to_goal, axis=1, keepdims=True)
-    cutoff = CROWD.headway_gap + CROWD.headway_time * CROWD.max_speed_factor * state.desired_speed.max() + 1e-6
+    v_max = CROWD.max_speed_factor * state.desired_speed.max()
+    cutoff = CROWD.headway_gap + CROWD.headway_time * v_max + 1e-6
     r = pos[None, :, :] - pos[:, None, :]  # r[p, q] = x_q - x_p
     along = np.einsum("pqk,pk->pq", r, e)
     lateral = np.abs(r[..., 0] * e[:, None, 1] - r[..., 1] * e[:, None, 0])
@@ -220,18 +222,15 @@ def test_headway_speeds_and_contact_lists_equal_a_brute_force_over_all_pairs() -
     facing = in_lane & (along.T > 0) & (lateral.T < lanes)  # p is also ahead in q's lane (at any distance)
     s = np.where(in_lane & ~facing, along, np.inf).min(axis=1)
     want = np.maximum(s - CROWD.headway_gap, 0.0) / CROWD.headway_time
-    got = headway_speed(state, CROWD)
     assert np.sum(np.isfinite(want)) > n // 3  # the rule is exercised
     corner = in_lane & ~facing & (np.hypot(r[..., 0], r[..., 1]) >= 1.3 * cutoff)
     assert corner.sum() > 10  # and so are lane corners well beyond the cut-off circle
-    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)  # the same products, summed in another order
+    np.testing.assert_array_equal(np.isinf(near.speed_cap), np.isinf(want))
+    np.testing.assert_allclose(near.speed_cap, want, rtol=0, atol=1e-12)  # the same products, summed otherwise
 
-    contact_cutoff = 0.9
-    grid = CellGrid.build(pos, contact_cutoff, cell=contact_cutoff)
-    start, items = neighbour_lists(np.ascontiguousarray(pos[grid.order]), *grid.kernel_args(), contact_cutoff**2,
-                                   _chunks(n))
+    touch = 2 * radius.max() + 2 * v_max * dt + 1e-6
     d2 = np.sum(r**2, axis=2)
+    start, items = near.contact_start, near.contact_items
     for p in range(n):
-        want_p = np.flatnonzero(d2[p] < contact_cutoff**2)
+        want_p = np.flatnonzero(d2[p] < touch**2)
         np.testing.assert_array_equal(items[start[p]:start[p + 1]], want_p[want_p != p])
