@@ -1,4 +1,4 @@
-"""Engine benchmark: one full step (forces + bins + integration) on the counter-flow scene, beside peers.
+"""Engine benchmark: one full step (all forces + integration) on the counter-flow scene, beside peers.
 
 Usage::
 
@@ -114,10 +114,11 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
     lines = [
         f"Machine: {meta['machine']}; sofgan engine on {meta['threads']} threads ({meta['threading_layer']}).",
         f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
-        "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
-        "both bin sets and the integration for us; with the crowd preset, `sfm.Params.crowd()`: contact sub-steps,",
-        "walls that hold, headway, obstacles merged); ours is the median of 3 fresh processes (range in brackets),",
-        "each peer ran once in the same invocation. Command: `python -m bench.engine`.",
+        "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces and",
+        "the integration for us, without the angle bins, which only the features read; with the crowd preset,",
+        "`sfm.Params.crowd()`: also contact sub-steps, walls that hold, headway, obstacles merged); ours is the",
+        "median of 3 fresh processes (range in brackets), each peer ran once in the same invocation. Command:",
+        "`python -m bench.engine`.",
         "",
         "| N | obstacles | sofgan ms/step | sofgan crowd preset ms/step | peak RSS MB | "
         + " | ".join(f"{n} ms/step (× ours, × crowd)" for n in names) + " |",
