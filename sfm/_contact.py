@@ -14,7 +14,8 @@ that hold.
   Friction is limited so that one sub-step removes at most half of a pair's tangential relative velocity.
   Unlimited, κ g h reaches 3 at 0.1 m of overlap, and the rubbing would overshoot and oscillate.
 * **Neighbours**: one list per step of the pairs closer than ``2 r_max + 2 v_max dt``. No pair outside it
-  can touch before the step ends, so the sub-steps only read the list (built from `sfm.neighbors.CellGrid`).
+  can touch before the step ends, so the sub-steps only read the list. `near_field` builds it in the same
+  scan of one `sfm.neighbors.CellGrid` that finds the headway lanes (the speed-headway rule of the preset).
   Walls likewise: one list per step of each agent's boundary segments within ``r_max + v_max dt`` (rounded up)
   (`wall_lists`); far from walls it is empty, and a sub-step there does no wall work at all.
 * **Walls that hold**: each sub-step's displacement is tested against every boundary segment near the
