@@ -33,6 +33,42 @@ def test_the_paper_parameters_step_exactly_as_before() -> None:
     assert not sfm.Params().contact and CROWD.contact
 
 
+@pytest.mark.parametrize("params", [sfm.Params(), CROWD, sfm.Params(delta="predicted"),
+                                    sfm.Params(agent_model="helbing")], ids=["paper", "crowd", "predicted", "helbing"])
+def test_a_step_reads_the_forces_of_compute_forces_bit_for_bit(params) -> None:
+    """`sfm.step` computes its forces without bins or headings (`sfm.forces.step_forces`); they must be
+    `compute_forces`' fields exactly, on the grid path (N > 48) with robots and obstacles."""
+    from shapely.geometry import box
+
+    from sfm.forces import checked_inputs, step_forces
+
+    rng = np.random.default_rng(3)
+    n = 400
+    kinds = (rng.random(n) < 0.1).astype(np.int64)
+    state = sfm.State.create(rng.uniform(0, 20, (n, 2)), rng.uniform(0, 20, (n, 2)), rng.normal(0, 0.8, (n, 2)),
+                             kinds=kinds, desired_speed=rng.uniform(0.8, 1.6, n))
+    walls = sfm.Obstacles.from_geometries([box(5, 5, 6, 7), LineString([(0, -0.5), (20, -0.5)])])
+    _, pos, vel, goals, kinds_, desired, k = checked_inputs(state.positions, state.velocities, state.goals, walls,
+                                                            params, state.kinds, state.desired_speed, None)
+    goal, agent, obstacle = step_forces(pos, vel, goals, kinds_, desired, k, walls, params)
+    want = sfm.compute_forces(state.positions, state.velocities, state.goals, obstacles=walls, params=params,
+                              kinds=state.kinds, desired_speed=state.desired_speed)
+    assert np.abs(want.agent).max() > 0 and np.abs(want.obstacle).max() > 0
+    np.testing.assert_array_equal(goal, want.goal)
+    np.testing.assert_array_equal(agent, want.agent)
+    np.testing.assert_array_equal(obstacle, want.obstacle)
+
+
+def test_a_state_built_by_hand_is_checked_by_step() -> None:
+    """A `State` made without `State.create` is not validated there; `step` names its bad array."""
+    ok = sfm.State.create([[0.0, 0.0], [1.0, 0.0]], [[5.0, 0.0], [-5.0, 0.0]], params=CROWD)
+    bad = sfm.State(positions=np.array([[0.0, 0.0], [np.nan, 0.0]]), velocities=ok.velocities, goals=ok.goals,
+                    kinds=ok.kinds, desired_speed=ok.desired_speed, ids=ok.ids)
+    for params in (CROWD, sfm.Params()):
+        with pytest.raises(ValueError, match="positions has NaN or inf at row 1"):
+            sfm.step(bad, 0.05, params=params)
+
+
 def test_a_walker_goes_around_a_standing_person_and_stops_on_its_goal() -> None:
     state = sfm.State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]], params=CROWD)  # exactly aligned
     end, traj, closest = _run(state, 15.0)
