@@ -3,7 +3,7 @@
 Usage::
 
     python -m bench.verification            # every scenario at dt 0.01, 0.05 and 0.1 s, and the paper's
-                                            # parameters at 0.05 s beside them; about 2 min
+                                            # parameters at 0.05 s beside them; about 4 min
 
 Writes ``bench/results/verification/table.md`` (one row per scenario: PASS/FAIL and the numbers at each
 time step), ``fundamental_diagram.png`` (mean speed against density at the three time steps, Weidmann's
@@ -21,7 +21,6 @@ import numpy as np
 from bench._common import RESULTS, machine
 
 DTS = (0.01, 0.05, 0.1)
-SLOW = {"large-room"}  # 1000 people for minutes of simulated time: crowd preset at dt 0.05 s only (40 s)
 OUT = RESULTS / "verification"
 
 
@@ -41,11 +40,10 @@ def table(out: Path) -> tuple[str, dict]:
     keep = {}
     t0 = time.perf_counter()
     for name, fn in SCENARIOS.items():
-        dts = (0.05,) if name in SLOW else DTS
-        checks = {dt: fn(crowd, dt) for dt in dts}
-        base = _cell(fn(paper, 0.05)) if name not in SLOW else "not run (slow)"
+        checks = {dt: fn(crowd, dt) for dt in DTS}
+        base = _cell(fn(paper, 0.05))
         keep[name] = checks
-        cells = [_cell(checks[dt]) if dt in checks else "not run (slow)" for dt in DTS]
+        cells = [_cell(checks[dt]) for dt in DTS]
         lines.append(f"| `{name}` | {checks[0.05].criterion} | " + " | ".join(cells) + f" | {base} |")
         print(f"{name}: " + "; ".join(c.line() for c in checks.values()), flush=True)
     head = (f"Machine: {machine()}. Command: `python -m bench.verification` ({time.perf_counter() - t0:.0f} s). "
