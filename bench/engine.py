@@ -1,4 +1,4 @@
-"""Engine benchmark: one full step (all forces + integration) on the counter-flow scene, beside peers.
+"""Engine benchmark: one full step (forces + bins + integration) on the counter-flow scene, beside peers.
 
 Usage::
 
@@ -53,18 +53,27 @@ def worker(n: int, obstacles: bool, seed: int = 0, preset: str = "paper") -> dic
            if obstacles else None)
     state = sfm.State.create(np.array(scene.positions), np.array(scene.goals), desired_speed=scene.desired_speed,
                              params=params)
-    sfm.step(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2)) + [[0, 0], [1, 1]], params=params), DT,
-             obstacles=obs, params=params)  # load the kernels
+
+    def advance(s: sfm.State) -> sfm.State:
+        if preset == "crowd":
+            return sfm.step(s, DT, obstacles=obs, params=params)
+        # Issue 2's full step: all forces with both bin sets (M = 4, as the features take them), then the
+        # integration. `sfm.step` itself skips the bins (a simulation reads only the totals) and is faster.
+        forces = sfm.compute_forces(s.positions, s.velocities, s.goals, obstacles=obs, params=params,
+                                    kinds=s.kinds, desired_speed=s.desired_speed)
+        return sfm.integrate(s, forces, DT, params)
+
+    advance(sfm.State.create(np.zeros((2, 2)), np.ones((2, 2)) + [[0, 0], [1, 1]], params=params))  # load kernels
     base = peak_rss_mb()
     warmup, steps = _steps_for(n)
     for _ in range(warmup):
-        state = sfm.step(state, DT, obstacles=obs, params=params)
+        state = advance(state)
     times = []
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
     for _ in range(steps):
         t = time.perf_counter()
-        state = sfm.step(state, DT, obstacles=obs, params=params)
+        state = advance(state)
         times.append(time.perf_counter() - t)
     cpu_per_wall = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
     speed = np.linalg.norm(state.velocities, axis=1).mean()
@@ -114,11 +123,11 @@ def markdown(rows: list[dict], peers: list[dict], compile_s: dict, meta: dict) -
     lines = [
         f"Machine: {meta['machine']}; sofgan engine on {meta['threads']} threads ({meta['threading_layer']}).",
         f"Scene: counter-flow room at 0.7 agents/m², desired speed 1.3 m/s, dt = {DT} s; the obstacle variant adds",
-        "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces and",
-        "the integration for us, without the angle bins, which only the features read; with the crowd preset,",
-        "`sfm.Params.crowd()`: also contact sub-steps, walls that hold, headway, obstacles merged); ours is the",
-        "median of 3 fresh processes (range in brackets), each peer ran once in the same invocation. Command:",
-        "`python -m bench.engine`.",
+        "20 pillars of 1.0 × 0.6 m and the 4 walls (84 segments). Median ms per step (one step = all forces,",
+        "both bin sets and the integration for us, `integrate(compute_forces(...))`; with the crowd preset,",
+        "`sfm.step` with `sfm.Params.crowd()`: contact sub-steps, walls that hold, headway, obstacles merged, and",
+        "no bins, which a simulation does not read); ours is the median of 3 fresh processes (range in brackets),",
+        "each peer ran once in the same invocation. Command: `python -m bench.engine`.",
         "",
         "| N | obstacles | sofgan ms/step | sofgan crowd preset ms/step | peak RSS MB | "
         + " | ".join(f"{n} ms/step (× ours, × crowd)" for n in names) + " |",
