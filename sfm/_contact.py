@@ -451,8 +451,8 @@ def near_field(state, params, dt: float) -> NearField:
     v_max = params.max_speed_factor * float(state.desired_speed.max()) if n else 0.0
     touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if params.contact else 0.0
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
-    # The lanes are 2 r_max wide: the grid must hold every agent within hypot(lane_cutoff, 2 r_max), else the
-    # cell layout would decide whether a neighbour at the corner of a lane counts.
+    # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
+    # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.
     window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
     if n < 2 or window == 0.0:
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))

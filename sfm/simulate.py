@@ -178,6 +178,11 @@ def step(
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     _, positions, velocities, goals, kinds, desired, k = checked_inputs(
         state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed, None)
+    # From here on the state holds the checked arrays (float64, C-contiguous, one value per agent), also when
+    # it was built by hand rather than by State.create; for a created state they are the same arrays.
+    state = replace(state, positions=positions, velocities=velocities, goals=goals, kinds=kinds,
+                    desired_speed=desired,
+                    radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius))
     if params.arrival_radius > 0.0:
         desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
     near = None

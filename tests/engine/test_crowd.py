@@ -60,13 +60,22 @@ def test_a_step_reads_the_forces_of_compute_forces_bit_for_bit(params) -> None:
 
 
 def test_a_state_built_by_hand_is_checked_by_step() -> None:
-    """A `State` made without `State.create` is not validated there; `step` names its bad array."""
-    ok = sfm.State.create([[0.0, 0.0], [1.0, 0.0]], [[5.0, 0.0], [-5.0, 0.0]], params=CROWD)
+    """A `State` made without `State.create` is not validated there: `step` names its bad array, and steps
+    one with other dtypes, a list of radii or a scalar desired speed exactly as the created state."""
+    ok = sfm.State.create([[0.0, 0.0], [0.25, 0.0]], [[5.0, 0.0], [-5.0, 0.0]], params=CROWD)  # float32-exact
     bad = sfm.State(positions=np.array([[0.0, 0.0], [np.nan, 0.0]]), velocities=ok.velocities, goals=ok.goals,
                     kinds=ok.kinds, desired_speed=ok.desired_speed, ids=ok.ids)
     for params in (CROWD, sfm.Params()):
         with pytest.raises(ValueError, match="positions has NaN or inf at row 1"):
             sfm.step(bad, 0.05, params=params)
+    by_hand = sfm.State(positions=ok.positions.astype(np.float32), velocities=ok.velocities.astype(np.int64),
+                        goals=ok.goals.tolist(), kinds=[0, 0], desired_speed=1.3, ids=ok.ids, radius=[0.2, 0.2])
+    for params in (CROWD, sfm.Params()):
+        want = sfm.step(ok, 0.05, params=params)
+        got = sfm.step(by_hand, 0.05, params=params)
+        np.testing.assert_array_equal(got.positions, want.positions)
+        np.testing.assert_array_equal(got.velocities, want.velocities)
+        assert got.positions.dtype == np.float64 and isinstance(got.radius, np.ndarray)
 
 
 def test_a_walker_goes_around_a_standing_person_and_stops_on_its_goal() -> None:
