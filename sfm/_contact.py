@@ -446,16 +446,16 @@ def near_field(state, params, dt: float) -> NearField:
     from sfm.neighbors import CellGrid
 
     n = len(state)
-    lanes = params.headway_time > 0.0 and n > 1
-    r_max = float(state.radius.max()) if n else 0.0
-    v_max = params.max_speed_factor * float(state.desired_speed.max()) if n else 0.0
+    lanes = params.headway_time > 0.0
+    if n < 2 or not (lanes or params.contact):
+        return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
+    r_max = float(state.radius.max())
+    v_max = params.max_speed_factor * float(state.desired_speed.max())
     touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if params.contact else 0.0
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
     # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
     # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.
     window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
-    if n < 2 or window == 0.0:
-        return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
     grid = CellGrid.build(state.positions, window, cell=window)  # short range: cells of the window's size
     pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(n))
     ahead = np.empty(n)

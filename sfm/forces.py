@@ -95,8 +95,8 @@ def compute_forces(
     Raises:
         ValueError: naming the array and row of any NaN/inf, wrong shape, mismatched length or negative speed.
     """
-    params, positions, velocities, goals, kinds_, speed0, k_ = checked_inputs(positions, velocities, goals, obstacles,
-                                                                        params, kinds, desired_speed, k)
+    params, positions, velocities, goals, kinds_, speed0, k_ = checked_inputs(
+        positions, velocities, goals, obstacles, params, kinds, desired_speed, k)
     n = len(positions)
     headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
     thresholds = bin_thresholds(n_bins)

@@ -6,8 +6,8 @@ force kernels streaming through memory. Each row range is only as wide as the cu
 row's distance (``row_reach``), so with cells of a quarter of the cut-off an agent scans about 1.5 times
 the area of its cut-off circle instead of 2.9 times for a square of 3 x 3 cells of the cut-off's size.
 Neighbours are the agents at distance strictly below the cut-off. At constant density the work per agent
-is constant, so a step is O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding everybody: the O(N²) reference
-path, sharing every line of force code with the fast path.
+is constant, so a step is O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding
+everybody: the O(N²) reference path, sharing every line of force code with the fast path.
 """
 from __future__ import annotations
 
