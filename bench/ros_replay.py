@@ -3,11 +3,13 @@ node's RViz markers (docs/ros.md).
 
 Run with a Python that has rospy (a venv of /usr/bin/python3 made with --system-site-packages, docs/ros.md):
 
-    python -m bench.ros_replay [--frames 60] [--samples 20] [--out bench/results/ros]
+    python -m bench.ros_replay [--frames 60] [--samples 20] [--out bench/results/ros] [--cold]
 
-It starts roscore on a free loopback port, the node, ``rosbag record``, writes the frames to a bag and plays
-it at 2.5 Hz; then it reads the recording: end-to-end latency (the recorder's receive time of each
-prediction minus that of its frame), and the markers of the busiest frame drawn over the scene.
+It starts roscore on a free loopback port, the node, ``rosbag record``, writes the frames to a bag, waits
+for the node's latched ``~ready`` (the time from the node's launch to it is ``ready_s``) and plays the bag at
+2.5 Hz; then it reads the recording: end-to-end latency (the recorder's receive time of each prediction
+minus that of its frame), and the markers of the busiest frame drawn over the scene. ``--cold`` first
+deletes the checkout's Numba cache (``__pycache__/*.nbi``, ``*.nbc``): the first start after installing.
 """
 from __future__ import annotations
 
@@ -54,7 +56,11 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "ros"))
+    ap.add_argument("--cold", action="store_true", help="delete the Numba cache first (a first start)")
     args = ap.parse_args()
+    if args.cold:
+        for cached in [*ROOT.glob("**/__pycache__/*.nbi"), *ROOT.glob("**/__pycache__/*.nbc")]:
+            cached.unlink()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix="ros_replay"))
@@ -77,21 +83,35 @@ def main() -> int:
                 break
             except OSError:
                 time.sleep(0.3)
-        start([sys.executable, "-m", "learned.cli", "ros", f"_samples:={args.samples}", f"_threads:={args.threads}"])
         start(["rosbag", "record", "-O", str(tmp / "out.bag"), "/people", "/sofgan/futures", "/sofgan/markers"])
         frames = _frames(args.frames)
         _write_bag(tmp / "in.bag", frames)
-        time.sleep(10)
+        launched = time.perf_counter()
+        start([sys.executable, "-m", "learned.cli", "ros", f"_samples:={args.samples}", f"_threads:={args.threads}"])
+        ready_s = _wait_until_ready() - launched
         subprocess.run(["rosbag", "play", "--quiet", "--delay", "3", str(tmp / "in.bag")], env=env, check=True)
         time.sleep(3)
     finally:
         for p in reversed(procs):
             os.killpg(p.pid, signal.SIGINT)
             p.wait(60)
-    return _report(tmp / "out.bag", frames, out, args)
+    return _report(tmp / "out.bag", frames, out, args, ready_s)
 
 
-def _report(bag_path: Path, frames, out: Path, args) -> int:
+def _wait_until_ready() -> float:
+    """``time.perf_counter()`` when the node's latched ``~ready`` first says True."""
+    import rospy
+    from std_msgs.msg import Bool
+
+    rospy.init_node("ros_replay", anonymous=True, disable_signals=True)
+    seen: list[float] = []
+    rospy.Subscriber("/sofgan/ready", Bool, lambda m: m.data and not seen and seen.append(time.perf_counter()))
+    while not seen:
+        time.sleep(0.01)
+    return seen[0]
+
+
+def _report(bag_path: Path, frames, out: Path, args, ready_s: float) -> int:
     import rosbag
 
     received: dict[str, dict[float, float]] = {}
@@ -107,6 +127,7 @@ def _report(bag_path: Path, frames, out: Path, args) -> int:
     people, futures = received["/people"], received.get("/sofgan/futures", {})
     lat = np.array([futures[s] - people[s] for s in sorted(futures) if s in people])
     report = {"frames": len(frames), "predictions": len(futures), "samples": args.samples, "threads": args.threads,
+              "cold": args.cold, "ready_s": round(ready_s, 2),
               "latency_ms": {"p50": 1e3 * float(np.median(lat)), "p95": 1e3 * float(np.percentile(lat, 95)),
                              "p95_after_5": 1e3 * float(np.percentile(lat[5:], 95)), "max": 1e3 * float(lat.max())},
               "deadline_ms": 400.0, "over_deadline": int((lat > 0.4).sum())}

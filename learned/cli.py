@@ -297,9 +297,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-ROS_INSTALL = ("apt-get install -y --no-install-recommends ros-core python3-rospy python3-rosbag "
-               "python3-geometry-msgs python3-nav-msgs python3-visualization-msgs python3-std-msgs python3-genpy; "
-               "then run sofgan from a venv of /usr/bin/python3 made with --system-site-packages (docs/ros.md)")
+def _ros_install() -> str:
+    from learned.apps.ros import DEBIAN_PACKAGES
+
+    return (f"apt-get install -y --no-install-recommends {' '.join(DEBIAN_PACKAGES)}; then run sofgan from a venv "
+            "of /usr/bin/python3 made with --system-site-packages (docs/ros.md)")
 
 
 def _cmd_ros(args: argparse.Namespace) -> int:
@@ -307,7 +309,7 @@ def _cmd_ros(args: argparse.Namespace) -> int:
         import rospy  # noqa: F401
         import genpy  # noqa: F401
     except ImportError as exc:
-        print(f"sofgan ros: error: needs ROS 1's Python packages ({exc}); on Debian 12: {ROS_INSTALL}",
+        print(f"sofgan ros: error: needs ROS 1's Python packages ({exc}); on Debian 12: {_ros_install()}",
               file=sys.stderr)
         return 2
     from learned.apps.ros.node import run
@@ -439,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "(people_msgs/People) and ~markers (visualization_msgs/MarkerArray). Private "
                                      "parameters: _samples:=20 _sampling:=direct _weights:=zara1 _rate:=0 "
                                      "_frame_id:=map _threads:=2 _seed:=0 _forget_after:=1.0; remap topics as "
-                                     f"usual (people:=/tracker/people). Needs ROS 1: {ROS_INSTALL}.")
+                                     f"usual (people:=/tracker/people). Needs ROS 1: {_ros_install()}.")
     ros.add_argument("ros_args", nargs=argparse.REMAINDER, help="ROS remappings and _param:=value settings")
     ros.set_defaults(func=_cmd_ros)
 

@@ -118,44 +118,52 @@ CLIENT = textwrap.dedent("""
     import json, sys, time
     import numpy as np, rospy
     from geometry_msgs.msg import PoseArray
-    from learned.apps.ros.messages import people_classes, people_message
+    from std_msgs.msg import Bool
+    from learned.apps.ros.messages import people_classes
     People, Person = people_classes()
-    frames = json.loads(sys.stdin.read())
+    with open(sys.argv[1]) as f:
+        frames = json.load(f)  # [[secs, nsecs, {id: [x, y]}], ...]
     rospy.init_node("test_client", anonymous=True)
-    got = {}
-    people_got = {}
-    rospy.Subscriber("/sofgan/futures", PoseArray, lambda m: got.__setitem__(round(m.header.stamp.to_sec(), 3), m))
-    rospy.Subscriber("/sofgan/people", People, lambda m: people_got.__setitem__(round(m.header.stamp.to_sec(), 3), m))
+    got, people_got, ready = {}, {}, []
+    stamp = lambda m: (m.header.stamp.secs, m.header.stamp.nsecs)  # exact: no float in between
+    rospy.Subscriber("/sofgan/futures", PoseArray, lambda m: got.__setitem__(stamp(m), m))
+    rospy.Subscriber("/sofgan/people", People, lambda m: people_got.__setitem__(stamp(m), m))
+    rospy.Subscriber("/sofgan/ready", Bool, lambda m: ready.append(m.data))
     pub = rospy.Publisher("/people", People, queue_size=100)
-    deadline = time.time() + 120
-    while pub.get_num_connections() == 0 or time.time() < deadline - 118:
+    print("publisher up", flush=True)  # the test starts the node now
+    deadline = time.time() + 300
+    while not (ready and ready[-1]):
         if time.time() > deadline:
-            sys.exit("the node never subscribed to /people")
-        time.sleep(0.1)
-    time.sleep(1.0)
+            sys.exit(f"the node never said it was ready (got {ready})")
+        time.sleep(0.01)
     out = []
-    for i, (t, people) in enumerate(frames):
-        msg = people_message(t, people)
+    for i, (secs, nsecs, people) in enumerate(frames):
+        msg = People()
+        msg.header.frame_id, msg.header.stamp = "map", rospy.Time(secs, nsecs)
+        for name, (x, y) in people.items():
+            person = Person(name=name)
+            person.position.x, person.position.y = x, y
+            msg.people.append(person)
         sent = time.perf_counter()
-        pub.publish(msg)
-        key = round(t, 3)
-        wait = time.time() + (180 if i < 2 else 60)
+        pub.publish(msg)  # at once after "ready": no sleep, no wait for the connection
+        key = (secs, nsecs)
+        wait = time.time() + 60
         while (key not in got or key not in people_got) and time.time() < wait and i > 0:
             time.sleep(0.002)
         if key in got and key in people_got:
             m, pm = got[key], people_got[key]
             k, steps = (int(v) for v in pm.people[0].tags)
             xy = np.array([[p.position.x, p.position.y] for p in m.poses]).reshape(len(pm.people), k, steps, 2)
-            out.append({"t": t, "ids": [p.name for p in pm.people], "samples": xy.tolist(),
+            out.append({"stamp": key, "ids": [p.name for p in pm.people], "samples": xy.tolist(),
                         "latency_s": time.perf_counter() - sent, "tagnames": list(pm.people[0].tagnames)})
         else:
-            out.append({"t": t, "ids": None})
+            out.append({"stamp": key, "ids": None})
     # A bad frame (NaN position) and a repeated stamp are dropped; the node must still answer afterwards.
-    bad = People(); bad.header.frame_id = "map"; bad.header.stamp = rospy.Time.from_sec(frames[-1][0] + 0.4)
+    bad = People(); bad.header.frame_id = "map"; bad.header.stamp = rospy.Time(frames[-1][0] + 1, 0)
     p = Person(name="x"); p.position.x = float("nan"); bad.people.append(p)
     pub.publish(bad)
     time.sleep(0.5)
-    print(json.dumps(out))
+    print(json.dumps({"answers": out, "stamps_out": sorted(got), "ready": ready}))
 """)
 
 
@@ -168,25 +176,50 @@ def _zara1_frames(n: int) -> list[tuple[float, dict[str, tuple[float, float]]]]:
             for i, f in enumerate(frames)]
 
 
-def test_node_predictions_equal_the_offline_online_predictor(ros_python: Path, roscore: dict) -> None:
-    frames = _zara1_frames(12)
+def _nanosecond_stamps(n: int, seed: int = 0) -> list[tuple[int, int]]:
+    """``n`` ROS stamps 0.4 s apart from an arbitrary nanosecond, each off the grid by up to ±0.4 µs (a real
+    tracker's clock; the predictor takes frames within 1 µs of a grid time as on it): no float holds them."""
+    jitter = np.random.default_rng(seed).integers(-400, 401, n)
+    return [divmod(1_700_000_000_123_456_789 + 400_000_000 * i + int(j), 1_000_000_000) for i, j in enumerate(jitter)]
+
+
+def test_node_predictions_equal_the_offline_online_predictor(ros_python: Path, roscore: dict, tmp_path: Path) -> None:
+    """After the node's latched ``~ready``, every frame is taken (none lost: the first prediction needs the
+    first frame), every answer equals the offline predictor's bit for bit, and every output stamp is its
+    frame's stamp to the nanosecond."""
+    from types import SimpleNamespace
+
+    from learned.apps.ros.convert import stamp_seconds
+
+    stamps = _nanosecond_stamps(12)
+    frames = [(secs, nsecs, people) for (secs, nsecs), (_, people) in zip(stamps, _zara1_frames(12))]
+    (tmp_path / "frames.json").write_text(json.dumps(frames))
+    client = subprocess.Popen([str(ros_python), "-c", CLIENT, str(tmp_path / "frames.json")], env=roscore, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert client.stdout.readline().strip() == "publisher up", client.stderr.read()[-3000:]
     node = subprocess.Popen([str(ros_python), "-m", "learned.cli", "ros", "_samples:=5", "_threads:=1",
                              "_weights:=zara1", "_seed:=0"], env=roscore, cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
-        client = subprocess.run([str(ros_python), "-c", CLIENT], input=json.dumps(frames), env=roscore, cwd=ROOT,
-                                capture_output=True, text=True, timeout=900)
-        assert client.returncode == 0, client.stderr[-3000:]
-        answers = json.loads(client.stdout.strip().splitlines()[-1])
+        out, err = client.communicate(timeout=900)
+        assert client.returncode == 0, err[-3000:]
+        report = json.loads(out.strip().splitlines()[-1])
         assert node.poll() is None, "the node died (a NaN frame must be dropped, not fatal)"
     finally:
-        node.send_signal(signal.SIGINT)
+        for proc in (client, node):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
         try:
             log = node.communicate(timeout=60)[0]
         except subprocess.TimeoutExpired:
             node.kill()
             log = node.communicate()[0]
     assert "is not finite (left out)" in log, log[-2000:]  # the NaN frame was logged, the node went on
+    assert "sofgan: ready after" in log, log[-2000:]
+    assert report["ready"][-1] is True
+    answers = report["answers"]
+    # Exact stamps: each output is stamped with one input frame's stamp, to the nanosecond.
+    assert {tuple(s) for s in report["stamps_out"]} <= set(stamps), (report["stamps_out"], stamps)
 
     from learned.runtime.online import OnlinePredictor
     from learned.runtime.predictor import Predictor
@@ -194,19 +227,40 @@ def test_node_predictions_equal_the_offline_online_predictor(ros_python: Path, r
     offline = OnlinePredictor(Predictor.from_pretrained("zara1", threads=1), samples=5, seed=0)
     compared = 0
     last = None
-    for (t, people), answer in zip(frames, answers):
-        result = offline.update(t, people)
+    for (secs, nsecs, people), answer in zip(frames, answers):
+        result = offline.update(stamp_seconds(SimpleNamespace(secs=secs, nsecs=nsecs)), people)
         if result is None or result is last or len(result.ids) == 0:
-            assert answer["ids"] is None, f"the node answered at {t} s where the offline predictor has nothing new"
+            assert answer["ids"] is None, f"the node answered at {secs}.{nsecs:09d} where the offline one has nothing"
             continue
         last = result
+        assert answer["ids"] is not None, f"no answer for the frame at {secs}.{nsecs:09d} (a frame lost?)"
         assert answer["ids"] == [str(i) for i in result.ids] and answer["tagnames"] == ["samples", "steps"]
         node_samples = np.array(answer["samples"])  # [N, k, L, 2]
         np.testing.assert_array_equal(node_samples, np.transpose(result.samples, (1, 0, 2, 3)))
         compared += 1
-    assert compared >= 8
+    assert compared == len(frames) - 1  # every frame after the first: none lost after "ready"
     latency = np.array([a["latency_s"] for a in answers if a["ids"] is not None][1:])  # after the warm-up
     assert np.percentile(latency, 95) < 0.4, latency  # within the 0.4 s frame period
+
+
+WAIT_READY = textwrap.dedent("""
+    import sys, rospy
+    from std_msgs.msg import Bool
+    rospy.init_node("wait_ready", anonymous=True)
+    seen = []
+    rospy.Subscriber("/sofgan/ready", Bool, lambda m: seen.append(m.data))
+    deadline = rospy.get_time() + float(sys.argv[1])
+    while not (seen and seen[-1]) and rospy.get_time() < deadline:
+        rospy.sleep(0.05)
+    sys.exit(0 if seen and seen[-1] else f"not ready: {seen}")
+""")
+
+
+def _wait_until_ready(ros_python: Path, env: dict, seconds: float = 300) -> None:
+    """Block until the node's latched ``~ready`` says True, as a client does."""
+    out = subprocess.run([str(ros_python), "-c", WAIT_READY, str(seconds)], env=env, capture_output=True, text=True,
+                         timeout=seconds + 60)
+    assert out.returncode == 0, out.stderr[-2000:]
 
 
 BAG_WRITER = textwrap.dedent("""
@@ -244,7 +298,8 @@ def test_a_rosbag_of_zara1_played_through_the_node(ros_python: Path, roscore: di
                               cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)
     try:
-        time.sleep(10)  # the node loads its weights and warms up (play waits 3 s more: subscribers connect)
+        _wait_until_ready(ros_python, roscore)  # weights loaded, warmed up, subscribed (play waits 3 s more:
+        # its publisher is new, and a subscriber connects to it in the background)
         play = subprocess.run(["rosbag", "play", "--quiet", "--delay", "3", str(bag_in)], env=roscore, capture_output=True,
                               text=True, timeout=300)
         assert play.returncode == 0, play.stderr[-2000:]

@@ -6,6 +6,7 @@ import importlib.util
 import inspect
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,6 +26,15 @@ from learned.apps.sweep.table import build_table, to_markdown
 ROOT = Path(__file__).resolve().parents[2]
 if importlib.util.find_spec("ray") is None:  # the 'sweep' extra, which `make test` installs; not imported
     pytest.skip("needs Ray (pip install -e '.[sweep]')", allow_module_level=True)  # here: see runner.init_ray
+
+
+@pytest.fixture(autouse=True)
+def _empty_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test here, and every process it starts, gets an empty HOME of its own: Ray keeps its token in
+    ``~/.ray/auth_token`` (a local ``ray.init()`` writes it), so no test may lean on what an earlier one left."""
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
 
 
 def _grid(**tables) -> dict:
@@ -250,32 +260,50 @@ def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:
     assert [r["point"] for r in table["simulation"]] == [{"door": 1.0}]  # the finished job is in the table
 
 
-@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's socket tables")
+def _doc_commands(block: str) -> str:
+    """The shell commands of a fenced block of docs/sweep.md: continuation lines joined, comments dropped."""
+    lines = block.replace("\\\n", " ").splitlines()
+    return "\n".join(line.split("  #")[0].strip() for line in lines if line.strip() and not line.startswith("#"))
+
+
 def test_sweep_joins_a_ray_head_by_address(tmp_path: Path) -> None:
+    """docs/sweep.md's loopback head and the sweep that joins it, run as written from an empty HOME (no Ray
+    token yet), with only the temp folder and the grid file replaced."""
+    doc = (ROOT / "docs" / "sweep.md").read_text(encoding="utf-8")
+    section = doc[doc.index("**A head on one machine**"):doc.index("The head writes its address")]
+    head_block, sweep_block = re.findall(r"```\n(.*?)```", section, re.S)
     grid = tmp_path / "sim.toml"
     grid.write_text('name = "sim"\n[[simulate]]\nscenario = "counterflow"\nseeds = [0, 1]\n'
                     'fixed = { seconds = 2.0, agents_per_side = 4 }\n', encoding="utf-8")
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
-    ray_cli = Path(sys.executable).with_name("ray")
-    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", "--port=0", "--node-ip-address=127.0.0.1",
-                             "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
-                             f"--temp-dir={temp}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    def script(block: str) -> str:
+        return _doc_commands(block).replace("/tmp/sofgan-ray", temp).replace("GRID.toml", str(grid))
+    assert "ray get-auth-token --generate" in script(head_block) and "--block" in script(head_block)
+    assert not (Path.home() / ".ray").exists()  # the test's own empty HOME
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}  # ray, sofgan
+    head = subprocess.Popen(["bash", "-euc", script(head_block)], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         address_file = Path(temp) / "ray_current_cluster"
         deadline = time.monotonic() + 120
-        while not address_file.is_file() and time.monotonic() < deadline:
+        while not address_file.is_file() and time.monotonic() < deadline and head.poll() is None:
             time.sleep(0.5)
-        address = address_file.read_text().strip()
-        assert address.startswith("127.0.0.1:")
-        out = _sweep(grid, tmp_path / "runs", "--address", address).communicate(timeout=600)[0]
-        assert "2 done" in out, out
+        assert address_file.is_file(), head.communicate(timeout=30)[0][-3000:] if head.poll() is not None else ""
+        assert address_file.read_text().strip().startswith("127.0.0.1:")
+        out = subprocess.run(["bash", "-euc", script(sweep_block) + " --root runs --no-progress"], env=env,
+                             cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0 and "2 done" in out.stdout, out.stdout[-3000:] + out.stderr[-3000:]
         table = json.loads((tmp_path / "runs" / "sim" / "table.json").read_text())
         assert table["simulation"][0]["metrics"]["closest_m"]["n"] == 2
     finally:
-        head.send_signal(signal.SIGTERM)  # `ray start --block` stops what it started
-        head.wait(60)
+        if head.poll() is None:
+            os.killpg(head.pid, signal.SIGINT)  # Ctrl-C in the head's terminal: it stops what it started
+        try:
+            head.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+            raise
+    assert (Path.home() / ".ray" / "auth_token").is_file()
 
 
 def test_an_archived_table_stands_in_for_lost_job_folders(tmp_path: Path) -> None:

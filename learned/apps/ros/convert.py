@@ -4,12 +4,15 @@ Only attribute access on the messages: no rospy import, so these functions are t
 """
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Any
 
 import numpy as np
 
 import sfm
+from learned.protocol.data import DT
+from learned.runtime.online import GRID_EPS
 from sfm.maps import mask_to_polygons, ros_transform
 
 OCCUPIED = 65  # map_server's occupied_thresh 0.65, in the OccupancyGrid's 0-100 scale
@@ -30,7 +33,54 @@ def people_frame(msg: Any) -> tuple[float, dict[str, tuple[float, float]], list[
             problems.append(f"person {person.name!r} appears twice")
         else:
             detections[person.name] = (x, y)
-    return msg.header.stamp.to_sec(), detections, problems
+    return stamp_seconds(msg.header.stamp), detections, problems
+
+
+def stamp_seconds(stamp: Any) -> float:
+    """A ROS time (``secs``, ``nsecs``) in seconds, as the predictor takes it (``rospy.Time.to_sec``'s
+    arithmetic, without rospy)."""
+    return float(stamp.secs) + float(stamp.nsecs) / 1e9
+
+
+GRID_NS = round(DT * 1e9)  # the 0.4 s grid step in integer nanoseconds
+
+
+class GridStamps:
+    """Exact stamps for the predictor's grid times.
+
+    `learned.OnlinePredictor` counts time in float seconds, and a float cannot hold a ROS stamp of 1.7e9 s
+    to the nanosecond (1700000000.4 is 1700000000.400000095). The node therefore never turns a float back
+    into a stamp: a prediction from grid time τ is stamped with the frame that landed on τ (within the
+    predictor's ``GRID_EPS``), exactly as that frame's header had it, and a grid time that no frame landed
+    on (a tracker off the 0.4 s grid) with the first frame's stamp plus n · 0.4 s in integer nanoseconds.
+    """
+
+    def __init__(self, keep: int = 256) -> None:
+        self.keep = keep
+        self.t0: float | None = None  # the first frame's time, the predictor's grid origin
+        self.t0_ns = 0
+        self.times: list[float] = []  # recent frames, ascending: their float times and exact stamps
+        self.stamps: list[int] = []
+
+    def add(self, t: float, stamp: Any) -> None:
+        """Record a frame the predictor took (``t`` = `stamp_seconds` of ``stamp``)."""
+        ns = int(stamp.secs) * 1_000_000_000 + int(stamp.nsecs)
+        if self.t0 is None:
+            self.t0, self.t0_ns = t, ns
+        self.times.append(t)
+        self.stamps.append(ns)
+        del self.times[:-self.keep], self.stamps[:-self.keep]
+
+    def of(self, tau: float) -> tuple[int, int]:
+        """``(secs, nsecs)`` of grid time ``tau`` (a result's ``time``)."""
+        if self.t0 is None:
+            raise ValueError("no frame recorded yet: a grid time needs the first frame's stamp")
+        i = bisect.bisect_left(self.times, tau - GRID_EPS)
+        if i < len(self.times) and abs(self.times[i] - tau) <= GRID_EPS:
+            ns = self.stamps[i]  # the frame that landed on tau
+        else:
+            ns = self.t0_ns + round((tau - self.t0) / DT) * GRID_NS
+        return divmod(ns, 1_000_000_000)
 
 
 def yaw_of(q: Any) -> float:

@@ -6,8 +6,15 @@ Subscribes (names relative to the node's namespace, remap as usual):
 * ``map`` (``nav_msgs/OccupancyGrid``, latched, map_server's convention): the static obstacles.
 * ``odom`` (``nav_msgs/Odometry``): the robot's pose, an agent that pushes people in the engine's forces.
 
-Publishes, with the input's frame id and stamped with the time the prediction starts from (the 0.4 s grid
-time the frame completed: the frame's own stamp for a tracker at 2.5 Hz, `learned.runtime.online`):
+Publishes ``~ready`` (``std_msgs/Bool``, latched): False from the start, True once the weights are loaded,
+the kernels warmed up and the ``people`` subscriber connected to every publisher the master knows of; the
+log says "ready" at that moment. Frames published before it are not seen (a cold start takes tens of
+seconds, docs/ros.md); a client waits for it (``rospy.wait_for_message("/sofgan/ready", Bool)``).
+
+Then, with the input's frame id and stamped with the time the prediction starts from (the 0.4 s grid
+time the frame completed, `learned.runtime.online`): the frame's own stamp, exactly as its header had it,
+for a frame on the grid (a tracker at 2.5 Hz); else the first frame's stamp plus n · 0.4 s in integer
+nanoseconds (`learned.apps.ros.convert.GridStamps`):
 * ``~futures`` (``geometry_msgs/PoseArray``): N·k·12 poses, person-major, then sample, then step (0.4 s
   apart, the first 0.4 s after the stamp); the heading of each pose is its direction of travel.
 * ``~people`` (``people_msgs/People``): the N predicted people in that order (name, position, velocity),
@@ -30,7 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from learned.apps.ros.convert import future_poses, grid_obstacles, people_frame
+from learned.apps.ros.convert import GridStamps, future_poses, grid_obstacles, people_frame
+
+CONNECT_TIMEOUT = 5.0  # s: how long "ready" waits for the known publishers of `people` to connect
 
 PARAMS = {"samples": 20, "sampling": "direct", "weights": "zara1", "rate": 0.0, "frame_id": "map",
           "threads": 2, "seed": 0, "forget_after": 1.0}
@@ -44,6 +53,7 @@ class SofganNode:
     def __init__(self, rospy: Any, params: dict[str, Any]) -> None:
         from geometry_msgs.msg import Pose, PoseArray
         from nav_msgs.msg import OccupancyGrid, Odometry
+        from std_msgs.msg import Bool
         from visualization_msgs.msg import Marker, MarkerArray
 
         from learned.apps.ros.messages import people_classes
@@ -51,6 +61,10 @@ class SofganNode:
         from learned.runtime.predictor import Predictor
 
         self.rospy, self.p = rospy, params
+        self.pub_ready = rospy.Publisher("~ready", Bool, queue_size=1, latch=True)
+        self.pub_ready.publish(Bool(data=False))
+        started = time.perf_counter()
+        rospy.loginfo("sofgan: loading the weights and warming up (a cold start compiles kernels: tens of seconds)")
         self.People, self.Person = people_classes()
         self.Pose, self.PoseArray, self.Marker, self.MarkerArray = Pose, PoseArray, Marker, MarkerArray
         weights = str(params["weights"])
@@ -61,6 +75,7 @@ class SofganNode:
                                       seed=int(params["seed"]), forget_after=float(params["forget_after"]))
         self.robot: tuple[float, float] | None = None
         self.last_stamp: float | None = None
+        self.stamps = GridStamps()
         self.last_prediction = -np.inf
         self.last_result = None
         self.queue: collections.deque = collections.deque()
@@ -71,8 +86,36 @@ class SofganNode:
         self.pub_markers = rospy.Publisher("~markers", MarkerArray, queue_size=10)
         rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=1)
-        rospy.Subscriber("people", self.People, self.on_people, queue_size=100)
+        people = rospy.Subscriber("people", self.People, self.on_people, queue_size=100)
         threading.Thread(target=self.work, name="sofgan-predict", daemon=True).start()
+        self.wait_for_peers(people, self.pub_futures, self.pub_people, self.pub_markers)
+        self.pub_ready.publish(Bool(data=True))
+        rospy.loginfo(f"sofgan: ready after {time.perf_counter() - started:.1f} s, subscribed to "
+                      f"{people.resolved_name} ({people.get_num_connections()} publishers connected)")
+
+    def wait_for_peers(self, *endpoints: Any) -> None:
+        """Wait (at most `CONNECT_TIMEOUT`) until every subscriber of ``endpoints`` is connected to each
+        publisher of its topic that the master knows now, and every publisher to each such subscriber.
+        rospy connects in the background: a frame sent before that is lost, and so is an answer."""
+        import rosgraph
+
+        try:
+            publishers, subscribers, _ = rosgraph.Master(self.rospy.get_name()).getSystemState()
+        except Exception as exc:  # the master's API failing is not a reason to stay unready
+            self.rospy.logwarn(f"could not list the peers of the node's topics: {exc}")
+            return
+        def peers(end: Any) -> int:
+            table = subscribers if isinstance(end, self.rospy.Publisher) else publishers
+            return next((len(nodes) for topic, nodes in table if topic == end.resolved_name), 0)
+        known = [peers(end) for end in endpoints]
+        deadline = time.monotonic() + CONNECT_TIMEOUT
+        while (any(end.get_num_connections() < n for end, n in zip(endpoints, known))
+               and time.monotonic() < deadline):
+            time.sleep(0.01)
+        for end, n in zip(endpoints, known):
+            if end.get_num_connections() < n:
+                self.rospy.logwarn(f"{end.resolved_name}: {end.get_num_connections()} of {n} peers connected "
+                                   f"after {CONNECT_TIMEOUT} s")
 
     def on_map(self, msg: Any) -> None:
         try:
@@ -122,10 +165,11 @@ class SofganNode:
             self.rospy.logwarn(f"frame at {t:.3f} s dropped: {exc}")
             return
         self.last_stamp = t
+        self.stamps.add(t, msg.header.stamp)
         if result is None or result is self.last_result or len(result.ids) == 0:
             return  # nothing new: a frame between two grid times returns the previous prediction
         self.last_result, self.last_prediction = result, t
-        header = type(msg.header)(frame_id=msg.header.frame_id, stamp=self.rospy.Time.from_sec(result.time))
+        header = type(msg.header)(frame_id=msg.header.frame_id, stamp=self.rospy.Time(*self.stamps.of(result.time)))
         self.publish(result, header)
         self.latencies.append(time.perf_counter() - received)
 
@@ -170,8 +214,8 @@ def run(argv: list[str] | None = None) -> int:
 
     rospy.init_node("sofgan", argv=argv)
     params = {name: rospy.get_param(f"~{name}", default) for name, default in PARAMS.items()}
+    rospy.loginfo(f"sofgan: parameters {params}")
     node = SofganNode(rospy, params)
-    rospy.loginfo(f"sofgan: ready ({params})")
     rospy.spin()
     if node.latencies:
         lat = 1e3 * np.array(node.latencies)
