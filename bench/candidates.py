@@ -35,7 +35,10 @@ LATENCY_SIZES = (20, 100)
 
 def accuracy(counts, scenes, seed: int, threads: int) -> list[dict]:
     """Validation ADE/FDE per candidate count (and ``"direct"``), per scene and averaged."""
+    from dataclasses import replace
+
     from learned.model.forecast import make_forecast
+    from learned.model.options import EVALUATION_OPTIONS
     from learned.protocol.data import load_split
     from learned.protocol.evaluate import evaluate_windows
 
@@ -43,8 +46,9 @@ def accuracy(counts, scenes, seed: int, threads: int) -> list[dict]:
     windows = {s: load_split(s, "val") for s in scenes}
     for count in [*counts, "direct"]:
         direct = count == "direct"
-        forecast = make_forecast("traj", method="direct" if direct else "kmeans",
-                                 n_candidates=1000 if direct else int(count), threads=threads)
+        options = replace(EVALUATION_OPTIONS, method="direct") if direct else replace(EVALUATION_OPTIONS,
+                                                                                       n_candidates=int(count))
+        forecast = make_forecast("traj", options=options, threads=threads)
         per_scene = {}
         for s in scenes:
             t0 = time.perf_counter()

@@ -5,10 +5,11 @@ Usage::
     python -m bench.kmeans_equality --scenes hotel zara1 --kmeans-mode pedestrian
     python -m bench.kmeans_equality --scenes hotel zara1 --kmeans-mode joint
 
-Runs ``sofgan evaluate --model sofgan --sampling kmeans`` on the shipped weights with every k-means call
-made by both implementations from the same generator state. It counts the point sets whose centres are
-not bit-identical (the evaluation goes on with NumPy's, so its numbers are the table's) and prints the
-count per point dimension d.
+Runs the evaluation of ``sofgan evaluate --model sofgan --sampling kmeans`` on the shipped weights
+(`learned.model.models.Evaluation`) with a clustering function of its own (`SamplingOptions.kmeans`) that
+makes every k-means call with both implementations from the same generator state. It counts the point sets
+whose centres are not bit-identical (the evaluation goes on with NumPy's, so its numbers are the table's)
+and prints the count per point dimension d.
 """
 from __future__ import annotations
 
@@ -25,9 +26,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--kmeans-mode", default="pedestrian", choices=("pedestrian", "joint"))
     args = parser.parse_args(argv)
 
-    import learned.model.sampling as sampling
-    from learned.cli import main as cli
+    from dataclasses import replace
+
     from learned.model.kmeans import _kmeans_compiled, _kmeans_numpy
+    from learned.model.models import Evaluation
+    from learned.model.options import EVALUATION_OPTIONS
 
     sets, differ = Counter(), Counter()
 
@@ -42,9 +45,8 @@ def main(argv: list[str] | None = None) -> None:
         differ[d] += int((~(compiled == reference).all(axis=(1, 2))).sum())
         return reference
 
-    sampling.kmeans = both
-    cli(["evaluate", "--model", "sofgan", "--sampling", "kmeans", "--kmeans-mode", args.kmeans_mode,
-         "--scenes", *args.scenes, "--threads", "1", "--no-progress"])
+    sampling = replace(EVALUATION_OPTIONS, kmeans_mode=args.kmeans_mode, kmeans=both)
+    Evaluation("sofgan", sampling, threads=1, scenes=tuple(args.scenes)).run(progress=False)
     print(f"k-means mode {args.kmeans_mode}, scenes {' '.join(args.scenes)}: "
           f"{sum(differ.values())} of {sum(sets.values())} point sets differ")
     for d in sorted(sets):

@@ -31,6 +31,7 @@ def main(argv: list[str] | None = None) -> None:
 
     from learned.model.batching import WindowSet
     from learned.protocol.metrics import ade_fde
+    from learned.model.options import SamplingOptions
     from learned.runtime.inference import FastGenerator, bf16_native, sample_fast
     from learned.runtime.predictor import Predictor
 
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> None:
             for seed in range(args.seeds):
                 for p, fast in paths.items():
                     t = time.perf_counter()
-                    s = sample_fast(fast, batch, 20, method, generator=torch.Generator().manual_seed(seed))
+                    s = sample_fast(fast, batch, SamplingOptions(20, method),
+                                    generator=torch.Generator().manual_seed(seed))
                     res[p].append(ade_fde(last + s.traj, w.pred, w.seq_start_end)
                                   + ade_fde(last + s.ftraj, w.pred, w.seq_start_end))
                     print(scene, method, seed, p, np.round(res[p][-1], 4), f"{time.perf_counter() - t:.1f} s", flush=True)

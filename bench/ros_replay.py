@@ -68,7 +68,7 @@ def main() -> int:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = {**os.environ, "ROS_MASTER_URI": f"http://127.0.0.1:{port}", "ROS_IP": "127.0.0.1", "ROS_HOME": str(tmp)}
-    os.environ.update(env)
+    os.environ.update(env)  # this process is a ROS client too (it waits for ~ready): the same master
     procs = []
 
     def start(cmd, **kw):

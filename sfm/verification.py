@@ -1,13 +1,13 @@
-"""Verification scenarios for the crowd preset (issue 10; after the RiMEA guideline and JuPedSim's
-verification tests): each builds a scene, runs it with `sfm.step` and returns what it measured together
+"""Verification scenarios for the crowd preset, after the tests of the RiMEA guideline and JuPedSim's
+verification suite: each builds a scene, runs it with `sfm.step` and returns what it measured together
 with the pass criterion. `sofgan simulate --scenario NAME` runs one and prints it; `python -m
 bench.verification` runs them all and writes `docs/verification.md`'s table and pictures.
 
 Every scenario takes the parameters (default `sfm.Params.crowd`), the time step and a seed, and returns a
-`Check`. The criteria are those of issue 10. Bodies 0.2 m: no two centres closer than 0.3 m. Walls: no
-centre crosses one. Door flow: within the 1.3-1.9 P/(m s) of the literature (Seyfried et al. 2009,
-Kretz et al. 2006). Fundamental diagram: mean speed falls with density and stays within 0.25 m/s RMS of
-Weidmann (1993) over 0.5-3 P/m².
+`Check`. The criteria: bodies 0.2 m: no two centres closer than 0.3 m (an overlap of at most 0.1 m, our
+bound for a preset whose contact forces keep bodies apart). Walls: no centre crosses one. Door flow:
+within the 1.3-1.9 P/(m s) of the literature (Seyfried et al. 2009, Kretz et al. 2006). Fundamental
+diagram: mean speed falls with density and stays within 0.25 m/s RMS of Weidmann (1993) over 0.5-3 P/m².
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from sfm.params import Params
 from sfm.routes import Router
 from sfm.simulate import State, step
 
+DT = 0.05  # s: the time step every scenario runs at unless told otherwise (the suite's reference column)
 MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
 FLOW_RANGE = (1.3, 1.9)  # P/(m s), specific flow through a bottleneck, the literature's spread
 
@@ -104,7 +105,7 @@ def _walls(*segments) -> Obstacles:
 
 
 # ------------------------------------------------------------------------------------------------ scenarios
-def free_flow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def free_flow(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """RiMEA test 1: one person walks 40 m along a 2 m corridor at 1.33 m/s; 26-34 s (RiMEA: 'within the
     time the speed allows')."""
     walls = _walls([(-1, -1), (45, -1)], [(-1, 1), (45, 1)])
@@ -117,7 +118,7 @@ def free_flow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
     return Check("free flow (RiMEA 1)", 26.0 <= t <= 34.0, "40 m at 1.33 m/s in 26-34 s", {"seconds": t})
 
 
-def rotated_free_flow(params: Params, dt: float = 0.05, seed: int = 0, angle: float = 30.0) -> Check:
+def rotated_free_flow(params: Params, dt: float = DT, seed: int = 0, angle: float = 30.0) -> Check:
     """JuPedSim's rotated free flow: RiMEA 1 with the corridor and the walk turned by ``angle`` degrees. The
     time must match the unrotated run's within one step (the engine has no preferred axis)."""
     c, s_ = math.cos(math.radians(angle)), math.sin(math.radians(angle))
@@ -139,7 +140,7 @@ def rotated_free_flow(params: Params, dt: float = 0.05, seed: int = 0, angle: fl
                  "the unrotated time within one step", {"seconds": t, "unrotated_s": straight})
 
 
-def standing_person(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def standing_person(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A walker exactly behind a standing person in open space: it goes around without touching closer than
     0.3 m and stops on its goal 5 m beyond."""
     state = State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]], params=params)
@@ -149,7 +150,7 @@ def standing_person(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  "closest >= 0.3 m, goal reached", {"closest_m": closest, "goal_error_m": reached}, traj)
 
 
-def narrow_corridor(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def narrow_corridor(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A standing person in a 0.7 m corridor (two bodies need 0.8 m): the walker behind never passes."""
     walls = _walls([(-5, -0.35), (20, -0.35)], [(-5, 0.35), (20, 0.35)])
     state = State.create([[0.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [3.0, 0.0]], params=params)
@@ -160,7 +161,7 @@ def narrow_corridor(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  "never passes, closest >= 0.3 m, stays inside", {"closest_m": closest, "passed": not behind}, traj)
 
 
-def overtaking(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def overtaking(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A 1.6 m/s walker exactly behind a 0.8 m/s one: it overtakes without coming closer than 0.3 m."""
     state = State.create([[0.0, 0.0], [1.5, 0.0]], [[40.0, 0.0], [40.0, 0.0]], [[1.6, 0.0], [0.8, 0.0]],
                          desired_speed=np.array([1.6, 0.8]), params=params)
@@ -170,7 +171,7 @@ def overtaking(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"closest_m": closest, "overtook": ahead}, traj)
 
 
-def offset_overtaking(params: Params, dt: float = 0.05, seed: int = 0, offset: float = 0.25) -> Check:
+def offset_overtaking(params: Params, dt: float = DT, seed: int = 0, offset: float = 0.25) -> Check:
     """JuPedSim's offset overtaking: as `overtaking` with the slow walker ``offset`` m to the side (less than
     two radii: their bodies would still collide on a straight line)."""
     state = State.create([[0.0, 0.0], [1.5, offset]], [[40.0, 0.0], [40.0, offset]], [[1.6, 0.0], [0.8, 0.0]],
@@ -181,7 +182,7 @@ def offset_overtaking(params: Params, dt: float = 0.05, seed: int = 0, offset: f
                  {"closest_m": closest, "overtook": ahead}, traj)
 
 
-def around_pillar(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def around_pillar(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """JuPedSim's goal around a pillar: a walker whose straight path to its goal, 4 m beyond a 1 m x 1 m
     pillar, runs through the pillar's centre. Routed (`sfm.Router`), it goes around and stops on the goal,
     and its centre never enters the pillar. (On the forces alone it stops in front of the pillar, where the
@@ -204,7 +205,7 @@ def around_pillar(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"goal_error_m": reached, "inside_pillar": entered}, traj)
 
 
-def counterflow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def counterflow(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """15 against 15 in a 4 m corridor."""
     rng = np.random.default_rng(seed)
     left, right = place(rng, 15, -6, -1, -1.5, 1.5), place(rng, 15, 1, 6, -1.5, 1.5)
@@ -216,7 +217,7 @@ def counterflow(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"closest_m": closest, "wall_crossings": crossed}, traj)
 
 
-def bottleneck(params: Params, dt: float = 0.05, seed: int = 0, width: float = 1.0, agents: int = 100,
+def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0, agents: int = 100,
                seconds: float = 90.0) -> Check:
     """``agents`` people through a door of ``width`` m in a thin wall: the specific flow between the 10th and
     the 70th passage, closest approach and wall crossings."""
@@ -232,12 +233,12 @@ def bottleneck(params: Params, dt: float = 0.05, seed: int = 0, width: float = 1
     lo, hi = 10, min(70, len(times) - 1)
     flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo else 0.0
     crossed = crossings(traj, 0.0, gap=(-h, h))
-    ok = FLOW_RANGE[0] <= flow <= FLOW_RANGE[1] and crossed == 0 and (dt != 0.05 or closest >= MIN_GAP)
+    ok = FLOW_RANGE[0] <= flow <= FLOW_RANGE[1] and crossed == 0 and (dt != DT or closest >= MIN_GAP)
     return Check(f"bottleneck {width:g} m", ok, "1.3-1.9 P/(m s), no wall crossed, closest >= 0.3 m at dt 0.05",
                  {"flow": flow, "through": int(len(times)), "closest_m": closest, "wall_crossings": crossed}, traj)
 
 
-def pillar_exit(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def pillar_exit(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """50 people whose exit is hidden behind a flat pillar, routed around it (`sfm.Router`): all get out."""
     from shapely.geometry import box
 
@@ -271,7 +272,7 @@ def _routed_exit(state: State, router: Router, walls: Obstacles, region, seconds
     return outside
 
 
-def corner(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def corner(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """RiMEA test 6: 20 people walk along a 2 m corridor that turns left by 90 degrees, routed around the
     corner: all arrive, and nobody leaves the corridor (passes through a wall)."""
     from shapely.geometry import Polygon
@@ -286,7 +287,7 @@ def corner(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"arrived": len(router.arrived), "outside": outside})
 
 
-def two_rooms(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def two_rooms(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """After RiMEA test 12: 150 people in a 10 m x 10 m room leave through a 1 m x 5 m corridor into a second
     room of the same size and on to its far side. Thin walls; routes around them. All 150 must arrive and
     nobody may be outside the walkable area at any step."""
@@ -303,7 +304,7 @@ def two_rooms(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  "150 of 150 arrive, nobody outside", {"arrived": len(router.arrived), "outside": outside})
 
 
-def demographics(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
+def demographics(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """RiMEA test 7: 50 adults get walking speeds from the guideline's distribution for 20-50-year-olds
     (uniform between 1.2 and 1.6 m/s here, a stand-in for its table). Walking apart in the open, each must
     keep its own speed: the measured speeds follow the assigned ones (within 2 %)."""
@@ -320,7 +321,7 @@ def demographics(params: Params, dt: float = 0.05, seed: int = 0) -> Check:
                  {"worst_relative_error": worst, "mean_speed": float(measured.mean())})
 
 
-def large_room(params: Params, dt: float = 0.05, seed: int = 0, agents: int = 1000) -> Check:
+def large_room(params: Params, dt: float = DT, seed: int = 0, agents: int = 1000) -> Check:
     """RiMEA test 9: ``agents`` people leave a 30 m x 20 m room through four 1 m exits, two in each long
     wall near the corners, each person to its nearest exit; then again with the exits of one wall closed.
     The guideline expects the second evacuation to take about twice as long: the ratio must be 1.6-2.4."""
@@ -379,7 +380,7 @@ def _room_crossings(p0: np.ndarray, p1: np.ndarray, doors) -> int:
     return count
 
 
-def fundamental_diagram(params: Params, dt: float = 0.05, seed: int = 0,
+def fundamental_diagram(params: Params, dt: float = DT, seed: int = 0,
                         densities: tuple = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)) -> Check:
     """Mean speed against density in a periodic 20 m x 4 m corridor (agents leaving at x = 20 m come back at
     x = 0; ghosts copied across the seam so that nobody sees an edge), averaged over the second 10 s of a
@@ -394,7 +395,7 @@ def fundamental_diagram(params: Params, dt: float = 0.05, seed: int = 0,
                  numbers)
 
 
-def corridor_speed(density: float, params: Params, dt: float = 0.05, seed: int = 0, length: float = 20.0,
+def corridor_speed(density: float, params: Params, dt: float = DT, seed: int = 0, length: float = 20.0,
                    width: float = 4.0, seconds: float = 20.0) -> float:
     """Mean speed, m/s, of uni-directional flow at ``density`` P/m² in the periodic corridor of
     `fundamental_diagram` (a jittered lattice at t = 0)."""
@@ -431,8 +432,8 @@ SCENARIOS: dict[str, Callable[..., Check]] = {
     "overtaking": overtaking,
     "offset-overtaking": offset_overtaking,
     "counterflow": counterflow,
-    "bottleneck-1m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 1.0),
-    "bottleneck-2m": lambda params, dt=0.05, seed=0: bottleneck(params, dt, seed, 2.0, agents=150),
+    "bottleneck-1m": lambda params, dt=DT, seed=0: bottleneck(params, dt, seed, 1.0),
+    "bottleneck-2m": lambda params, dt=DT, seed=0: bottleneck(params, dt, seed, 2.0, agents=150),
     "around-pillar": around_pillar,
     "pillar-exit": pillar_exit,
     "corner": corner,

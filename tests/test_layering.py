@@ -1,10 +1,16 @@
 """Imports run one way (docs/architecture.md): no import cycle in `sfm/`, `learned/` or `bench/`, and in
 `learned/` no layer imports a higher one. Every import statement counts, also those inside functions,
 under ``if TYPE_CHECKING:`` and relative ones; the graph is read from the source (AST), nothing is imported.
+
+Besides the imports: the library (`sfm/` and the layers of `learned/` below `learned.apps`) never writes the
+process environment (settings arrive as parameters); `bench/` never monkeypatches (a benchmark goes through
+the library's own parameters); and no module of `sfm/` or `learned/` refers to "issue N", which users
+cannot read.
 """
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -26,6 +32,8 @@ LAYERS = (
     ("bench",),
 )
 TORCH_FREE = ("sfm", "learned.protocol", "learned.features")  # NumPy (+ sfm) only
+LIBRARY = ("sfm", "learned.protocol", "learned.features", "learned.model", "learned.runtime")  # no env writes
+ISSUE_REFERENCE = re.compile(r"\bissues?\s*#?\s*\d+", re.IGNORECASE)
 
 
 def _module_name(path: Path) -> tuple[str, bool]:
@@ -156,6 +164,66 @@ def torch_users(outside: Mapping[str, Iterable[str]]) -> list[str]:
     return sorted(bad)
 
 
+def _is_environ(node: ast.AST) -> bool:
+    """``os.environ`` or a bare ``environ`` (``from os import environ``)."""
+    return ((isinstance(node, ast.Attribute) and node.attr == "environ") or
+            (isinstance(node, ast.Name) and node.id == "environ"))
+
+
+def environment_writes(source: str) -> list[int]:
+    """Lines of ``source`` that change the process environment: ``os.environ[k] = v`` (also ``del``, ``+=``),
+    ``os.environ.update/setdefault/pop/popitem/clear(...)``, ``os.putenv``, ``os.unsetenv``."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        targets: list[ast.AST] = []
+        if isinstance(node, (ast.Assign, ast.Delete)):
+            targets = node.targets
+        elif isinstance(node, (ast.AugAssign, ast.AnnAssign)):
+            targets = [node.target]
+        if any(isinstance(t, ast.Subscript) and _is_environ(t.value) for t in targets):
+            lines.append(node.lineno)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            f = node.func
+            if _is_environ(f.value) and f.attr in ("update", "setdefault", "pop", "popitem", "clear", "__setitem__"):
+                lines.append(node.lineno)
+            if isinstance(f.value, ast.Name) and f.value.id == "os" and f.attr in ("putenv", "unsetenv"):
+                lines.append(node.lineno)
+    return sorted(set(lines))
+
+
+def monkeypatches(source: str) -> list[int]:
+    """Lines of ``source`` that replace a name inside an imported module or class (``module.f = g``,
+    ``setattr(module, ...)``) or use ``unittest.mock``'s patching."""
+    tree = ast.parse(source)
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported |= {(a.asname or a.name).split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            imported |= {a.asname or a.name for a in node.names}
+    lines = []
+    for node in ast.walk(tree):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
+            node, (ast.AugAssign, ast.AnnAssign)) else []
+        for t in targets:
+            base = t.value if isinstance(t, ast.Attribute) else None
+            while isinstance(base, ast.Attribute):
+                base = base.value
+            if isinstance(base, ast.Name) and base.id in imported:
+                lines.append(node.lineno)
+        if isinstance(node, ast.Call):
+            f = node.func
+            if (isinstance(f, ast.Name) and f.id == "setattr" and node.args and isinstance(node.args[0], ast.Name)
+                    and node.args[0].id in imported):
+                lines.append(node.lineno)
+            if (isinstance(f, ast.Attribute) and f.attr in ("patch", "setattr") and isinstance(f.value, ast.Name)
+                    and f.value.id in ("mock", "monkeypatch")) or (isinstance(f, ast.Name) and f.id == "patch"):
+                lines.append(node.lineno)
+        if isinstance(node, ast.ImportFrom) and node.module == "unittest.mock":
+            lines.append(node.lineno)
+    return sorted(set(lines))
+
+
 @pytest.fixture(scope="module")
 def graph() -> tuple[dict[str, set[str]], dict[str, set[str]]]:
     return import_graph(_sources())
@@ -197,6 +265,27 @@ def test_at_most_six_modules_directly_in_learned() -> None:
     assert len(list((ROOT / "learned").glob("*.py"))) <= 6
 
 
+def test_the_library_never_writes_the_environment() -> None:
+    """Settings reach the library as parameters (``data_root=``, ``threads=``); only an entry point that owns
+    its process (`learned.cli`, `learned.apps`, `bench`) may set thread or socket variables before torch or
+    Ray loads, and says why there."""
+    bad = {m: environment_writes(src) for m, (_, src) in _sources().items()
+           if any(m == p or m.startswith(p + ".") for p in LIBRARY)}
+    assert {m: lines for m, lines in bad.items() if lines} == {}
+
+
+def test_bench_never_monkeypatches() -> None:
+    bad = {m: monkeypatches(src) for m, (_, src) in _sources().items() if m == "bench" or m.startswith("bench.")}
+    assert {m: lines for m, lines in bad.items() if lines} == {}
+
+
+def test_no_issue_numbers_in_the_code() -> None:
+    """Users read the code and docs/, not our issue tracker: a criterion or a reason is stated, not cited."""
+    bad = {m: [i + 1 for i, line in enumerate(src.splitlines()) if ISSUE_REFERENCE.search(line)]
+           for m, (_, src) in _sources().items() if not m.startswith("bench")}
+    assert {m: lines for m, lines in bad.items() if lines} == {}
+
+
 # ---------------------------------------------------------------------------- the checker itself
 def _synthetic(modules: Mapping[str, str]) -> dict[str, tuple[bool, str]]:
     return {m.removesuffix(".__init__"): (m.endswith(".__init__"), src) for m, src in modules.items()}
@@ -225,3 +314,15 @@ def test_checker_flags_cycles_and_torch() -> None:
     edges, outside = import_graph(sources)
     assert edges["sfm.forces"] == {"sfm.params"} and outside["sfm.forces"] == {"torch"}
     assert torch_users(outside) == ["sfm.forces"] and outside["sfm.params"] == {"learned"}
+
+
+def test_checker_flags_environment_writes_monkeypatches_and_issue_numbers() -> None:
+    env = ("import os\nfrom os import environ\nos.environ['A'] = '1'\nos.environ.setdefault('B', '2')\n"
+           "environ.update(C='3')\ndel os.environ['A']\nos.putenv('D', '4')\nx = os.environ.get('E')\n")
+    assert environment_writes(env) == [3, 4, 5, 6, 7]
+    patch = ("import learned.model.sampling as sampling\nfrom learned.model import kmeans\nfrom unittest import mock\n"
+             "sampling.kmeans = print\nkmeans.impl.fn = print\nsetattr(sampling, 'x', 1)\nmock.patch('a.b')\n"
+             "local = object()\nlocal.attr = 1\n")
+    assert monkeypatches(patch) == [4, 5, 6, 7]
+    assert ISSUE_REFERENCE.search("criteria of issue 10") and ISSUE_REFERENCE.search("Issues #3")
+    assert not ISSUE_REFERENCE.search("no issue here; 10 agents")

@@ -39,6 +39,7 @@ def run_replay(
     seed: int = 0,
     gif_frames: int = 60,
     progress: bool = False,
+    data_root: str | Path | None = None,
 ) -> dict:
     """Replay ``scene``'s test sequence through `OnlinePredictor`; print a summary, write the pictures.
 
@@ -50,6 +51,7 @@ def run_replay(
         samples, sampling, threads, precision, seed: of the predictor.
         gif_frames: frames in the GIF (0: no GIF).
         progress: a progress bar.
+        data_root: the ETH/UCY folder (default `learned.protocol.data.data_root`).
 
     Returns:
         The summary (as written to ``summary.json``).
@@ -60,7 +62,7 @@ def run_replay(
 
     if frames is not None and frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
-    windows = load_split(scene, "test")
+    windows = load_split(scene, "test", root=data_root)
     table = windows.tables[0]
     n_frames = len(table.frames) if frames is None else min(frames, len(table.frames))
     obstacles = scene_obstacles(scene, "mask")

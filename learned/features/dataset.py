@@ -79,7 +79,8 @@ OBSTACLE_CHOICES: Final = ("mask", "map", "none")
 # The scene whose obstacles act on each sequence. Train/val splits hold other scenes' sequences, and each
 # file feels its own scene's obstacles. crowds_zara03 was filmed by the ZARA camera (OpenTraj gives it the
 # same H.txt as zara01/02); 87 % of its positions fall on zara2's walkable pixels (zara1's: 87.2 %).
-# uni_examples has no reference frame and its view is not documented (Y-Net issue #46), so it gets none.
+# uni_examples has no reference frame and its view is not documented (Y-Net's tracker:
+# https://github.com/HarshayuGirase/Human-Path-Prediction/issues/46), so it gets none.
 SEQUENCE_SCENE: Final[dict[str, str | None]] = {
     "biwi_eth": "eth",
     "biwi_hotel": "hotel",

@@ -34,6 +34,8 @@ import numpy as np
 from numba import njit
 
 MapFn = Callable[[Callable, Sequence], object]
+KmeansFn = Callable[..., np.ndarray]
+"""`kmeans`'s signature: ``(points [B, N, d], k, rng, *, map_fn=None) -> centres [B, k, d]``."""
 """``map_fn(fn, items)``: calls ``fn`` on every item, possibly on worker threads (e.g. an executor's map)."""
 
 

@@ -16,29 +16,14 @@ window, as a direct sample is.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import torch
 
 from learned.model.batching import Batch, WindowSet
-from learned.model.kmeans import MapFn, kmeans
+from learned.model.kmeans import KmeansFn, MapFn, kmeans
 from learned.model.networks import Generator, goal_path_baseline, shared_randn
-
-SAMPLING_METHODS = ("kmeans", "direct")
-KMEANS_MODES = ("pedestrian", "joint", "matched")
-GOAL_SOURCES = ("prior", "posterior", "truth")
-PATH_KINDS = ("generator", "baseline")
-KmeansMode = Literal["pedestrian", "joint", "matched"]
-GoalSource = Literal["prior", "posterior", "truth"]
-PathKind = Literal["generator", "baseline"]
-# The evaluation's default: one latent and noise draw per window and sample, k-means of a window's goal
-# candidates as one point per draw. Chosen on zara1 validation (two-stage model, 1000 -> 20): scene mode
-# 0.417/0.899 m against 0.549/1.275 per pedestrian and 0.444/0.972 matched; agent mode 0.195/0.348 against
-# 0.194/0.346 and 0.195/0.346 (docs/results.md).
-EVALUATION_KMEANS_MODE: KmeansMode = "joint"
-N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
-Method = Literal["kmeans", "direct"]
+from learned.model.options import SamplingOptions
 
 
 # ---------------------------------------------------------------------------------------------- sampling
@@ -55,82 +40,36 @@ class Samples:
     ftraj: np.ndarray
 
 
-@dataclass(frozen=True)
-class SamplingOptions:
-    """What test-time sampling draws, checked once when made (`sample`, `learned.runtime.inference.sample_fast`,
-    `learned.runtime.predictor.Predictor` and `learned.runtime.online.OnlinePredictor` all take their options
-    through it, so they reject the same values with the same messages; the messages use the predictors'
-    names, ``samples`` for k and ``sampling`` for the method).
-
-    Attributes:
-        k: samples (or clusters) per pedestrian.
-        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
-        n_candidates: candidates clustered by ``"kmeans"`` (at least k).
-        kmeans_mode: how ``"kmeans"`` clusters CVAE goal candidates (None: the model's default; see `sample`).
-        goal_source: ``"prior"``, or the labelled oracles ``"posterior"`` and ``"truth"`` (see `sample`).
-        path: ``"generator"``, or ``"baseline"``: the constant-acceleration path to each goal (see `sample`).
-    """
-
-    k: int = 20
-    method: Method = "direct"
-    n_candidates: int = N_CANDIDATES
-    kmeans_mode: KmeansMode | None = None
-    goal_source: GoalSource = "prior"
-    path: PathKind = "generator"
-
-    def __post_init__(self) -> None:
-        if isinstance(self.k, (bool, np.bool_)) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
-            raise ValueError(f"samples must be a positive integer, got {self.k!r}")
-        if self.method not in SAMPLING_METHODS:
-            raise ValueError(f"sampling must be one of {SAMPLING_METHODS}, got {self.method!r}")
-        if self.method == "kmeans" and self.n_candidates < self.k:
-            raise ValueError(f"n_candidates ({self.n_candidates}) must be >= samples ({self.k})")
-        if self.kmeans_mode is not None and self.kmeans_mode not in KMEANS_MODES:
-            raise ValueError(f"kmeans_mode must be one of {KMEANS_MODES}, got {self.kmeans_mode!r}")
-        if self.goal_source not in GOAL_SOURCES:
-            raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
-        if self.path not in PATH_KINDS:
-            raise ValueError(f"path must be one of {PATH_KINDS}, got {self.path!r}")
-
-    @property
-    def plain(self) -> bool:
-        """No explicit k-means mode, no oracle goals, no baseline path: the model's own test-time sampling."""
-        return self.kmeans_mode is None and self.goal_source == "prior" and self.path == "generator"
-
-
 def sample(
     model: Generator,
     data: WindowSet,
-    k: int = 20,
-    method: Method = "direct",
+    options: SamplingOptions = SamplingOptions(),
     *,
     generator: torch.Generator | None = None,
     rng: np.random.Generator | None = None,
-    n_candidates: int = N_CANDIDATES,
     rows_per_chunk: int = 4096,
     kmeans_chunk: int = 128,
     candidate_dtype: torch.dtype | None = None,
     device: torch.device | str = "cpu",
-    kmeans_mode: KmeansMode | None = None,
-    goal_source: GoalSource = "prior",
-    path: PathKind = "generator",
 ) -> Samples:
-    """k samples for every pedestrian of ``data``.
+    """``options.k`` samples for every pedestrian of ``data``.
 
     Args:
         model: a generator (put in eval mode here; restored afterwards).
         data: the pedestrians.
-        k: samples (or clusters) per pedestrian.
-        method: ``"direct"`` or ``"kmeans"`` (see the module docstring).
+        options: what to draw (`learned.model.options.SamplingOptions`): k, the method (``"direct"`` or
+            ``"kmeans"``, see the module docstring), the candidates clustered by ``"kmeans"``, and the
+            k-means mode, goal source and path described below.
         generator: torch source of latents and noise.
         rng: NumPy source of the k-means seeding (default: seeded from ``generator``).
-        n_candidates: candidates clustered by ``kmeans``.
         rows_per_chunk: generator rows per forward pass (direct sampling, and trajectory candidates);
             bounds the memory.
         kmeans_chunk: pedestrians whose CVAE goal candidates are clustered together (``kmeans`` with a CVAE).
         candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
             ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
         device: where the model runs.
+
+    The options' fields beyond k, method and candidates:
         kmeans_mode: how the samples of a window's pedestrians relate, for CVAE models (ignored without a
             CVAE; None: as the model was trained, ``"joint"`` when it shares latents per window, else
             ``"pedestrian"``). ``"pedestrian"``: independent latents and noise, and ``kmeans`` clusters each
@@ -144,7 +83,10 @@ def sample(
         path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
             (`learned.model.networks.goal_path_baseline`; both trajectories are that path).
     """
-    opts = SamplingOptions(k, method, n_candidates, kmeans_mode, goal_source, path)
+    opts = options
+    if not isinstance(opts, SamplingOptions):
+        raise ValueError(f"options must be a learned.model.options.SamplingOptions, got {type(opts).__name__}")
+    k, method, n_candidates = opts.k, opts.method, opts.n_candidates
     if (opts.goal_source != "prior" or opts.path != "generator") and model.cvae is None:
         raise ValueError("oracle goals and the goal baseline path need a model with a CVAE")
     if rng is None:
@@ -191,18 +133,19 @@ def window_chunks(seq_start_end: np.ndarray, max_peds: int) -> list[tuple[int, i
 
 
 def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray | None = None,
-            map_fn: MapFn | None = None) -> np.ndarray:
+            map_fn: MapFn | None = None, kmeans_fn: KmeansFn = kmeans) -> np.ndarray:
     """k-means centres ``[k, n, d]`` of ``candidates [N, n, d]`` (N draws for each of n pedestrians).
 
     Without ``window_of``, each pedestrian's N points are clustered alone. With ``window_of [n]`` (draws
     shared per window), a window's pedestrians are clustered jointly: draw j of a window is one point of
     dimension ``d · size``, so centre j is a joint configuration of the whole window, as its samples are
     (windows are zero-padded to the largest one: padding adds the same zeros to every point and centre and
-    changes no distance). ``map_fn``: as `kmeans`'s (point sets on worker threads; the same result).
+    changes no distance). ``map_fn``: as `kmeans`'s (point sets on worker threads; the same result);
+    ``kmeans_fn``: the clustering (`SamplingOptions.kmeans`).
     """
     N, n, d = candidates.shape
     if window_of is None:
-        return kmeans(candidates.transpose(1, 0, 2), k, rng, map_fn=map_fn).transpose(1, 0, 2)
+        return kmeans_fn(candidates.transpose(1, 0, 2), k, rng, map_fn=map_fn).transpose(1, 0, 2)
     window_of = np.asarray(window_of, dtype=np.int64)
     W = int(window_of.max()) + 1
     first = np.full(W, n, dtype=np.int64)
@@ -211,12 +154,13 @@ def cluster(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of:
     size = int(pos.max()) + 1
     joint = np.zeros((W, size, N, d), dtype=candidates.dtype)
     joint[window_of, pos] = candidates.transpose(1, 0, 2)
-    centres = kmeans(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng, map_fn=map_fn)  # [W, k, size*d]
+    centres = kmeans_fn(joint.transpose(0, 2, 1, 3).reshape(W, N, size * d), k, rng, map_fn=map_fn)  # [W, k, size*d]
     centres = centres.reshape(W, k, size, d)[window_of, :, pos]  # [n, k, d]
     return centres.transpose(1, 0, 2)
 
 
-def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray) -> np.ndarray:
+def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, window_of: np.ndarray,
+                    kmeans_fn: KmeansFn = kmeans) -> np.ndarray:
     """Per-pedestrian k-means centres ``[k, n, d]``, ordered so that centre j of a window's pedestrians is one
     coherent configuration of the window.
 
@@ -229,8 +173,8 @@ def cluster_matched(candidates: np.ndarray, k: int, rng: np.random.Generator, wi
     """
     from scipy.optimize import linear_sum_assignment
 
-    own = cluster(candidates, k, rng)  # [k, n, d]
-    joint = cluster(candidates, k, rng, window_of)  # [k, n, d]
+    own = cluster(candidates, k, rng, kmeans_fn=kmeans_fn)  # [k, n, d]
+    joint = cluster(candidates, k, rng, window_of, kmeans_fn=kmeans_fn)  # [k, n, d]
     cost = ((own.transpose(1, 0, 2)[:, :, None] - joint.transpose(1, 0, 2)[:, None]) ** 2).sum(-1)  # [n, k, k]
     out = np.empty_like(own)
     for p in range(own.shape[1]):
@@ -252,14 +196,15 @@ def _sample_chunk(model: Generator, batch: Batch, opts: SamplingOptions, generat
     if model.cvae is not None:
         cand = model.cvae.sample_prior(batch.X_r, n_candidates, generator, dtype=candidate_dtype,
                                        window_of=share)  # [N_c, n, 2]
-        goals = torch.from_numpy(cluster(cand.double().cpu().numpy(), k, rng, share_np)).to(batch.X_r)
+        goals = torch.from_numpy(cluster(cand.double().cpu().numpy(), k, rng, share_np,
+                                         kmeans_fn=opts.kmeans)).to(batch.X_r)
         out = model.run(batch, goals, model.noise(k, n, generator, batch.X_rel, batch.window_of))
         return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
     out = model(batch, n_candidates, generator, posterior=False)
     res = []
     for tr in (out.traj, out.ftraj):
         pts = tr.reshape(n_candidates, n, -1).double().cpu().numpy()
-        res.append(cluster(pts, k, rng, share_np).reshape(k, n, -1, 2))  # [k, n, L, 2]
+        res.append(cluster(pts, k, rng, share_np, kmeans_fn=opts.kmeans).reshape(k, n, -1, 2))  # [k, n, L, 2]
     return res[0], res[1]
 
 
@@ -282,7 +227,8 @@ def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptio
         if method == "kmeans":
             c = cand.double().cpu().numpy()
             w = None if share is None else share.cpu().numpy()
-            centres = (cluster_matched(c, k, rng, w) if mode == "matched" else cluster(c, k, rng, w))
+            centres = (cluster_matched(c, k, rng, w, opts.kmeans) if mode == "matched"
+                       else cluster(c, k, rng, w, kmeans_fn=opts.kmeans))
             goals = torch.from_numpy(centres).to(batch.X_r)
         else:
             goals = cand

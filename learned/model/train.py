@@ -53,6 +53,7 @@ from learned.model.checkpoint import (GENERATOR_FILE, STATE_FILE, WEIGHTS_ROOT, 
                                       save_training_state)
 from learned.model.goals import GoalTrainConfig, fit_goal_module, history_columns, set_test_scale
 from learned.model.networks import Discriminator, DiscriminatorConfig, Generator, GeneratorConfig, config_dict
+from learned.model.options import SamplingOptions
 from learned.model.sampling import sample
 from learned.model.threads import torch_threads
 from learned.protocol.metrics import ade_fde
@@ -301,8 +302,8 @@ def validate(G: Generator, data: WindowSet, config: TrainConfig, device: torch.d
     """Scene-mode (and agent-mode) mADE/mFDE of ``config.val_samples`` direct samples, seed ``val_seed``,
     for both trajectories. Does not touch the training RNG."""
     gen = torch.Generator().manual_seed(config.val_seed)
-    s = sample(G, data, config.val_samples, "direct", generator=gen, rng=np.random.default_rng(config.val_seed),
-               device=device)
+    s = sample(G, data, SamplingOptions(config.val_samples, "direct"), generator=gen,
+               rng=np.random.default_rng(config.val_seed), device=device)
     gt = data.tensors["future"].double().numpy()
     sse = data.seq_start_end
     ade, fde = ade_fde(s.traj, gt, sse, mode="scene")
@@ -369,9 +370,11 @@ def saved_config(out_dir: str | Path) -> TrainConfig:
     return TrainConfig(**read_training_meta(Path(out_dir) / STATE_FILE)["config"])
 
 
-def load_data(scene: str, config: TrainConfig) -> tuple[WindowSet, WindowSet]:
-    """Training and validation windows of ``scene`` (cached features)."""
-    kw = dict(min_peds=config.min_peds, obstacles=config.obstacles, n_bins=config.generator.n_bins)
+def load_data(scene: str, config: TrainConfig, data_root: str | Path | None = None) -> tuple[WindowSet, WindowSet]:
+    """Training and validation windows of ``scene`` (cached features; ``data_root``: the trajectories' folder,
+    default `learned.protocol.data.data_root`)."""
+    kw = dict(min_peds=config.min_peds, obstacles=config.obstacles, n_bins=config.generator.n_bins,
+              data_root=data_root)
     return WindowSet.from_split(scene, "train", **kw), WindowSet.from_split(scene, "val", **kw)
 
 
@@ -389,6 +392,7 @@ def train(
     data: tuple[WindowSet, WindowSet] | None = None,
     overwrite: bool = False,
     stage: Literal["both", "goal", "generator"] = "both",
+    data_root: str | Path | None = None,
 ) -> TrainResult:
     """Train SoFGAN on ``scene``'s leave-one-out split.
 
@@ -404,20 +408,23 @@ def train(
         device: where the networks run.
         max_steps: stop (after saving the state) once this many optimizer steps are done in total, as an
             interruption would; None runs all epochs.
-        data: (train, val) windows instead of loading ``scene`` (tests).
+        data: (train, val) windows instead of loading ``scene`` (tests; `load_data` with another data folder).
         overwrite: start afresh even though ``out_dir`` holds a training state (otherwise a ValueError:
             an hours-long run is not thrown away by a forgotten ``--resume``).
         stage: ``"goal"`` stops after stage 1 of ``goal_stage="separate"`` (the goal module, kept in
             ``goal_stage.safetensors``, which a later run of both stages reuses instead of retraining it);
             ``"generator"`` requires that file and trains stage 2 only; ``"both"`` does what is missing.
+        data_root: the ETH/UCY folder the split is read from (default `learned.protocol.data.data_root`).
     """
     with torch_threads(threads):
-        return _train(scene, config, out_dir, resume, seed, progress, device, max_steps, data, overwrite, stage)
+        return _train(scene, config, out_dir, resume, seed, progress, device, max_steps, data, overwrite, stage,
+                      data_root)
 
 
 def _train(scene: str, config: TrainConfig | None, out_dir: str | Path | None, resume: bool, seed: int,
            progress: bool, device: torch.device | str, max_steps: int | None,
-           data: tuple[WindowSet, WindowSet] | None, overwrite: bool, stage: str) -> TrainResult:
+           data: tuple[WindowSet, WindowSet] | None, overwrite: bool, stage: str,
+           data_root: str | Path | None = None) -> TrainResult:
     from tqdm import tqdm
 
     t_start = time.perf_counter()
@@ -430,7 +437,7 @@ def _train(scene: str, config: TrainConfig | None, out_dir: str | Path | None, r
                          "or another --out")
     if config is None:
         config = saved_config(out) if resume else TrainConfig()
-    train_set, val_set = data if data is not None else load_data(scene, config)
+    train_set, val_set = data if data is not None else load_data(scene, config, data_root)
     nets = build_nets(config, device, seed)
     gen = torch.Generator().manual_seed(seed)
     st = _State()
@@ -634,7 +641,8 @@ def _plot(out: Path, history: list[dict]) -> None:
 
 
 def profile_steps(scene: str, config: TrainConfig | None = None, steps: int = 30, threads: int = 2, seed: int = 0,
-                  *, warmup: int = 3, data: tuple[WindowSet, WindowSet] | None = None) -> dict:
+                  *, warmup: int = 3, data: tuple[WindowSet, WindowSet] | None = None,
+                  data_root: str | Path | None = None) -> dict:
     """Time `train_step` on ``scene``'s training batches (nothing is written).
 
     Returns:
@@ -644,12 +652,12 @@ def profile_steps(scene: str, config: TrainConfig | None = None, steps: int = 30
     """
     config = config if config is not None else TrainConfig()
     with torch_threads(threads):
-        return _profile_steps(scene, config, steps, threads, seed, warmup, data)
+        return _profile_steps(scene, config, steps, threads, seed, warmup, data, data_root)
 
 
 def _profile_steps(scene: str, config: TrainConfig, steps: int, threads: int, seed: int, warmup: int,
-                   data: tuple[WindowSet, WindowSet] | None) -> dict:
-    train_set, val_set = data if data is not None else load_data(scene, config)
+                   data: tuple[WindowSet, WindowSet] | None, data_root: str | Path | None = None) -> dict:
+    train_set, val_set = data if data is not None else load_data(scene, config, data_root)
     nets = build_nets(config, "cpu", seed)
     gen = torch.Generator().manual_seed(seed)
     groups = train_set.pack(train_set.epoch_order(gen), config.batch_size)

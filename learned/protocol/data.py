@@ -15,7 +15,7 @@ Protocol (Social GAN's `TrajectoryDataset`, made exact):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import os
 from pathlib import Path
 from typing import Final, Sequence
@@ -182,6 +182,8 @@ class Windows:
         tables: one `FrameTable` per file: every pedestrian present at every frame.
         obs_len: observed steps.
         pred_len: predicted steps.
+        scene, split, root: where `load_split` read them from (the leave-one-out scene, ``train``/``val``/
+            ``test`` and the data folder); None for windows of other files (`load_files`, `windows`).
     """
 
     traj: np.ndarray
@@ -194,6 +196,9 @@ class Windows:
     tables: tuple[FrameTable, ...]
     obs_len: int = OBS_LEN
     pred_len: int = PRED_LEN
+    scene: str | None = None
+    split: str | None = None
+    root: Path | None = None
 
     def __post_init__(self) -> None:
         seq_len = self.obs_len + self.pred_len
@@ -468,6 +473,8 @@ def load_split(
         skip: stride between window starts in unique frames.
 
     Returns:
-        `Windows` of all files of the split (sorted by name), packed in that order.
+        `Windows` of all files of the split (sorted by name), packed in that order, carrying ``scene``,
+        ``split`` and the data folder they came from.
     """
-    return load_files(split_files(scene, split, root), min_peds=min_peds, skip=skip)
+    windows = load_files(split_files(scene, split, root), min_peds=min_peds, skip=skip)
+    return replace(windows, scene=scene, split=split, root=data_root(root))

@@ -31,7 +31,8 @@ import numpy as np
 import torch
 
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, SamplingOptions, cluster
+from learned.model.options import SamplingOptions
+from learned.model.sampling import cluster
 from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 
 Precision = Literal["auto", "bf16", "fp32", "exact"]
@@ -387,45 +388,51 @@ def shares_latents(model: Generator) -> bool:
     return getattr(model.config, "latent_sharing", "pedestrian") == "window"
 
 
-def _cluster(cand: np.ndarray, k: int, rng: np.random.Generator, joint: bool,
+def _cluster(cand: np.ndarray, opts: SamplingOptions, rng: np.random.Generator, joint: bool,
              pool: ThreadPoolExecutor | None = None) -> np.ndarray:
     """k-means centres ``[k, n, d]`` of ``cand [N, n, d]``: per pedestrian (their point sets spread over the
     pool's threads), or (``joint``) of the whole scene as one window, as `learned.model.sampling` clusters
     shared draws."""
     map_fn = None if pool is None else (lambda fn, items: _map(pool, fn, list(items)))
-    return cluster(cand, k, rng, np.zeros(cand.shape[1], np.int64) if joint else None, map_fn=map_fn)
+    return cluster(cand, opts.k, rng, np.zeros(cand.shape[1], np.int64) if joint else None, map_fn=map_fn,
+                   kmeans_fn=opts.kmeans)
 
 
 def sample_fast(
     fast: FastGenerator,
     batch,
-    k: int = 20,
-    method: str = "direct",
+    options: SamplingOptions = SamplingOptions(),
     *,
     generator: torch.Generator | None = None,
     rng: np.random.Generator | None = None,
-    n_candidates: int = N_CANDIDATES,
     kmeans_chunk: int = 128,
     pool: ThreadPoolExecutor | None = None,
 ) -> FastSamples:
-    """k samples of every pedestrian of ``batch`` (one scene) through ``fast``.
+    """``options.k`` samples of every pedestrian of ``batch`` (one scene) through ``fast``.
 
     The random numbers are those of `learned.model.sampling.sample` on the same pedestrians as ONE chunk, drawn
     through the model's own methods in the same order (rng seed, goals or goal candidates, noise), so for a
     scene that fits one chunk of `learned.model.sampling.sample` (20 direct samples: up to 204 pedestrians; k-means:
     up to 128) the two draw the same samples; with ``"fp32"`` they then agree to float32 rounding. The
-    LSTMs run in blocks of pedestrians on ``pool``; the result does not depend on it.
+    LSTMs run in blocks of pedestrians on ``pool``; the result depends on it only through float32 rounding (a
+    block's matrix products may round differently from the whole's: a few 1e-7 m).
 
     Args:
         fast: the fast path of the model.
         batch: a `learned.model.batching.Batch` of the scene's pedestrians (one window when the model shares
             latents per window).
-        k, method, generator, rng, n_candidates: as `learned.model.sampling.sample`.
+        options: as `learned.model.sampling.sample`: k, the method and the candidates; the model's own
+            sampling only (`SamplingOptions.plain`: no k-means mode, oracle goals or baseline path).
+        generator, rng: as `learned.model.sampling.sample`.
         kmeans_chunk: pedestrians clustered together; more of them are clustered in parallel chunks, each
             chunk seeded by its own child of ``rng`` (``Generator.spawn``).
         pool: worker threads, or None.
     """
-    opts = SamplingOptions(k, method, n_candidates)
+    opts = options
+    if not isinstance(opts, SamplingOptions) or not opts.plain:
+        raise ValueError("sample_fast draws the model's own sampling: pass SamplingOptions without kmeans_mode, "
+                         f"oracle goals or the baseline path (learned.model.sampling.sample has them), got {opts!r}")
+    k, method = opts.k, opts.method
     timings = Timings()
     t0 = time.perf_counter()
     if rng is None:
@@ -460,7 +467,7 @@ def _clustered_paths(fast: FastGenerator, batch, opts: SamplingOptions, generato
     t2 = time.perf_counter()
     for part, dest in (("traj", traj), ("ftraj", ftraj)):
         tr = torch.cat([getattr(o, part) for o in outs], 1)
-        dest[:] = _cluster(tr.reshape(N, P, -1).double().numpy(), opts.k, rng, joint, pool).reshape(dest.shape)
+        dest[:] = _cluster(tr.reshape(N, P, -1).double().numpy(), opts, rng, joint, pool).reshape(dest.shape)
     timings.network += t2 - t1
     timings.kmeans += time.perf_counter() - t2
 
@@ -509,10 +516,10 @@ def _kmeans_goals(fast: FastGenerator, X_r: torch.Tensor, z: torch.Tensor, opts:
     step = P if joint else max(1, kmeans_chunk)
     starts = list(range(0, P, step))
     if len(starts) == 1:  # one chunk: the seeding draws of learned.model.sampling.sample
-        centres = [_cluster(cand, opts.k, rng, joint, pool)]
+        centres = [_cluster(cand, opts, rng, joint, pool)]
     else:  # chunks in parallel (the compiled k-means releases the GIL), each seeded by its own child of rng
         rngs = rng.spawn(len(starts))
-        centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], opts.k, rngs[j], joint),
+        centres = _map(pool, lambda j: _cluster(cand[:, starts[j]: starts[j] + step], opts, rngs[j], joint),
                        list(range(len(starts))))
     goals = torch.from_numpy(np.concatenate(centres, axis=1)).float()
     timings.kmeans += time.perf_counter() - t2

@@ -40,9 +40,10 @@ from dataclasses import replace
 import numpy as np
 
 from learned.features.tracks import StepForces
-from learned.model.sampling import N_CANDIDATES, SamplingOptions
+from learned.model.options import N_CANDIDATES
 from learned.protocol.data import DT
-from learned.runtime.predictor import ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id
+from learned.runtime.predictor import (ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id,
+                                      sampling_options)
 
 GRID_EPS = 1e-6  # s: a frame this close to a grid time is on it (float time stamps of a regular tracker)
 
@@ -151,7 +152,7 @@ class OnlinePredictor:
             raise ValueError(f"predictor must be a learned.Predictor, got {type(predictor).__name__}")
         if not (isinstance(forget_after, (int, float)) and math.isfinite(forget_after) and forget_after > 0):
             raise ValueError(f"forget_after must be a positive number of seconds, got {forget_after!r}")
-        self.options = SamplingOptions(samples, sampling, n_candidates)  # checked before any frame
+        self.options = sampling_options(None, samples, sampling, n_candidates)  # checked before any frame
         self.predictor = predictor
         self.obstacles = predictor.obstacles if obstacles is None else as_obstacles(obstacles)
         self.forget_after = float(forget_after)
@@ -273,7 +274,6 @@ class OnlinePredictor:
         seed = int(np.random.SeedSequence([self._entropy, n]).generate_state(1, np.uint64)[0] >> np.uint64(1))
         result = self.predictor.predict(
             people.pos, mask=people.valid, robots=robots.pos, robot_mask=robots.valid, obstacles=self.obstacles,
-            samples=self.options.k, sampling=self.options.method, seed=seed, time=tau,
-            n_candidates=self.options.n_candidates, step_cache=self.step_cache)
+            options=self.options, seed=seed, time=tau, step_cache=self.step_cache)
         return replace(result, ids=tuple(people.ids[r] for r in result.ids),
                        skipped=tuple(people.ids[r] for r in result.skipped))

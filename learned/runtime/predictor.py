@@ -36,7 +36,8 @@ from learned.features.tracks import PADDINGS, Padding, StepForces, scene_feature
 from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
-from learned.model.sampling import N_CANDIDATES, SamplingOptions, sample
+from learned.model.options import N_CANDIDATES, SamplingOptions
+from learned.model.sampling import sample
 from learned.protocol.data import DT
 from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
 
@@ -369,13 +370,14 @@ class Predictor:
         obstacles: ObstaclesLike = None,
         robots=None,
         robot_mask: np.ndarray | None = None,
-        samples: int = 20,
-        sampling: str = "direct",
+        samples: int | None = None,
+        sampling: str | None = None,
         seed: int | None = None,
         time: float = 0.0,
         targets=None,
-        n_candidates: int = N_CANDIDATES,
+        n_candidates: int | None = None,
         step_cache: StepForces | None = None,
+        options: SamplingOptions | None = None,
     ) -> PredictionResult:
         """k samples of the next 12 positions (0.4 s apart) of every track observed now.
 
@@ -394,13 +396,15 @@ class Predictor:
                 ``[R, 2]`` (present now only, at rest), ``[R, T, 2]`` on the history's grid (with
                 ``robot_mask``), or a mapping ``{robot_id: [T_r, 2]}`` aligned like a mapping history.
             robot_mask: ``[R, T]`` bool for ``[R, T, 2]`` robots.
-            samples: k.
-            sampling: ``"direct"`` (k generator samples) or ``"kmeans"`` (``n_candidates`` CVAE goals
-                clustered into k, SPEC 6).
+            samples: k (default 20).
+            sampling: ``"direct"`` (k generator samples; the default) or ``"kmeans"`` (``n_candidates`` CVAE
+                goals clustered into k, SPEC 6).
             seed: seeds the samples; None draws a fresh seed (reported in the result).
             time: s, the time of the last step (only for the result's time stamps).
             targets: the ids to predict (default: every track that can be); the others are context.
-            n_candidates: for ``"kmeans"``.
+            n_candidates: for ``"kmeans"`` (default 1000).
+            options: the three above as one `learned.model.options.SamplingOptions` (what `OnlinePredictor`
+                passes), instead of them.
             step_cache: a `learned.features.tracks.StepForces` kept between calls on a sliding history:
                 the engine's forces of a step seen before are taken from it (the same result; what
                 `OnlinePredictor` does).
@@ -409,7 +413,7 @@ class Predictor:
             ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
                 an int or a str.
         """
-        opts = SamplingOptions(samples, sampling, n_candidates)
+        opts = sampling_options(options, samples, sampling, n_candidates)
         with self._lock:
             return self._predict(history, mask, obstacles, robots, robot_mask, opts, seed, time, targets,
                                  step_cache)
@@ -464,14 +468,28 @@ class Predictor:
         gen = torch.Generator().manual_seed(seed)
         if self._fast is None:
             t2 = perf_counter()
-            s = sample(self.model, WindowSet.from_batch(batch), opts.k, opts.method, generator=gen,
-                       n_candidates=opts.n_candidates)
+            s = sample(self.model, WindowSet.from_batch(batch), opts, generator=gen)
             timings["network"] = perf_counter() - t2
             return s.traj, s.ftraj
-        s = sample_fast(self._fast, batch, opts.k, opts.method, generator=gen, n_candidates=opts.n_candidates,
-                        pool=pool)
+        s = sample_fast(self._fast, batch, opts, generator=gen, pool=pool)
         timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
         return s.traj, s.ftraj
+
+
+def sampling_options(options: SamplingOptions | None, samples: int | None = None, sampling: str | None = None,
+                     n_candidates: int | None = None) -> SamplingOptions:
+    """The options of a prediction: ``options`` whole, or made (and checked) from a caller's three
+    keywords, with the predictor's defaults (20 samples, direct, 1000 candidates) for those left out."""
+    loose = {"samples": samples, "sampling": sampling, "n_candidates": n_candidates}
+    if options is not None:
+        given = [name for name, value in loose.items() if value is not None]
+        if given:
+            raise ValueError(f"pass either options or {', '.join(given)}, not both")
+        if not isinstance(options, SamplingOptions):
+            raise ValueError(f"options must be a learned.model.options.SamplingOptions, got {type(options).__name__}")
+        return options
+    return SamplingOptions(20 if samples is None else samples, "direct" if sampling is None else sampling,
+                           N_CANDIDATES if n_candidates is None else n_candidates)
 
 
 def _check_time_and_seed(time, seed) -> int:

@@ -18,8 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learned.apps.sweep.grid import RESULT_FILE, parse_grid
-from learned.apps.sweep.job import evaluate_argv
+from learned.apps.sweep.grid import RESULT_FILE, evaluation_of, parse_grid
 from learned.apps.sweep.simulations import SCENARIOS, engine_params
 from learned.apps.sweep.table import build_table, to_markdown
 
@@ -86,13 +85,18 @@ def test_bad_grids_are_named(tmp_path: Path, data: dict, match: str) -> None:
         parse_grid(data, tmp_path)
 
 
-def test_evaluate_options_become_the_command_line(tmp_path: Path) -> None:
-    argv = evaluate_argv("eth", {"model": "sofgan", "bf16_candidates": True, "kmeans_mode": "joint"}, "w.st", 1,
-                         tmp_path / "e.json")
-    assert argv[argv.index("--kmeans-mode") + 1] == "joint" and "--bf16-candidates" in argv
-    assert "--bf16-candidates" not in evaluate_argv("eth", {"bf16_candidates": False}, "w", 1, tmp_path / "e")
+def test_evaluate_options_become_the_evaluation() -> None:
+    from learned.model.options import SamplingOptions
+
+    ev = evaluation_of("eth", {"model": "sofgan", "bf16_candidates": True, "kmeans_mode": "pedestrian",
+                               "sampling": "direct"}, "w.st", 1)
+    assert (ev.model, ev.scenes, ev.weights, ev.threads, ev.bf16_candidates) == ("sofgan", ("eth",), "w.st", 1, True)
+    assert ev.sampling == SamplingOptions(20, "direct", kmeans_mode="pedestrian")
+    assert not evaluation_of("eth", {"bf16_candidates": False}, "w", 1).bf16_candidates
     with pytest.raises(ValueError, match="set by the sweep"):
-        evaluate_argv("eth", {"scenes": "hotel"}, "w", 1, tmp_path / "e.json")
+        evaluation_of("eth", {"scenes": "hotel"}, "w", 1)
+    with pytest.raises(ValueError, match="unknown evaluation option"):
+        evaluation_of("eth", {"kmeans": "joint"}, "w", 1)
 
 
 def test_non_finite_values_are_left_out_and_counted() -> None:

@@ -20,6 +20,7 @@ from learned.model.checkpoint import (
 )
 from learned.model.networks import CVAEConfig, Discriminator, Generator, GeneratorConfig, config_dict
 from learned.model.sampling import sample
+from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 
 CONFIGS = [GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32))), GeneratorConfig(goal_input="force"),
@@ -52,8 +53,8 @@ def test_round_trip_gives_identical_predictions(tmp_path: Path, cfg: GeneratorCo
         assert ka == kb and torch.equal(a, b)
     data = synthetic_set([2, 5, 1], seed=7)
     for method in ("direct", "kmeans"):
-        a = sample(G, data, 20, method, generator=torch.Generator().manual_seed(4), n_candidates=60)
-        b = sample(H, data, 20, method, generator=torch.Generator().manual_seed(4), n_candidates=60)
+        a = sample(G, data, SamplingOptions(20, method, n_candidates=60), generator=torch.Generator().manual_seed(4))
+        b = sample(H, data, SamplingOptions(20, method, n_candidates=60), generator=torch.Generator().manual_seed(4))
         assert np.array_equal(a.traj, b.traj) and np.array_equal(a.ftraj, b.ftraj)
 
 

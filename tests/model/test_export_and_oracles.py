@@ -17,6 +17,7 @@ from learned.protocol.formats import read_jmm, write_jmm
 from learned.protocol.metrics import ade_fde
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, goal_path_baseline
 from learned.model.sampling import sample
+from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 
 SMALL_G = GeneratorConfig(embedding_dim=16, encoder_hidden=32, decoder_hidden=48, noise_dim=8,
@@ -92,24 +93,24 @@ def test_goal_oracles_and_the_baseline_path(pinned_model: Generator) -> None:
     gt = data.tensors["future"].double().numpy()
     sse = data.seq_start_end
     gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
-    truth = sample(pinned_model, data, 5, "direct", generator=gen(), goal_source="truth")
+    truth = sample(pinned_model, data, SamplingOptions(5, "direct", goal_source="truth"), generator=gen())
     end = (data.tensors["g_r_GT"] - data.tensors["X_r"][:, -1]).double().numpy()
     np.testing.assert_allclose(truth.traj[:, :, -1], np.broadcast_to(end, truth.traj[:, :, -1].shape), atol=1e-5)
     assert ade_fde(truth.traj, gt, sse, mode="agent")[1] < 1e-5  # true goal: FDE zero
-    base = sample(pinned_model, data, 5, "kmeans", generator=gen(), rng=np.random.default_rng(0),
-                  n_candidates=50, path="baseline")
+    base = sample(pinned_model, data, SamplingOptions(5, "kmeans", n_candidates=50, path="baseline"),
+                  generator=gen(), rng=np.random.default_rng(0))
     b = data.peds(0, data.num_peds)
     goals = torch.from_numpy(base.traj[:, :, -1]).float() + b.X_r[None, :, -1]
     ref, _ = goal_path_baseline(b.X_rel[:, -1], goals - b.X_r[None, :, -1], 12)
     np.testing.assert_allclose(base.traj, ref.double().numpy(), atol=1e-5)
     np.testing.assert_array_equal(base.traj, base.ftraj)
-    post = sample(pinned_model, data, 5, "direct", generator=gen(), goal_source="posterior")
+    post = sample(pinned_model, data, SamplingOptions(5, "direct", goal_source="posterior"), generator=gen())
     assert np.isfinite(post.traj).all() and not np.allclose(post.traj, truth.traj)
     for mode in ("pedestrian", "joint", "matched"):
-        s = sample(pinned_model, data, 5, "kmeans", generator=gen(), rng=np.random.default_rng(0), n_candidates=50,
-                   kmeans_mode=mode)
+        s = sample(pinned_model, data, SamplingOptions(5, "kmeans", n_candidates=50, kmeans_mode=mode),
+                   generator=gen(), rng=np.random.default_rng(0))
         assert s.traj.shape == (5, data.num_peds, 12, 2) and np.isfinite(s.traj).all()
     with pytest.raises(ValueError, match="kmeans_mode"):
-        sample(pinned_model, data, 5, "kmeans", kmeans_mode="window")
+        sample(pinned_model, data, SamplingOptions(5, "kmeans", kmeans_mode="window"))
     with pytest.raises(ValueError, match="goal_source"):
-        sample(pinned_model, data, 5, "direct", goal_source="future")
+        sample(pinned_model, data, SamplingOptions(5, "direct", goal_source="future"))

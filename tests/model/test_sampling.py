@@ -9,6 +9,7 @@ torch = pytest.importorskip("torch")
 from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, config_dict
 from learned.model.kmeans import _kmeans_compiled, _kmeans_numpy, kmeans
 from learned.model.sampling import sample
+from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 
 SMALL = GeneratorConfig(cvae=CVAEConfig(decoder_dims=(32, 16, 32)))
@@ -85,11 +86,11 @@ def test_kmeans_centres_are_the_means_of_their_clusters() -> None:
 def test_sample_shapes_and_seeding(cfg: GeneratorConfig, method: str) -> None:
     G = _model(cfg)
     data = synthetic_set([1, 4, 2], seed=5)
-    s = sample(G, data, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=100)
+    s = sample(G, data, SamplingOptions(20, method, n_candidates=100), generator=torch.Generator().manual_seed(0))
     assert s.traj.shape == s.ftraj.shape == (20, 7, 12, 2) and np.isfinite(s.traj).all()
-    again = sample(G, data, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=100)
+    again = sample(G, data, SamplingOptions(20, method, n_candidates=100), generator=torch.Generator().manual_seed(0))
     np.testing.assert_array_equal(s.traj, again.traj)
-    other = sample(G, data, 20, method, generator=torch.Generator().manual_seed(1), n_candidates=100)
+    other = sample(G, data, SamplingOptions(20, method, n_candidates=100), generator=torch.Generator().manual_seed(1))
     assert not np.array_equal(s.traj, other.traj)
     for p in range(7):  # 20 distinct samples per pedestrian
         assert len(np.unique(np.round(s.traj[:, p, -1], 6), axis=0)) == 20
@@ -106,8 +107,8 @@ def test_kmeans_sampling_runs_the_generator_on_the_cluster_centres_of_the_goals(
         return run(batch, goals, noise)
 
     G.run = spy
-    sample(G, data, 20, "kmeans", generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0),
-           n_candidates=300)
+    sample(G, data, SamplingOptions(20, "kmeans", n_candidates=300),
+           generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0))
     goals = seen["goals"]
     assert goals.shape == (20, 5, 2)
     # the centres are cluster means of 300 candidates: inside their spread, and 20 distinct per pedestrian
@@ -125,8 +126,8 @@ def test_predictions_do_not_read_the_future() -> None:
     changed.tensors["future"] = data.tensors["future"] + 10.0
     changed.tensors["g_r_GT"] = data.tensors["g_r_GT"] - 10.0
     for method in ("direct", "kmeans"):
-        a = sample(G, data, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=50)
-        b = sample(G, changed, 20, method, generator=torch.Generator().manual_seed(0), n_candidates=50)
+        a = sample(G, data, SamplingOptions(20, method, n_candidates=50), generator=torch.Generator().manual_seed(0))
+        b = sample(G, changed, SamplingOptions(20, method, n_candidates=50), generator=torch.Generator().manual_seed(0))
         np.testing.assert_array_equal(a.traj, b.traj)
 
 
@@ -195,11 +196,11 @@ def test_window_shared_sampling_gives_twins_in_a_window_the_same_samples(method:
         t[1] = t[0]
         t[4] = t[0]
     twins = type(data)(tensors=tensors, seq_start_end=data.seq_start_end)
-    s = sample(G, twins, 20, method, generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0),
-               n_candidates=60)
+    s = sample(G, twins, SamplingOptions(20, method, n_candidates=60),
+               generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0))
     assert np.isfinite(s.traj).all() and s.traj.shape == (20, 5, 12, 2)
     np.testing.assert_allclose(s.traj[:, 1], s.traj[:, 0], atol=1e-6)  # same inputs, same draws
     assert np.abs(s.traj[:, 4] - s.traj[:, 0]).max() > 1e-3  # same inputs, other window's draws
-    again = sample(G, twins, 20, method, generator=torch.Generator().manual_seed(0),
-                   rng=np.random.default_rng(0), n_candidates=60)
+    again = sample(G, twins, SamplingOptions(20, method, n_candidates=60),
+                   generator=torch.Generator().manual_seed(0), rng=np.random.default_rng(0))
     np.testing.assert_array_equal(s.traj, again.traj)

@@ -12,6 +12,7 @@ from learned.model.checkpoint import WEIGHTS_ROOT, load_generator, read_generato
 from learned.model.sampling import sample
 from learned.protocol.data import SCENES
 from learned.protocol.metrics import ade_fde
+from learned.model.options import SamplingOptions
 
 
 @pytest.mark.parametrize("scene", SCENES)
@@ -34,7 +35,7 @@ def test_shipped_weights_predict_their_test_windows(scene: str) -> None:
     part = data.peds(0, peds)
     subset = WindowSet(tensors={k: v[:peds] for k, v in data.tensors.items()},
                        seq_start_end=part.seq_start_end.numpy())
-    s = sample(G, subset, 20, "direct", generator=torch.Generator().manual_seed(0))
+    s = sample(G, subset, SamplingOptions(20, "direct"), generator=torch.Generator().manual_seed(0))
     assert np.isfinite(s.traj).all() and np.isfinite(s.ftraj).all()
     gt = subset.tensors["future"].double().numpy()
     # the best of 20 beats standing still and constant velocity (the last observed step repeated)

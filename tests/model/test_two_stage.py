@@ -19,6 +19,7 @@ from learned.model.goals import GoalTrainConfig, fit_goal_module, goal_diagnosti
 from learned.model.networks import CVAEConfig, GeneratorConfig, Generator, GoalCVAE, goal_path_baseline
 from learned.model.sampling import cluster, cluster_matched, sample
 from learned.model.train import TrainConfig, train, two_stage_config
+from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 from tests.network_reference import decode_reference
 
@@ -176,7 +177,7 @@ def test_separate_stages_train_write_reuse_and_resume(tmp_path: Path) -> None:
     assert G.config.cvae.test_variance == pytest.approx(report["scale"] ** 2)
     assert G.metadata["goal_stage"]["scale"] == report["scale"]
     # the kept generator's samples end on its goals, which come from the frozen stage-1 module
-    s = sample(G, val_set, 4, "direct", generator=torch.Generator().manual_seed(0))
+    s = sample(G, val_set, SamplingOptions(4, "direct"), generator=torch.Generator().manual_seed(0))
     assert np.isfinite(s.traj).all()
     # stage 1 is reused, not retrained, by a second run in the same folder; an interrupted run resumes exactly
     b1 = train("syn", config, tmp_path / "b", data=(train_set, val_set), progress=False, max_steps=3)

@@ -12,6 +12,7 @@ from learned.model.networks import CVAEConfig, Generator, GeneratorConfig, confi
 from learned.model.sampling import sample
 from learned.runtime import inference as I
 from learned.runtime._lstm_kernels import _tanh, dense_bf16, lstm_step_bf16, lstm_step_f32
+from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 
 SMALL_CVAE = CVAEConfig(decoder_dims=(32, 16, 32))
@@ -130,19 +131,20 @@ def test_prior_goals_equal_sample_prior() -> None:
 @pytest.mark.parametrize("name", ["cvae-offset", "goal-force"])
 def test_sample_fast_draws_what_sample_draws(method: str, name: str) -> None:
     """One scene (one chunk of learned.model.sampling.sample): the same samples, to float32 rounding, whatever
-    the number of worker threads."""
+    the number of worker threads (the pool's blocks of rows may round a matrix product differently from the
+    whole: up to 5e-7 m seen here, depending on torch's own thread count)."""
     G = _gen(VARIANTS[name])
     data = synthetic_set([7], seed=6)
-    kw = dict(n_candidates=60)
-    ref = sample(G, data, 10, method, generator=torch.Generator().manual_seed(11), **kw)
+    opts = SamplingOptions(10, method, n_candidates=60)
+    ref = sample(G, data, opts, generator=torch.Generator().manual_seed(11))
     fast = I.FastGenerator(G, "fp32")
     batch = data.peds(0, data.num_peds)
-    one = I.sample_fast(fast, batch, 10, method, generator=torch.Generator().manual_seed(11), **kw)
+    one = I.sample_fast(fast, batch, opts, generator=torch.Generator().manual_seed(11))
     with ThreadPoolExecutor(2) as pool:
-        two = I.sample_fast(fast, batch, 10, method, generator=torch.Generator().manual_seed(11), pool=pool, **kw)
+        two = I.sample_fast(fast, batch, opts, generator=torch.Generator().manual_seed(11), pool=pool)
     np.testing.assert_allclose(one.traj, ref.traj, atol=2e-5)
     np.testing.assert_allclose(one.ftraj, ref.ftraj, atol=5e-5)
-    np.testing.assert_array_equal(one.traj, two.traj)
+    np.testing.assert_allclose(one.traj, two.traj, rtol=0, atol=2e-6)
     assert one.timings.network > 0 and (method == "direct") == (one.timings.kmeans == 0)
 
 
@@ -177,8 +179,10 @@ def test_bf16_path_stays_close_to_fp32() -> None:
     G = _gen(VARIANTS["cvae-offset"])
     data = synthetic_set([40], seed=7)
     batch = data.peds(0, data.num_peds)
-    a = I.sample_fast(I.FastGenerator(G, "fp32"), batch, 20, generator=torch.Generator().manual_seed(0))
-    b = I.sample_fast(I.FastGenerator(G, "bf16"), batch, 20, generator=torch.Generator().manual_seed(0))
+    a = I.sample_fast(I.FastGenerator(G, "fp32"), batch, SamplingOptions(20),
+                      generator=torch.Generator().manual_seed(0))
+    b = I.sample_fast(I.FastGenerator(G, "bf16"), batch, SamplingOptions(20),
+                      generator=torch.Generator().manual_seed(0))
     # Per-sample positions move by bfloat16 rounding only (millimetres), never by a different draw.
     err = np.linalg.norm(a.traj - b.traj, axis=-1)
     assert err.mean() < 0.01 and err.max() < 0.1
@@ -193,16 +197,19 @@ def test_fast_generator_refuses_a_training_model() -> None:
 
 
 def test_kmeans_chunks_in_parallel_give_the_serial_result() -> None:
+    """Chunks clustered on the pool, each with its own child of the rng: the serial centres, to the float32
+    rounding of the network's blocks (test_sample_fast_draws_what_sample_draws); a chunk clustered with
+    another seed or in another order would be off by centimetres."""
     G = _gen(VARIANTS["cvae-offset"])
     data = synthetic_set([10], seed=8)
     batch = data.peds(0, data.num_peds)
     fast = I.FastGenerator(G, "fp32")
-    kw = dict(n_candidates=50, kmeans_chunk=3)
-    serial = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(2), **kw)
+    opts, kw = SamplingOptions(5, "kmeans", n_candidates=50), dict(kmeans_chunk=3)
+    serial = I.sample_fast(fast, batch, opts, generator=torch.Generator().manual_seed(2), **kw)
     with ThreadPoolExecutor(2) as pool:
-        parallel = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(2), pool=pool, **kw)
-    np.testing.assert_array_equal(serial.traj, parallel.traj)
-    other = I.sample_fast(fast, batch, 5, "kmeans", generator=torch.Generator().manual_seed(3), **kw)
+        parallel = I.sample_fast(fast, batch, opts, generator=torch.Generator().manual_seed(2), pool=pool, **kw)
+    np.testing.assert_allclose(serial.traj, parallel.traj, rtol=0, atol=2e-6)
+    other = I.sample_fast(fast, batch, opts, generator=torch.Generator().manual_seed(3), **kw)
     assert not np.array_equal(serial.traj, other.traj)
 
 
@@ -213,7 +220,7 @@ def test_latents_shared_per_window_are_drawn_as_sample_draws_them(method: str) -
         pytest.skip("this model version has no latent_sharing")
     G = _gen(GeneratorConfig(latent_sharing="window", cvae=SMALL_CVAE))
     data = synthetic_set([6], seed=9)
-    ref = sample(G, data, 8, method, generator=torch.Generator().manual_seed(4), n_candidates=40)
-    out = I.sample_fast(I.FastGenerator(G, "fp32"), data.peds(0, 6), 8, method,
-                        generator=torch.Generator().manual_seed(4), n_candidates=40)
+    ref = sample(G, data, SamplingOptions(8, method, n_candidates=40), generator=torch.Generator().manual_seed(4))
+    out = I.sample_fast(I.FastGenerator(G, "fp32"), data.peds(0, 6), SamplingOptions(8, method, n_candidates=40),
+                        generator=torch.Generator().manual_seed(4))
     np.testing.assert_allclose(out.traj, ref.traj, atol=2e-5)

@@ -18,6 +18,7 @@ from learned.model.sampling import sample
 from learned.protocol.data import DT, load_split
 from learned.runtime.inference import bf16_native
 from learned.runtime.predictor import PredictionResult, as_obstacles
+from learned.model.options import SamplingOptions
 
 INPUTS = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "velocity", "desired_speed")
 
@@ -85,7 +86,8 @@ def test_predictions_equal_sampling_sample_on_dataset_windows(zara1, exact, fp32
     for win in (5, 300, 600):
         ids, pos, mask, peds, (a, b) = _window_history(w, win)
         data = WindowSet.from_arrays(_rows(f, a, b), w.traj[a:b])
-        ref = sample(exact.model, data, 20, sampling, generator=torch.Generator().manual_seed(win), n_candidates=200)
+        ref = sample(exact.model, data, SamplingOptions(20, sampling, n_candidates=200),
+                     generator=torch.Generator().manual_seed(win))
         last = w.obs[a:b, -1]
         for predictor, atol in ((exact, 0.0), (fp32, 5e-5)):
             r = predictor.predict(pos, mask=mask, obstacles=obstacles, targets=list(np.flatnonzero(np.isin(ids, peds))),
@@ -270,7 +272,8 @@ def test_bf16_keeps_zara1_errors_within_5_mm(zara1) -> None:
     gt, sse, last = w.pred[a:b], w.seq_start_end[:150], w.obs[a:b, -1]
     out = {}
     for prec in ("fp32", "bf16"):
-        s = sample_fast(FastGenerator(model, prec), batch, 20, generator=torch.Generator().manual_seed(0))
+        s = sample_fast(FastGenerator(model, prec), batch, SamplingOptions(20),
+                        generator=torch.Generator().manual_seed(0))
         out[prec] = ade_fde(last[None, :, None] + s.traj, gt, sse) + ade_fde(last[None, :, None] + s.ftraj, gt, sse)
     assert np.abs(np.subtract(out["bf16"], out["fp32"])).max() < 0.005
 

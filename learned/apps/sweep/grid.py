@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from learned.model.models import Evaluation
 from learned.protocol.data import SCENES
 
 KINDS = ("train", "evaluate", "simulate")
@@ -138,6 +139,10 @@ def parse_grid(data: Mapping[str, Any], base: Path, source: Path | None = None) 
     for ev_name, options in evaluations.items():
         if not isinstance(options, Mapping):
             raise ValueError(f"[evaluations.{ev_name}] must be a table of `sofgan evaluate` options")
+        try:
+            evaluation_of(SCENES[0], dict(options), "weights", 1)  # checked now, not when its job runs
+        except ValueError as exc:
+            raise ValueError(f"[evaluations.{ev_name}]: {exc}") from None
     jobs: list[Job] = []
     # Evaluations of weights on disk first (minutes, no training), then the trainings, each followed by its
     # evaluations, then the simulations; within a kind, the file's order.
@@ -174,6 +179,18 @@ def _check_cells(jobs: list[Job]) -> None:
             raise ValueError(f"{j.name} and {seen[cell]} fill the same table cell {cell[1:]}: give the "
                              "[[train]]/[[weights]] tables that differ their own labels")
         seen[cell] = j.name
+
+
+SET_BY_THE_SWEEP = ("scenes", "weights", "threads")
+
+
+def evaluation_of(scene: str, options: dict[str, Any], weights: str, threads: int) -> Evaluation:
+    """The `learned.model.models.Evaluation` of an evaluation job: the grid's options (``sofgan evaluate``'s
+    names, underscores) on the job's scene, weights and threads."""
+    for key in SET_BY_THE_SWEEP:
+        if key in options:
+            raise ValueError(f"evaluation option {key!r} is set by the sweep")
+    return Evaluation.from_options({**options, "scenes": [scene], "weights": weights, "threads": threads})
 
 
 def _train_jobs(t: Mapping, where: str, evaluations: Mapping, threads: int) -> list[Job]:

@@ -9,7 +9,8 @@ and every 3 minutes; a stage-1 goal module interrupted half-way is retrained, 2-
 Results:
 * train: the trained weights in ``DIR/weights/``; best epoch, validation score and training time (the
   sum of the epoch and validation times in ``log.csv`` and stage 1's seconds, so restarts do not count);
-* evaluate: ``DIR/evaluate.json`` (`sofgan evaluate --json`) and the scene's numbers;
+* evaluate: ``DIR/evaluate.json`` (what `sofgan evaluate --json` writes, from the same
+  `learned.model.models.Evaluation`) and the scene's numbers;
 * simulate: the scenario's numbers (`learned.apps.sweep.simulations`).
 """
 from __future__ import annotations
@@ -19,13 +20,12 @@ import fcntl
 import json
 import os
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from learned.apps.sweep.grid import RESULT_FILE, SPEC_FILE
+from learned.apps.sweep.grid import RESULT_FILE, SPEC_FILE, evaluation_of
 
 WEIGHTS_DIR = "weights"
 STARTED_FILE = "started"
@@ -81,32 +81,14 @@ def _train(job_dir: Path, job: dict) -> dict[str, Any]:
             "weights": f"{WEIGHTS_DIR}/generator.safetensors"}
 
 
-def evaluate_argv(scene: str, options: dict[str, Any], weights: str, threads: int, json_path: Path) -> list[str]:
-    """The `sofgan evaluate` command line of an evaluation job (options as in the grid, underscores)."""
-    argv = ["evaluate", "--scenes", scene, "--weights", weights, "--threads", str(threads), "--no-progress",
-            "--json", str(json_path)]
-    for key, value in options.items():
-        if key in ("scenes", "weights", "threads", "json", "no_progress"):
-            raise ValueError(f"evaluation option {key!r} is set by the sweep")
-        flag = f"--{key.replace('_', '-')}"
-        if isinstance(value, bool):  # a switch such as bf16_candidates = true
-            argv += [flag] if value else []
-        else:
-            argv += [flag, str(value)]
-    return argv
-
-
 def _evaluate(job_dir: Path, job: dict) -> dict[str, Any]:
     spec = job["spec"]
-    out = job_dir / "evaluate.json"
-    argv = evaluate_argv(spec["scene"], spec["options"], job["weights_file"], spec["threads"], out)
-    print("sofgan " + " ".join(argv), flush=True)
-    # The command itself, in a child process: the CLI sits above this layer, and its output goes to the log.
-    code = subprocess.run([sys.executable, "-m", "learned.cli", *argv], check=False,
-                          preexec_fn=die_with_parent).returncode
-    if code != 0:
-        raise RuntimeError(f"sofgan evaluate exited with {code}")
-    data = json.loads(out.read_text(encoding="utf-8"))
+    evaluation = evaluation_of(spec["scene"], spec["options"], job["weights_file"], spec["threads"])
+    print(f"evaluate {evaluation}", flush=True)
+    data = evaluation.run(progress=False)
+    with open(job_dir / "evaluate.json", "w", encoding="utf-8") as fh:  # what `sofgan evaluate --json` writes
+        json.dump(data, fh, indent=2)
+        fh.write("\n")
     return {"scene": spec["scene"], "evaluation": spec["evaluation"], "model": data["model"],
             "metrics": data["results"][spec["scene"]]}
 

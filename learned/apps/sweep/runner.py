@@ -110,6 +110,8 @@ def init_ray(address: str | None, num_cpus: int | None) -> bool:
         if "ray" in sys.modules and os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER") != "0":
             raise RuntimeError("ray was imported before the sweep could keep it on 127.0.0.1: set "
                                "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before importing ray")
+        # A socket setting for this process (the sweep's driver owns it), read once when ray is imported:
+        # the only way to keep a local Ray's servers on 127.0.0.1.
         os.environ.update(LOOPBACK_ENV)
     import ray  # after the environment: Ray reads it at import
 

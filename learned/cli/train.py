@@ -1,0 +1,71 @@
+"""``sofgan train``: one leave-one-out split (`learned.model.train`)."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from learned.cli._common import add_data_option, openmp_threads
+from learned.protocol.data import SCENES
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    tr = sub.add_parser("train", help="train SoFGAN on one leave-one-out split (needs the 'learned' extra)")
+    tr.add_argument("--scene", required=True, help=f"test scene of the split: {', '.join(SCENES)}")
+    tr.add_argument("--variant", choices=("sofgan", "paper", "wo1", "wo2", "noforce"),
+                    help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
+                         "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
+                         "augmentation), noforce (sofgan without the force inputs R_p and F_total_obs)")
+    tr.add_argument("--stage", choices=("both", "goal", "generator"), default="both",
+                    help="two-stage variants: 'goal' trains only stage 1 (the goal module), 'generator' only "
+                         "stage 2 (needs stage 1's result in --out); 'both' (default) trains stage 1, or reuses "
+                         "its saved result, then the generator")
+    tr.add_argument("--config", metavar="JSON",
+                    help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
+                         "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")
+    tr.add_argument("--epochs", type=int, help="number of epochs (overrides the config)")
+    tr.add_argument("--out", help="output folder (default: learned/weights/<scene>, "
+                                  "learned/weights/<variant>/<scene> for other variants)")
+    tr.add_argument("--resume", action="store_true", help="continue the run saved in the output folder")
+    tr.add_argument("--overwrite", action="store_true",
+                    help="start afresh even if the output folder holds a training state")
+    tr.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    tr.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    tr.add_argument("--max-steps", type=int, help="stop after this many steps in total (saving the state)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.add_argument("--profile", type=int, metavar="STEPS",
+                    help="only time STEPS training steps (after 3 warm-up steps) and one validation; write nothing")
+    add_data_option(tr)
+    return tr
+
+
+def run(args: argparse.Namespace) -> int:
+    openmp_threads(args.threads)
+    from learned.model.train import config_from_json, default_out_dir, profile_steps, saved_config, train
+
+    variant = args.variant or "sofgan"
+    out = args.out or default_out_dir(args.scene, variant)
+    if args.resume and args.config is None and args.variant is None:
+        config = saved_config(out)
+    else:
+        config = config_from_json(args.config, variant)
+    if args.epochs is not None:
+        config = dataclasses.replace(config, epochs=args.epochs)
+    if args.profile:
+        r = profile_steps(args.scene, config, steps=args.profile, threads=args.threads, seed=args.seed,
+                          data_root=args.data)
+        print(f"{args.scene} ({variant}): {r['steps']} steps of ~{r['mean_peds']:.0f} pedestrians, "
+              f"k = {config.samples}, {r['threads']} threads: step median {r['step_s_median']:.3f} s, "
+              f"mean {r['step_s_mean']:.3f} s, min {r['step_s_min']:.3f} s; {r['steps_per_epoch']} steps "
+              f"per epoch -> ~{r['epoch_s_estimate']:.0f} s + validation {r['validation_s']:.1f} s")
+        return 0
+    result = train(args.scene, config, out, resume=args.resume, seed=args.seed, threads=args.threads,
+                   progress=not args.no_progress, max_steps=args.max_steps, overwrite=args.overwrite,
+                   stage=args.stage, data_root=args.data)
+    state = "stopped early (resume with --resume)" if result.interrupted else "done"
+    score = {"scene": "scene-mode mADE", "agent": "agent-mode mADE", "mean": "mean of scene- and agent-mode mADE"}
+    best = (f"best epoch {result.best_epoch}: validation {score[config.select_on]} {result.best_val_ade:.3f} m"
+            if result.best_epoch >= 0 else "no epoch finished yet")
+    if args.stage == "goal":
+        best = "goal module trained (goal_stage.json)"
+    print(f"{args.scene}: {state}; {result.epochs_done} epochs, {best}; {result.seconds:.0f} s; {result.out_dir}")
+    return 0
