@@ -26,7 +26,8 @@ def main() -> None:
     from learned.protocol.metrics import ade_fde
     from learned.model.options import SamplingOptions
     from learned.runtime.inference import FastGenerator, sample_fast
-    from learned.runtime.predictor import Predictor, _batch
+    from learned.model.batching import Batch
+    from learned.runtime.predictor import Predictor
 
     torch.set_num_threads(1)
     w = load_split("zara1", "test")
@@ -56,7 +57,7 @@ def main() -> None:
                 m = mask.copy()
                 m[tgt, : 9 - n] = False  # the window's pedestrians keep their last n observations
                 sf = scene_features(pos, m, targets=tgt, obstacles=obstacles, padding=padding)
-                s = sample_fast(fast, _batch(sf, 12), SamplingOptions(20), generator=torch.Generator().manual_seed(0))
+                s = sample_fast(fast, Batch.from_features(sf.features, sf.last_pos), SamplingOptions(20), generator=torch.Generator().manual_seed(0))
                 last.append(sf.last_pos)
                 trajs.append(s.traj)
                 ftrajs.append(s.ftraj)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learned.features.dataset import Features
+from learned.features.inputs import Features
 
 OBS, PRED = 8, 12
 

@@ -1,33 +1,5 @@
-"""SoFGAN inputs for every window of a split (SPEC 6), computed by `sfm` with no future leak (SPEC 4).
-
-For pedestrian-window ``p`` and observed step ``t = 0 .. T-1`` (``T = obs_len = 8``), with ``x_t`` its
-position (m, rounded to 4 decimals by the loader):
-
-=============== ===================== ===========================================================================
-name            shape                 definition (units)
-=============== ===================== ===========================================================================
-``X_rel``       ``[P, T, 2]``         first differences ``x_t - x_{t-1}``; zero at ``t = 0`` (m per step)
-``F_total_obs`` ``[P, T, 2]``         second differences with the pedestrian at rest before ``x_0``, i.e.
-                                      ``X_rel[t] - X_rel[t-1]`` with ``X_rel[-1] = 0``: zero at ``t = 0``,
-                                      ``x_1 - x_0`` at ``t = 1`` (Δt = 1, unit mass: m per step²). Integrating
-                                      twice from ``x_0`` at rest (``v += F; x += v``) gives back ``x_t`` exactly:
-                                      "the forces necessary to generate the trajectory starting at the first
-                                      position" (paper section 4).
-``X_r``         ``[P, T, 2]``         ``x_t - x_0`` (m)
-``g_r_GT``      ``[P, 2]``            final ground-truth position minus ``x_0`` (m). A training target: the only
-                                      field that reads the future.
-``velocity``    ``[P, T, 2]``         backward difference ``(x_t - x_{t-1}) / DT`` over one 0.4 s step (m/s); at
-                                      ``t = 0`` from the frame before the window when the pedestrian is there,
-                                      else zero
-``desired_speed`` ``[P]``             mean observed speed ``mean_{t=1..T-1} |x_t - x_{t-1}| / DT`` (m/s)
-``f_goal``      ``[P, T, 2]``         the goal term of `sfm.compute_forces` (`sfm.goal_force`):
-                                      ``k (s e_t - v_t)``, goal = ``x_{T-1}``, ``s = desired_speed``,
-                                      ``k = params.k_person`` (m/s²). At ``t = T-1`` the pedestrian stands on
-                                      its goal, so ``f_goal = -k v``.
-``R_p``         ``[P, T, 2, M, 2]``   Social Force Representation (SPEC 2.6), heading frame (x ahead, y left):
-                                      ``R_p[:, :, 0]`` agent-force bins, ``R_p[:, :, 1]`` obstacle-force bins
-                                      (m/s²)
-=============== ===================== ===========================================================================
+"""SoFGAN inputs (`learned.features.inputs`) for every window of a split, computed by `sfm` with no future
+leak (SPEC 4).
 
 ``R_p`` at step ``t`` comes from one `sfm.compute_forces` call on EVERY pedestrian present in the raw file at
 that frame (complete over the window or not), with velocities as above (backward differences; zero for
@@ -53,11 +25,12 @@ from typing import Final, Literal, Sequence
 import numpy as np
 
 import sfm
+from learned.features import inputs
+from learned.features.inputs import _FIELDS, N_BINS, Features, assemble
 from learned.protocol.data import DT, SCENES, SPLITS, FrameTable, Windows, load_split, split_files
 from learned.protocol.scenes import MAP_SCENES, obstacle_file, read_wkt
 
-FEATURES_VERSION: Final = 1  # bump when the definitions above change
-N_BINS: Final = 4  # M, angle bins (SPEC 6)
+FEATURES_VERSION: Final = 1  # bump when the definitions of learned.features.inputs change
 CACHE_ENV: Final = "SOFGAN_CACHE"
 
 
@@ -91,51 +64,6 @@ SEQUENCE_SCENE: Final[dict[str, str | None]] = {
     "students003": "univ",
     "uni_examples": None,
 }
-
-_FIELDS: Final = ("X_rel", "f_goal", "R_p", "F_total_obs", "X_r", "g_r_GT", "velocity", "desired_speed",
-                  "seq_start_end", "ped_ids", "frames")
-
-
-@dataclass(frozen=True, eq=False)
-class Features:
-    """SoFGAN inputs of every pedestrian-window of a split, packed like `learned.protocol.data.Windows`.
-
-    Attributes (P pedestrian-windows, W windows, T observed steps, M bins; see the module docstring):
-        X_rel: ``[P, T, 2]`` m per step.
-        f_goal: ``[P, T, 2]`` m/s².
-        R_p: ``[P, T, 2, M, 2]`` m/s², ``[:, :, 0]`` agent bins, ``[:, :, 1]`` obstacle bins, heading frame.
-        F_total_obs: ``[P, T, 2]`` m per step².
-        X_r: ``[P, T, 2]`` m.
-        g_r_GT: ``[P, 2]`` m.
-        velocity: ``[P, T, 2]`` m/s.
-        desired_speed: ``[P]`` m/s.
-        seq_start_end: ``[W, 2]`` int64, as in `Windows`.
-        ped_ids: ``[P]`` int64.
-        frames: ``[W, obs_len + pred_len]`` int64 raw frame ids.
-        key: the cache key these were built under ("" when not built through the cache).
-    """
-
-    X_rel: np.ndarray
-    f_goal: np.ndarray
-    R_p: np.ndarray
-    F_total_obs: np.ndarray
-    X_r: np.ndarray
-    g_r_GT: np.ndarray
-    velocity: np.ndarray
-    desired_speed: np.ndarray
-    seq_start_end: np.ndarray
-    ped_ids: np.ndarray
-    frames: np.ndarray
-    key: str = ""
-
-    @property
-    def num_peds(self) -> int:
-        return len(self.X_rel)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The arrays by name (everything but ``key``)."""
-        return {name: getattr(self, name) for name in _FIELDS}
-
 
 @dataclass(frozen=True, eq=False)
 class FrameForces:
@@ -248,32 +176,10 @@ def compute_features(
         velocity[peds] = per_frame.velocity[rows]
         R_p[peds, :, 0] = per_frame.agent_bins[rows]
         R_p[peds, :, 1] = per_frame.obstacle_bins[rows]
-    return _assemble(windows, velocity, R_p, params)
+    return assemble(windows.obs, velocity, R_p, params, final=windows.traj[:, -1],
+                    seq_start_end=windows.seq_start_end, ped_ids=windows.ped_ids, frames=windows.frames)
 
 
-def _assemble(windows: Windows, velocity: np.ndarray, R_p: np.ndarray, params: sfm.Params) -> Features:
-    obs = np.asarray(windows.obs, dtype=np.float64)  # [P, T, 2]
-    P, T, _ = obs.shape
-    X_rel = np.zeros_like(obs)
-    X_rel[:, 1:] = obs[:, 1:] - obs[:, :-1]
-    F_total_obs = X_rel - np.concatenate([np.zeros((P, 1, 2)), X_rel[:, :-1]], axis=1)
-    X_r = obs - obs[:, :1]
-    g_r_GT = np.asarray(windows.traj[:, -1], dtype=np.float64) - obs[:, 0]
-    desired_speed = np.linalg.norm(X_rel[:, 1:], axis=2).mean(axis=1) / DT if T > 1 else np.zeros(P)
-    goals = np.repeat(obs[:, -1:], T, axis=1)
-    f_goal = sfm.goal_force(
-        obs.reshape(-1, 2), velocity.reshape(-1, 2), goals.reshape(-1, 2),
-        np.repeat(desired_speed, T), np.full(P * T, params.k_person),
-    ).reshape(P, T, 2)
-    return Features(
-        X_rel=X_rel, f_goal=f_goal, R_p=R_p, F_total_obs=F_total_obs, X_r=X_r, g_r_GT=g_r_GT,
-        velocity=velocity, desired_speed=desired_speed,
-        seq_start_end=np.asarray(windows.seq_start_end), ped_ids=np.asarray(windows.ped_ids),
-        frames=np.asarray(windows.frames),
-    )
-
-
-# ------------------------------------------------------------------------------------------ obstacles
 def sequence_of(path: str | Path) -> str:
     """The sequence of a Social-GAN file: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
     stem = Path(path).stem
@@ -322,9 +228,10 @@ def load_obstacles(paths: Sequence[Path | None]) -> list[sfm.Obstacles | None]:
 
 # ----------------------------------------------------------------------------------------------- cache
 def _code_digest() -> str:
-    """Hash of the engine's and this module's source: a changed force means changed features."""
+    """Hash of the engine's source, this module's and the definitions' (`learned.features.inputs`): a changed
+    force or definition means changed features."""
     h = hashlib.sha256()
-    for path in sorted(Path(sfm.__file__).parent.glob("*.py")) + [Path(__file__)]:
+    for path in sorted(Path(sfm.__file__).parent.glob("*.py")) + [Path(__file__), Path(inputs.__file__)]:
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     return h.hexdigest()
 

@@ -12,7 +12,7 @@ a dataset window (the tests hold the two equal on ZARA1's test windows):
   agent observed at that step: all tracks (also those too short to predict, and those no longer seen) and
   the robots (kind 1: they exert the person <- robot forces of SPEC 2.4; nobody predicts them);
 * ``X_rel``, ``F_total_obs``, ``X_r``, ``desired_speed`` and ``f_goal`` come from the same code as the
-  dataset's (`learned.features.dataset._assemble`).
+  dataset's (`learned.features.inputs.assemble`).
 
 Tracks with fewer than 8 observations are padded to 8 steps before the first one (``padding``):
 
@@ -31,13 +31,12 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Final, Literal
 
 import numpy as np
 
 import sfm
-from learned.features.dataset import N_BINS, Features, _assemble
+from learned.features.inputs import N_BINS, Features, assemble
 from learned.protocol.data import DT, OBS_LEN
 
 Padding = Literal["cv", "still"]
@@ -99,7 +98,7 @@ class SceneFeatures:
     """Inputs of the P tracks to predict, and where they came from.
 
     Attributes:
-        features: `learned.features.dataset.Features` of the P tracks (one window; ``g_r_GT`` is zero: unknown).
+        features: `learned.features.inputs.Features` of the P tracks (one window; ``g_r_GT`` is zero: unknown).
         rows: ``[P]`` int64, the rows of the input arrays that these are.
         last_pos: ``[P, 2]`` m, position at the last step (now).
         observed: ``[P]`` int64, observed steps among the last ``obs_len`` (after filling gaps); the rest
@@ -219,13 +218,9 @@ def scene_features(
     rows = np.flatnonzero(chosen)
     R_p = _social_bins(rows, (pos, mask, vel), (rpos, rmask, rvel), obstacles, params, n_bins, cache)
     obs, velocity, R_p = _pad_short_tracks(pos[rows, 1:].copy(), vel[rows, 1:].copy(), R_p, observed[rows], padding)
-    # The dataset's definitions, from the dataset's code (a window object with the fields it reads).
-    P = len(rows)
-    traj = np.concatenate([obs, obs[:, -1:]], axis=1)  # the "future" column: g_r_GT = x_now - x_0, unused
-    window = SimpleNamespace(obs=obs, traj=traj, seq_start_end=np.array([[0, P]], np.int64),
-                             ped_ids=rows.astype(np.int64), frames=np.zeros((1, obs_len + 1), np.int64))
-    features = _assemble(window, velocity, R_p, params)
-    features = Features(**{**features.arrays(), "g_r_GT": np.zeros((P, 2))})
+    # The dataset's definitions, from the same code; the future is unknown (g_r_GT zero).
+    features = assemble(obs, velocity, R_p, params, final=None, seq_start_end=np.array([[0, len(rows)]], np.int64),
+                        ped_ids=rows.astype(np.int64), frames=np.zeros((1, obs_len + 1), np.int64))
     return SceneFeatures(features=features, rows=rows, last_pos=pos[rows, -1].copy(),
                          observed=observed[rows].astype(np.int64))
 

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from learned.protocol.data import PRED_LEN
+
 
 @dataclass(frozen=True, eq=False)
 class Batch:
@@ -69,6 +71,32 @@ class Batch:
         return cls(**{name: tensors[name] for name in PED_FIELDS}, seq_start_end=torch.from_numpy(sse),
                    window_of=torch.from_numpy(_window_of(sse)))
 
+    @classmethod
+    def from_features(cls, features, last_pos: np.ndarray, future: np.ndarray | None = None,
+                      pred_len: int = PRED_LEN) -> Batch:
+        """The one conversion of `learned.features.inputs.Features` to a batch (dataset windows through
+        `WindowSet.from_arrays`, live tracks through `learned.runtime.predictor`).
+
+        Args:
+            features: the P pedestrian-windows' inputs (their ``seq_start_end`` gives the windows).
+            last_pos: ``[P, 2]`` m, each one's last observed position (kept in float64).
+            future: ``[P, L, 2]`` m, the ground truth relative to ``last_pos``; None: unknown (zeros of
+                ``pred_len`` steps).
+
+        Raises:
+            ValueError: a field with NaN or inf (named, with the first pedestrian that has it).
+        """
+        P = features.num_peds
+        arrays = {name: getattr(features, name) for name in FEATURE_FIELDS}
+        arrays["future"] = np.zeros((P, pred_len, 2)) if future is None else future
+        for name, a in arrays.items():
+            bad = ~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1)
+            if bad.any():
+                raise ValueError(f"{name} has NaN or inf at pedestrian {int(np.flatnonzero(bad)[0])}")
+        tensors = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)) for k, v in arrays.items()}
+        tensors["last_pos"] = torch.from_numpy(np.ascontiguousarray(last_pos, dtype=np.float64))
+        return cls.from_rows(tensors, features.seq_start_end)
+
     def rows(self, start: int, stop: int) -> Batch:
         """Pedestrians ``start:stop``, with the window ranges clipped to them (a window partly outside keeps
         its pedestrians inside). For inference, where the generator treats pedestrians independently given
@@ -89,7 +117,7 @@ WINDOW_FIELDS: Final = ("seq_start_end", "window_of")
 PED_FIELDS: Final = tuple(f.name for f in fields(Batch) if f.name not in WINDOW_FIELDS)
 """The per-pedestrian fields of `Batch` (rows = pedestrians), in its order."""
 FEATURE_FIELDS: Final = tuple(name for name in PED_FIELDS if name not in ("future", "last_pos"))
-"""The fields a batch takes by name from `learned.features.dataset.Features` (the rest come from the track)."""
+"""The fields a batch takes by name from `learned.features.inputs.Features` (the rest come from the track)."""
 
 
 def _window_of(seq_start_end: np.ndarray) -> np.ndarray:
@@ -128,22 +156,13 @@ class WindowSet:
 
     @classmethod
     def from_arrays(cls, features, traj: np.ndarray) -> WindowSet:
-        """From a `learned.features.dataset.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m)."""
+        """From a `learned.features.inputs.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m)."""
         traj = np.asarray(traj, dtype=np.float64)
         T = features.X_rel.shape[1]
         if traj.shape[0] != features.num_peds or traj.ndim != 3 or traj.shape[1] <= T:
             raise ValueError(f"traj has shape {traj.shape}, expected ({features.num_peds}, > {T}, 2)")
         last = traj[:, T - 1]
-        arrays = {name: getattr(features, name) for name in FEATURE_FIELDS}
-        arrays["future"] = traj[:, T:] - last[:, None]
-        for name, a in arrays.items():
-            bad = ~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1)
-            if bad.any():
-                raise ValueError(f"{name} has NaN or inf at pedestrian {int(np.flatnonzero(bad)[0])}")
-        tensors = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)) for k, v in arrays.items()}
-        tensors["last_pos"] = torch.from_numpy(np.ascontiguousarray(last))
-        sse = np.asarray(features.seq_start_end, dtype=np.int64)
-        return cls(tensors=tensors, seq_start_end=sse)
+        return cls.from_batch(Batch.from_features(features, last, traj[:, T:] - last[:, None]))
 
     @classmethod
     def from_split(cls, scene: str, split: str, *, min_peds: int = 1, obstacles: str = "mask",

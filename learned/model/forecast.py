@@ -15,7 +15,8 @@ from typing import Literal
 import numpy as np
 import torch
 
-from learned.features.dataset import Features, compute_features, load_obstacles, obstacle_paths, split_features
+from learned.features.dataset import compute_features, load_obstacles, obstacle_paths, split_features
+from learned.features.inputs import Features
 from learned.model.batching import WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
@@ -35,7 +36,7 @@ def scene_of(windows: Windows) -> str:
 
 
 def features_for(windows: Windows, obstacles: str = "mask") -> Features:
-    """`learned.features.dataset.Features` of ``windows``: the cached split when they are a whole split read
+    """`learned.features.inputs.Features` of ``windows``: the cached split when they are a whole split read
     by `learned.protocol.data.load_split` (its scene, split and data folder), else computed (seconds)."""
     if windows.split is not None:
         f = split_features(windows.scene, windows.split, obstacles=obstacles, data_root=windows.root)

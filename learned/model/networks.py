@@ -75,7 +75,7 @@ import torch
 from torch import Tensor, nn
 
 import sfm
-from learned.features.dataset import N_BINS
+from learned.features.inputs import N_BINS
 from learned.protocol.data import OBS_LEN, PRED_LEN
 
 GOAL_INPUTS = ("cvae", "force", "none")

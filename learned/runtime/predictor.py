@@ -33,7 +33,7 @@ import torch
 
 import sfm
 from learned.features.tracks import PADDINGS, Padding, StepForces, scene_features
-from learned.model.batching import FEATURE_FIELDS, Batch, WindowSet
+from learned.model.batching import Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
 from learned.model.options import N_CANDIDATES, SamplingOptions
@@ -464,7 +464,7 @@ class Predictor:
         P, L = len(sf.rows), self.pred_len
         if P == 0:
             return np.zeros((opts.k, 0, L, 2)), np.zeros((opts.k, 0, L, 2))
-        batch = _batch(sf, L)
+        batch = Batch.from_features(sf.features, sf.last_pos, pred_len=L)
         gen = torch.Generator().manual_seed(seed)
         if self._fast is None:
             t2 = perf_counter()
@@ -535,12 +535,3 @@ def _visible(pos: np.ndarray, valid) -> np.ndarray:
     if valid is None:
         return np.ones(len(pos), bool)
     return np.asarray(valid, dtype=bool)[:, -1]
-
-
-def _batch(sf, L: int) -> Batch:
-    """The float32 `learned.model.batching.Batch` of the tracks to predict (one window; no ground truth)."""
-    f = sf.features
-    P = len(sf.rows)
-    t = {name: torch.from_numpy(np.ascontiguousarray(getattr(f, name), dtype=np.float32)) for name in FEATURE_FIELDS}
-    t.update(future=torch.zeros(P, L, 2), last_pos=torch.from_numpy(np.ascontiguousarray(sf.last_pos)))
-    return Batch.from_rows(t, np.array([[0, P]]))

@@ -97,7 +97,7 @@ def test_predictions_equal_sampling_sample_on_dataset_windows(zara1, exact, fp32
 
 
 def _rows(f, a: int, b: int):
-    from learned.features.dataset import Features
+    from learned.features.inputs import Features
 
     return Features(**{name: (v[a:b] if name not in ("seq_start_end", "frames") else v)
                        for name, v in f.arrays().items()} | {"seq_start_end": np.array([[0, b - a]])})
