@@ -8,12 +8,12 @@ Force Representation of Gil & Sanfeliu, for thousands of agents, handed back as 
     state = sfm.step(sfm.State.create(positions, goals), dt=0.05)
 
 For a crowd simulation, step with ``params=sfm.Params.crowd()`` (bodies, contact, walls that hold) and route
-agents around obstacles with `sfm.Router` (docs/engine.md).
+agents around obstacles with `sfm.Routes` (docs/engine.md).
 """
 from sfm.forces import Forces, compute_forces, goal_force
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
-from sfm.routes import RoadMap, Router
+from sfm.routes import RoadMap, Routes
 from sfm.simulate import State, integrate, rollout, step
 
 __all__ = [
@@ -25,7 +25,7 @@ __all__ = [
     "Obstacles",
     "Params",
     "RoadMap",
-    "Router",
+    "Routes",
     "State",
     "compute_forces",
     "goal_force",

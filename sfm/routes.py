@@ -4,30 +4,33 @@ The social force pulls every agent straight at its goal, so an agent whose goal 
 obstacle walks into the obstacle and stays where the goal force and the wall's push balance. A route
 gives it intermediate goals that it can see.
 
-* `plan_route` finds the shortest path from a start to a goal that keeps ``clearance`` from every obstacle.
+* `RoadMap.build` and `RoadMap.route` find the shortest path from a start to a goal that keeps ``clearance`` from every obstacle.
   It builds a visibility graph over the corners of the obstacles inflated by the clearance (shapely
   buffers with mitred corners, so a corner of the inflated shape is one vertex), then runs Dijkstra on it.
   An edge is kept where the straight segment stays out of the obstacles inflated by 99 % of the clearance
   (so that edges along an inflated side count as free). The route is the waypoints after the start, the
   goal last.
-* `Router` holds the route of every agent (by id) and moves each agent's goal along it. When an agent
-  comes within ``arrival_radius`` of a waypoint that is not its last, its next waypoint becomes its goal.
-  An agent that has been slower than 0.1 m/s for ``replan_after`` seconds away from its final goal plans
-  its route again from where it stands (with the `RoadMap` of `plan`). A crowd can push an agent past a
-  waypoint without it coming near it, into a corridor say, and it would then turn back against everybody
-  else for a waypoint behind it. Otherwise an agent carried into a corridor would turn back for a
-  waypoint behind it, against everybody else.
-  At its last waypoint it does what ``on_arrival`` says: ``"stop"`` (it keeps that goal and, with the
-  crowd preset's ``arrival_radius``, slows to a stop on it) or ``"remove"`` (it leaves the state: an exit).
+* `Routes` holds the route of every agent (by id) and how far along it each agent is. A `State` carries
+  it (``state.with_routes(routes)``), and `sfm.step` moves each routed agent's goal along its route after
+  every step. When an agent comes within ``arrival_radius`` of a waypoint that is not its last, its next
+  waypoint becomes its goal. A crowd can push an agent past a waypoint without it coming near it, into a
+  corridor say, and it would then turn back against everybody else for a waypoint behind it; so an agent
+  that has been slower than 0.1 m/s for ``replan_after`` seconds away from its final goal plans its route
+  again from where it stands (with the `RoadMap` of `Routes.plan`). At its last waypoint it does what
+  ``on_arrival`` says: ``"stop"`` (it keeps that goal and, with the crowd preset's ``arrival_radius``,
+  slows to a stop on it) or ``"remove"`` (it leaves the state: an exit).
+* `Routes` is immutable: each step makes new progress arrays (and a new plan where an agent re-planned),
+  so a routed state can be kept and run twice with the same result, and a caller's waypoints are copied.
 
-Use: ``router = Router.plan(state, obstacles, final_goals)``, then ``state = router.update(sfm.step(...))``
-at every step (`Router.rollout` does both).
+Use: ``state = state.with_routes(sfm.Routes.plan(state, obstacles))``, then `sfm.step` or `sfm.rollout` as for
+any state; ``state.routes.arrived`` lists who arrived.
 """
 from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -159,38 +162,45 @@ def _visible(prepared, a: np.ndarray, b: np.ndarray, ends_free: bool = False) ->
     return not prepared.intersects(middle) or middle.length < 1e-9
 
 
-@dataclass
-class Router:
-    """The routes of a state's agents, by id (see the module docstring).
+@dataclass(frozen=True, eq=False)
+class Routes:
+    """The routes of a state's agents and how far each agent is along its own: an immutable plan with
+    per-agent progress (see the module docstring). A `State` carries it (``state.routes``), `sfm.step`
+    advances it, and every advance returns a new one: two runs from one state are independent, and nothing
+    the caller passed is ever changed.
+
+    Build with `Routes.plan` (around obstacles) or `Routes.of` (waypoints given); attach with
+    ``state.with_routes(routes)``.
 
     Attributes:
-        routes: agent id -> waypoints ``[K, 2]`` (the final goal last).
+        ids: ``[M]`` int64, the routed agents' ids, sorted.
+        waypoints: ``[M, K, 2]`` m, each route padded with its last waypoint (the final goal).
+        lengths: ``[M]`` int64, waypoints per route.
+        current: ``[M]`` int64, the waypoint each agent heads for now.
+        slow_since: ``[M]`` s, since when each agent has been slow away from its final goal (NaN: it is not).
+        done: ``[M]`` bool, reached the last waypoint.
+        arrived: ids of the agents that reached their last waypoint, in the order they did.
+        replans: how many times agents planned again.
         arrival_radius: m, reaching a waypoint that is not the last.
         final_radius: m, reaching the last one (``on_arrival`` applies).
         on_arrival: ``"stop"`` or ``"remove"``.
-        arrived: ids of the agents that reached their last waypoint, in the order they did.
         road: the `RoadMap` to plan again on (`plan` sets it; None: no re-planning).
         replan_after: s slower than 0.1 m/s, away from the final goal, before an agent plans again.
-        replans: how many times agents planned again.
     """
 
-    routes: dict
+    ids: np.ndarray
+    waypoints: np.ndarray
+    lengths: np.ndarray
+    current: np.ndarray
+    slow_since: np.ndarray
+    done: np.ndarray
+    arrived: tuple = ()
+    replans: int = 0
     arrival_radius: float = 0.5
     final_radius: float = 0.3
     on_arrival: OnArrival = "stop"
-    arrived: list = field(default_factory=list)
     road: RoadMap | None = None
     replan_after: float = 2.0
-    replans: int = 0
-    # The routes as arrays, one row per routed id (sorted), so that `update` needs no loop over agents:
-    # waypoints padded with the last one [M, K, 2], route lengths, current waypoint, time slow since (NaN:
-    # not slow), arrived.
-    _ids: np.ndarray = field(default=None, repr=False)
-    _way: np.ndarray = field(default=None, repr=False)
-    _len: np.ndarray = field(default=None, repr=False)
-    _k: np.ndarray = field(default=None, repr=False)
-    _slow: np.ndarray = field(default=None, repr=False)
-    _done: np.ndarray = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.on_arrival not in ON_ARRIVAL:
@@ -198,91 +208,106 @@ class Router:
         for name in ("arrival_radius", "final_radius"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0 m, got {getattr(self, name)!r}")
-        for i, r in self.routes.items():
-            r = np.asarray(r, dtype=float)
-            if r.ndim != 2 or r.shape[1] != 2 or len(r) == 0 or not np.isfinite(r).all():
-                raise ValueError(f"the route of agent {i} must be finite waypoints of shape (K >= 1, 2), got {r.shape}")
-            self.routes[i] = r
-        self._ids = np.array(sorted(int(i) for i in self.routes), dtype=np.int64)
-        m = len(self._ids)
-        self._way = np.zeros((m, max([len(r) for r in self.routes.values()] or [1]), 2))
-        self._len = np.zeros(m, np.int64)
-        for row, i in enumerate(self._ids.tolist()):
-            self._set_route(row, self.routes[i])
-        self._k = np.zeros(m, np.int64)
-        self._slow = np.full(m, np.nan)
-        self._done = np.zeros(m, bool)
-
-    def _set_route(self, row: int, route: np.ndarray) -> None:
-        if len(route) > self._way.shape[1]:  # a longer route than any so far: pad every row further
-            extra = len(route) - self._way.shape[1]
-            self._way = np.concatenate([self._way, np.repeat(self._way[:, -1:], extra, axis=1)], axis=1)
-        self._way[row, :len(route)] = route
-        self._way[row, len(route):] = route[-1]
-        self._len[row] = len(route)
-        self.routes[int(self._ids[row])] = route
+        for a in (self.ids, self.waypoints, self.lengths, self.current, self.slow_since, self.done):
+            a.flags.writeable = False  # shared by every state of a run: a write would change them all
 
     @classmethod
-    def plan(cls, state, obstacles: Obstacles | None, goals=None, *, clearance: float = 0.3, **options) -> "Router":
+    def of(cls, routes: Mapping, **options) -> "Routes":
+        """Routes from ``{agent id: waypoints [K, 2]}`` (the final goal last; copied, never changed);
+        ``options`` are the attributes after ``replans``."""
+        checked = {}
+        for i, r in routes.items():
+            r = np.array(r, dtype=float)
+            if r.ndim != 2 or r.shape[1] != 2 or len(r) == 0 or not np.isfinite(r).all():
+                raise ValueError(f"the route of agent {i} must be finite waypoints of shape (K >= 1, 2), got {r.shape}")
+            checked[int(i)] = r
+        ids = np.array(sorted(checked), dtype=np.int64)
+        m = len(ids)
+        waypoints = np.zeros((m, max([len(r) for r in checked.values()] or [1]), 2))
+        lengths = np.zeros(m, np.int64)
+        for row, i in enumerate(ids.tolist()):
+            route = checked[i]
+            waypoints[row, :len(route)] = route
+            waypoints[row, len(route):] = route[-1]
+            lengths[row] = len(route)
+        return cls(ids, waypoints, lengths, np.zeros(m, np.int64), np.full(m, np.nan), np.zeros(m, bool), **options)
+
+    @classmethod
+    def plan(cls, state, obstacles: Obstacles | None, goals=None, *, clearance: float = 0.3, **options) -> "Routes":
         """Routes from every agent's position to ``goals [N, 2]`` (default: the state's goals) around the
-        obstacles (`RoadMap`, built once); ``options`` go to `Router`."""
+        obstacles (`RoadMap`, built once and kept for re-planning); ``options`` as in `of`."""
         goals = state.goals if goals is None else np.asarray(goals, dtype=float)
         road = RoadMap.build(obstacles, clearance)
         routes = {int(i): road.route(p, g) for i, p, g in zip(state.ids, state.positions, goals)}
-        return cls(routes, road=road, **options)
+        return cls.of(routes, road=road, **options)
 
-    def update(self, state):
+    def route(self, agent_id: int) -> np.ndarray:
+        """The waypoints ``[K, 2]`` of one agent (KeyError: it has no route)."""
+        row = np.searchsorted(self.ids, agent_id)
+        if row >= len(self.ids) or self.ids[row] != agent_id:
+            raise KeyError(f"agent {agent_id} has no route")
+        return self.waypoints[row, :self.lengths[row]]
+
+    def advance(self, state):
         """The state with every routed agent's goal on its current waypoint (advanced past the waypoints it
-        has reached), and the agents that arrived removed if ``on_arrival == "remove"``. Agents without a
-        route keep their goals."""
+        has reached, re-planned where it has been stuck), the agents that arrived removed if ``on_arrival ==
+        "remove"``, and ``state.routes`` the new progress. Agents without a route keep their goals."""
         goals = state.goals.copy()
         leave = np.zeros(len(state), bool)
-        if len(self._ids) and len(state):
-            at = np.minimum(np.searchsorted(self._ids, state.ids), len(self._ids) - 1)
-            rows = np.flatnonzero(self._ids[at] == state.ids)
+        routes = self
+        if len(self.ids) and len(state):
+            at = np.minimum(np.searchsorted(self.ids, state.ids), len(self.ids) - 1)
+            rows = np.flatnonzero(self.ids[at] == state.ids)
             m, p = at[rows], state.positions[rows]
-            k, last = self._k[m], self._len[m] - 1
-            for _ in range(self._way.shape[1]):  # past every waypoint already within reach
-                ahead = (k < last) & (np.hypot(*(self._way[m, k] - p).T) < self.arrival_radius)
+            way, lengths = self.waypoints, self.lengths
+            k, last = self.current[m], lengths[m] - 1
+            for _ in range(way.shape[1]):  # past every waypoint already within reach
+                ahead = (k < last) & (np.hypot(*(way[m, k] - p).T) < self.arrival_radius)
                 if not ahead.any():
                     break
                 k = k + ahead
+            slow_since = self.slow_since.copy()
+            replans = self.replans
             if self.road is not None:
-                for j in np.flatnonzero(self._stuck(m, state.time, state.velocities[rows], p)):
-                    self._set_route(m[j], self.road.route(p[j], self._way[m[j], self._len[m[j]] - 1]))
-                    k[j] = 0
-                    self.replans += 1
-            self._k[m] = k
-            goals[rows] = self._way[m, k]
-            arrive = ((k == self._len[m] - 1) & (np.hypot(*(self._way[m, k] - p).T) < self.final_radius)
-                      & ~self._done[m])
-            self._done[m[arrive]] = True
-            self.arrived.extend(state.ids[rows[arrive]].tolist())
+                stuck = self._stuck(m, state.time, state.velocities[rows], p, slow_since)
+                if stuck.any():
+                    way, lengths = way.copy(), lengths.copy()
+                    for j in np.flatnonzero(stuck):
+                        way, lengths = _set_route(way, lengths, m[j], self.road.route(p[j], way[m[j], lengths[m[j]] - 1]))
+                        k[j] = 0
+                        replans += 1
+            current = self.current.copy()
+            current[m] = k
+            goals[rows] = way[m, k]
+            arrive = (k == lengths[m] - 1) & (np.hypot(*(way[m, k] - p).T) < self.final_radius) & ~self.done[m]
+            done = self.done.copy()
+            done[m[arrive]] = True
             leave[rows[arrive]] = self.on_arrival == "remove"
-        state = state.with_goals(goals)
+            routes = replace(self, waypoints=way, lengths=lengths, current=current,
+                             slow_since=slow_since, done=done,
+                             arrived=self.arrived + tuple(state.ids[rows[arrive]].tolist()), replans=replans)
+        state = replace(state.with_goals(goals), routes=routes)
         return state.remove(leave) if leave.any() else state
 
-    def _stuck(self, m: np.ndarray, t: float, v: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _stuck(self, m: np.ndarray, t: float, v: np.ndarray, p: np.ndarray, slow_since: np.ndarray) -> np.ndarray:
         """Which of the routed rows ``m`` (at ``p`` with velocities ``v``) have been slower than 0.1 m/s,
         farther than ``final_radius`` from their final goal, for ``replan_after`` seconds up to time t (their
-        clock then starts again)."""
-        final = self._way[m, self._len[m] - 1]
+        clock then starts again, in ``slow_since``)."""
+        final = self.waypoints[m, self.lengths[m] - 1]
         slow = (np.hypot(*v.T) < 0.1) & (np.hypot(*(final - p).T) >= self.final_radius)
-        since = np.where(slow, np.where(np.isnan(self._slow[m]), t, self._slow[m]), np.nan)
+        since = np.where(slow, np.where(np.isnan(slow_since[m]), t, slow_since[m]), np.nan)
         stuck = slow & (t - since >= self.replan_after)
         since[stuck] = t
-        self._slow[m] = since
+        slow_since[m] = since
         return stuck
 
-    def rollout(self, state, steps: int, dt: float | None = None, *, obstacles: Obstacles | None = None,
-                params=None) -> tuple:
-        """``steps`` steps of `sfm.step` with the goals kept on the routes; the final state and the number of
-        agents in it after each step ``[steps + 1]``."""
-        from sfm.simulate import step
 
-        state = self.update(state)
-        counts = [len(state)]
-        for _ in range(steps):
-            state = self.update(step(state, dt, obstacles=obstacles, params=params))
-            counts.append(len(state))
-        return state, np.array(counts)
+def _set_route(way: np.ndarray, lengths: np.ndarray, row: int, route: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``way`` and ``lengths`` (writable copies) with the route of ``row`` replaced, padded further if longer."""
+    if len(route) > way.shape[1]:  # a longer route than any so far: pad every row further
+        extra = len(route) - way.shape[1]
+        way = np.concatenate([way, np.repeat(way[:, -1:], extra, axis=1)], axis=1)
+    way[row, :len(route)] = route
+    way[row, len(route):] = route[-1]
+    lengths[row] = len(route)
+    return way, lengths

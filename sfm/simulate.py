@@ -2,12 +2,14 @@
 
 A :class:`State` is an immutable snapshot; :func:`step` returns a new one, so a caller can keep, compare or
 branch states freely. Agents carry stable integer ``ids`` so that adding and removing agents between steps
-never confuses who is who.
+never confuses who is who. A state may carry routes (`sfm.Routes`, ``state.with_routes``): `step` then moves
+the routed agents' goals along them, and `rollout` is the same loop for routed and unrouted states.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -16,6 +18,9 @@ from sfm import _validate
 from sfm.forces import Forces, checked_inputs, step_forces
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
+
+if TYPE_CHECKING:
+    from sfm.routes import Routes
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +37,7 @@ class State:
         time: s.
         next_id: the id the next added agent gets.
         radius: ``[N]`` m, body radii (read only by the crowd preset's contact, `Params.crowd`).
+        routes: the agents' routes and their progress along them (`sfm.Routes`), or None.
     """
 
     positions: np.ndarray
@@ -43,6 +49,7 @@ class State:
     time: float = 0.0
     next_id: int = 0
     radius: np.ndarray | None = None
+    routes: Routes | None = None
 
     def __post_init__(self) -> None:
         if self.radius is None:  # built directly rather than by create: the preset's default radius
@@ -107,6 +114,7 @@ class State:
             time=self.time,
             next_id=self.next_id + m,
             radius=np.concatenate([self.radius, new.radius]),
+            routes=self.routes,
         )
 
     def remove(self, which: np.ndarray) -> "State":
@@ -140,6 +148,13 @@ class State:
         """A new state with other goals ``[N, 2]``."""
         return replace(self, goals=_validate.points("goals", goals, len(self)))
 
+    def with_routes(self, routes: Routes | None) -> "State":
+        """A new state whose agents follow ``routes`` (`sfm.Routes`; None: none): each routed agent's goal is
+        its current waypoint from now on, and every `step` advances them."""
+        if routes is None:
+            return replace(self, routes=None)
+        return routes.advance(self)
+
 
 def integrate(state: State, forces: Forces, dt: float, params: Params | None = None) -> State:
     """Semi-implicit Euler: ``v <- clip(v + F dt, max_speed)``, ``x <- x + v dt`` (SPEC 2.5)."""
@@ -170,7 +185,8 @@ def step(
 
     With the paper's parameters (``Params()``) this is `integrate` of `compute_forces` (SPEC 2.5). With the
     crowd preset (`Params.crowd`) the social forces get the side preference and the arrival slow-down, and
-    bodies, contact and walls that hold are integrated in sub-steps (`sfm._contact`).
+    bodies, contact and walls that hold are integrated in sub-steps (`sfm._contact`). A routed state's goals
+    then move along its routes (`sfm.Routes.advance`; arrived agents may leave the state).
     """
     params = DEFAULT_PARAMS if params is None else params
     dt = params.dt if dt is None else dt
@@ -195,10 +211,12 @@ def step(
     goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params)
     total = _total(goal, agent, obstacle, params.side_preference)
     if not params.contact:
-        return _integrate(state, total, dt, params)
-    from sfm._contact import contact_step
+        state = _integrate(state, total, dt, params)
+    else:
+        from sfm._contact import contact_step
 
-    return contact_step(state, total, dt, obstacles, params, near)
+        state = contact_step(state, total, dt, obstacles, params, near)
+    return state if state.routes is None else state.routes.advance(state)
 
 
 @njit(cache=True)
@@ -237,15 +255,19 @@ def rollout(
     params: Params | None = None,
     progress: bool = False,
 ) -> tuple[State, np.ndarray]:
-    """Run ``steps`` steps and record every position.
+    """Run ``steps`` steps and record every position; routed or not, the one stepping loop.
 
     Returns:
-        The final state and the trajectories ``[steps + 1, N, 2]`` (row 0 is the initial state).
+        The final state and the trajectories ``[steps + 1, N, 2]`` of the state's N agents, in its order
+        (row 0 is the initial state). An agent that left (a route's ``on_arrival="remove"``) is NaN from
+        the step it left on, so ``np.isfinite(traj[:, :, 0]).sum(1)`` counts who is still there.
     """
     if not isinstance(steps, int | np.integer) or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
-    trajectory = np.empty((steps + 1, len(state), 2))
+    trajectory = np.full((steps + 1, len(state), 2), np.nan)
     trajectory[0] = state.positions
+    order = np.argsort(state.ids, kind="stable")
+    ids = state.ids[order]
     iterator = range(steps)
     if progress:
         from tqdm import tqdm
@@ -253,5 +275,8 @@ def rollout(
         iterator = tqdm(iterator, desc="rollout", unit="step")
     for t in iterator:
         state = step(state, dt, obstacles=obstacles, params=params)
-        trajectory[t + 1] = state.positions
+        if len(state) == len(ids):
+            trajectory[t + 1] = state.positions
+        else:  # agents left: each remaining one goes to its own column
+            trajectory[t + 1, order[np.searchsorted(ids, state.ids)]] = state.positions
     return state, trajectory

@@ -19,8 +19,8 @@ import numpy as np
 
 from sfm.geometry import Obstacles
 from sfm.params import Params
-from sfm.routes import Router
-from sfm.simulate import State, step
+from sfm.routes import Routes
+from sfm.simulate import State, rollout, step
 
 DT = 0.05  # s: the time step every scenario runs at unless told otherwise (the suite's reference column)
 MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
@@ -184,7 +184,7 @@ def offset_overtaking(params: Params, dt: float = DT, seed: int = 0, offset: flo
 
 def around_pillar(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """JuPedSim's goal around a pillar: a walker whose straight path to its goal, 4 m beyond a 1 m x 1 m
-    pillar, runs through the pillar's centre. Routed (`sfm.Router`), it goes around and stops on the goal,
+    pillar, runs through the pillar's centre. Routed (`sfm.Routes`), it goes around and stops on the goal,
     and its centre never enters the pillar. (On the forces alone it stops in front of the pillar, where the
     goal force and the pillar's push balance exactly: the local minimum routes exist for.)"""
     from shapely.geometry import Point, box
@@ -192,13 +192,8 @@ def around_pillar(params: Params, dt: float = DT, seed: int = 0) -> Check:
     block = box(-0.5, -0.5, 0.5, 0.5)
     pillar = Obstacles.from_geometries([block], merge=True)
     state = State.create([[-5.0, 0.0]], [[4.5, 0.0]], params=params)
-    router = Router.plan(state, pillar, clearance=0.4)
-    end = router.update(state)
-    path = [end.positions[0]]
-    for _ in range(int(round(20.0 / dt))):
-        end = router.update(step(end, dt, obstacles=pillar, params=params))
-        path.append(end.positions[0])
-    traj = np.array(path)[:, None]
+    state = state.with_routes(Routes.plan(state, pillar, clearance=0.4))
+    end, traj = rollout(state, int(round(20.0 / dt)), dt, obstacles=pillar, params=params)
     entered = int(sum(block.contains(Point(*q)) for q in traj[:, 0]))
     reached = float(np.hypot(*(end.positions[0] - [4.5, 0.0])))
     return Check("around a pillar", reached < 0.1 and entered == 0, "goal reached within 0.1 m, pillar never entered",
@@ -239,16 +234,16 @@ def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0
 
 
 def pillar_exit(params: Params, dt: float = DT, seed: int = 0) -> Check:
-    """50 people whose exit is hidden behind a flat pillar, routed around it (`sfm.Router`): all get out."""
+    """50 people whose exit is hidden behind a flat pillar, routed around it (`sfm.Routes`): all get out."""
     from shapely.geometry import box
 
     rng = np.random.default_rng(seed)
     pillar = Obstacles.from_geometries([box(-2.0, -0.25, 2.0, 0.25)], merge=True)
     state = State.create(place(rng, 50, -3, 3, -8, -2), np.tile([0.0, 2.0], (50, 1)), params=params)
-    router = Router.plan(state, pillar, clearance=0.4, on_arrival="remove")
-    end, _ = router.rollout(state, int(round(60.0 / dt)), dt, obstacles=pillar, params=params)
-    return Check("exit behind a pillar", len(router.arrived) == 50, "all 50 out within 60 s",
-                 {"out": len(router.arrived)})
+    state = state.with_routes(Routes.plan(state, pillar, clearance=0.4, on_arrival="remove"))
+    end, _ = rollout(state, int(round(60.0 / dt)), dt, obstacles=pillar, params=params)
+    return Check("exit behind a pillar", len(end.routes.arrived) == 50, "all 50 out within 60 s",
+                 {"out": len(end.routes.arrived)})
 
 
 def _outside_count(traj: np.ndarray, region) -> int:
@@ -258,18 +253,18 @@ def _outside_count(traj: np.ndarray, region) -> int:
     return int((~contains_xy(region, traj[..., 0], traj[..., 1])).sum())
 
 
-def _routed_exit(state: State, router: Router, walls: Obstacles, region, seconds: float, dt: float,
-                 params: Params) -> int:
-    """Run routed agents that leave on arrival until all have left or ``seconds`` have passed; returns how
-    many (step, agent) positions fell outside the walkable ``region``."""
-    state = router.update(state)
+def _routed_exit(state: State, routes: Routes, walls: Obstacles, region, seconds: float, dt: float,
+                 params: Params) -> tuple[int, int]:
+    """Run agents that leave on arrival until all have left or ``seconds`` have passed; returns how many
+    arrived and how many (step, agent) positions fell outside the walkable ``region``."""
+    state = state.with_routes(routes)
     outside = 0
     for _ in range(int(round(seconds / dt))):
-        state = router.update(step(state, dt, obstacles=walls, params=params))
+        state = step(state, dt, obstacles=walls, params=params)
         outside += _outside_count(state.positions[None], region)
         if len(state) == 0:
             break
-    return outside
+    return len(state.routes.arrived), outside
 
 
 def corner(params: Params, dt: float = DT, seed: int = 0) -> Check:
@@ -281,10 +276,10 @@ def corner(params: Params, dt: float = DT, seed: int = 0) -> Check:
     walls = Obstacles.from_geometries([region.exterior], merge=True)
     rng = np.random.default_rng(seed)
     state = State.create(place(rng, 20, 0.5, 6.0, 0.4, 1.6, gap=0.5), np.tile([11.0, 11.0], (20, 1)), params=params)
-    router = Router.plan(state, walls, clearance=0.35, on_arrival="remove", final_radius=1.0)  # out at the end
-    outside = _routed_exit(state, router, walls, region, 60.0, dt, params)
-    return Check("corner (RiMEA 6)", len(router.arrived) == 20 and outside == 0, "all 20 arrive, nobody outside",
-                 {"arrived": len(router.arrived), "outside": outside})
+    routes = Routes.plan(state, walls, clearance=0.35, on_arrival="remove", final_radius=1.0)  # out at the end
+    arrived, outside = _routed_exit(state, routes, walls, region, 60.0, dt, params)
+    return Check("corner (RiMEA 6)", arrived == 20 and outside == 0, "all 20 arrive, nobody outside",
+                 {"arrived": arrived, "outside": outside})
 
 
 def two_rooms(params: Params, dt: float = DT, seed: int = 0) -> Check:
@@ -298,10 +293,10 @@ def two_rooms(params: Params, dt: float = DT, seed: int = 0) -> Check:
     walls = Obstacles.from_geometries([Polygon(region.exterior).exterior], merge=True)
     rng = np.random.default_rng(seed)
     state = State.create(place(rng, 150, 0.5, 9.0, 0.5, 9.5, gap=0.55), np.tile([24.0, 5.0], (150, 1)), params=params)
-    router = Router.plan(state, walls, clearance=0.3, on_arrival="remove", final_radius=1.5)
-    outside = _routed_exit(state, router, walls, region, 240.0, dt, params)
-    return Check("two rooms and a corridor (RiMEA 12)", len(router.arrived) == 150 and outside == 0,
-                 "150 of 150 arrive, nobody outside", {"arrived": len(router.arrived), "outside": outside})
+    routes = Routes.plan(state, walls, clearance=0.3, on_arrival="remove", final_radius=1.5)
+    arrived, outside = _routed_exit(state, routes, walls, region, 240.0, dt, params)
+    return Check("two rooms and a corridor (RiMEA 12)", arrived == 150 and outside == 0,
+                 "150 of 150 arrive, nobody outside", {"arrived": arrived, "outside": outside})
 
 
 def demographics(params: Params, dt: float = DT, seed: int = 0) -> Check:
@@ -342,12 +337,11 @@ def large_room(params: Params, dt: float = DT, seed: int = 0, agents: int = 1000
         exits = np.array([(x, -1.5 if y == 0.0 else 21.5) for x, y in doors])
         nearest = exits[np.argmin(np.hypot(*(pos[:, None] - exits[None]).transpose(2, 0, 1)), axis=1)]
         state = State.create(pos, nearest, params=params)
-        router = Router.plan(state, obstacles, clearance=0.3, on_arrival="remove", final_radius=1.0)
-        state = router.update(state)
+        state = state.with_routes(Routes.plan(state, obstacles, clearance=0.3, on_arrival="remove", final_radius=1.0))
         t_out = math.inf
         for n in range(int(round(900.0 / dt))):
             before_ids, before = state.ids, state.positions
-            state = router.update(step(state, dt, obstacles=obstacles, params=params))
+            state = step(state, dt, obstacles=obstacles, params=params)
             # ids stay sorted as agents leave: the rows of the agents still here, one step earlier
             crossed += _room_crossings(before[np.searchsorted(before_ids, state.ids)], state.positions, doors)
             if len(state) == 0:

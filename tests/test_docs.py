@@ -42,4 +42,4 @@ def test_verification_doc_example_gets_everybody_out() -> None:
     code = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "verification.md").read_text(), re.S).group(1)
     scope: dict = {}
     exec(compile(code, "docs/verification.md", "exec"), scope)
-    assert len(scope["router"].arrived) == 50 and scope["counts"][-1] == 0
+    assert len(scope["final"].routes.arrived) == 50 and scope["still_in"][-1] == 0 and len(scope["final"]) == 0

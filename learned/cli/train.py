@@ -40,7 +40,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     openmp_threads(args.threads)
-    from learned.model.train import config_from_json, default_out_dir, profile_steps, saved_config, train
+    from learned.model.train import profile_steps, saved_config, train
+    from learned.model.train_config import config_from_json, default_out_dir
 
     variant = args.variant or "sofgan"
     out = args.out or default_out_dir(args.scene, variant)

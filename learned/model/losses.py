@@ -1,7 +1,7 @@
 """SoFGAN losses (paper eqs. 21, 22, 29, 30).
 
 ``L = L_adv + λ1 L_var + λ2 KL + λ3 L_goal`` with λ1 = 0.5, λ2 = 1, λ3 = 0.5 (paper, "Implementation
-Details"); `learned.model.train.TrainConfig` holds the weights.
+Details"); `learned.model.train_config.TrainConfig` holds the weights.
 
 * `discriminator_loss`, `adversarial_loss`: the GAN losses of eq. 21 as binary cross-entropy on logits.
 * `variety_loss`: best of k (eq. 22) over all k samples of one batched generator pass ``[k, P, L, 2]``.

@@ -1,5 +1,6 @@
-"""Routes (`sfm.routes`): the planner's paths keep their clearance, waypoints advance, and a crowd whose exit
-is hidden behind a pillar gets out (issue 10: "all 50 agents reach an exit hidden behind a pillar")."""
+"""Routes (`sfm.routes`): the planner's paths keep their clearance, waypoints advance, a crowd whose exit is
+hidden behind a pillar gets out (all 50 of them), and a routed run can be branched without either branch,
+or the caller's waypoints, being changed."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from shapely.geometry import LineString, Point, box
 
 import sfm
-from sfm.routes import RoadMap, Router
+from sfm.routes import RoadMap, Routes
 from sfm.verification import place
 from tests.engine.test_crowd import CROWD
 
@@ -33,30 +34,32 @@ def test_an_unreachable_goal_is_headed_for_directly() -> None:
 
 def test_waypoints_advance_in_order_and_stop_holds_the_last() -> None:
     state = sfm.State.create([[0.0, 0.0]], [[0.0, 0.0]], params=CROWD)
-    router = Router({0: [[2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]}, on_arrival="stop")
-    end, counts = router.rollout(state, 300, 0.05, params=CROWD)
-    assert router.arrived == [0] and counts[-1] == 1
+    state = state.with_routes(Routes.of({0: [[2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]}, on_arrival="stop"))
+    end, traj = sfm.rollout(state, 300, 0.05, params=CROWD)
+    assert end.routes.arrived == (0,) and len(end) == 1 and np.isfinite(traj).all()
     assert np.hypot(*(end.positions[0] - [0.0, 2.0])) < 0.05 and np.hypot(*end.velocities[0]) < 0.05
 
 
 def test_all_50_reach_an_exit_hidden_behind_a_pillar() -> None:
     rng = np.random.default_rng(0)
     state = sfm.State.create(place(rng, 50, -3, 3, -8, -2), np.tile(EXIT, (50, 1)), params=CROWD)
-    routed = Router.plan(state, PILLAR, clearance=0.4, on_arrival="remove")
-    end, counts = routed.rollout(state, 1200, 0.05, obstacles=PILLAR, params=CROWD)  # 60 s
-    assert len(routed.arrived) == 50 and len(end) == 0
+    routed = state.with_routes(Routes.plan(state, PILLAR, clearance=0.4, on_arrival="remove"))
+    end, traj = sfm.rollout(routed, 1200, 0.05, obstacles=PILLAR, params=CROWD)  # 60 s
+    assert len(end.routes.arrived) == 50 and len(end) == 0
+    present = np.isfinite(traj[:, :, 0])
+    assert present[0].all() and not present[-1].any() and (np.diff(present.sum(1)) <= 0).all()  # one by one
     assert Point(EXIT).distance(box(-2.0, -0.25, 2.0, 0.25)) > 1.0  # the exit is behind the pillar, not at it
     # Heading straight for the exit instead (a route of one waypoint): agents pile up in front of the pillar.
-    direct = Router({int(i): EXIT[None] for i in state.ids}, on_arrival="remove")
-    direct.rollout(state, 1200, 0.05, obstacles=PILLAR, params=CROWD)
-    assert len(direct.arrived) < 50
+    direct = state.with_routes(Routes.of({int(i): EXIT[None] for i in state.ids}, on_arrival="remove"))
+    end, _ = sfm.rollout(direct, 1200, 0.05, obstacles=PILLAR, params=CROWD)
+    assert len(end.routes.arrived) < 50
 
 
 def test_bad_routes_are_named() -> None:
     with pytest.raises(ValueError, match="on_arrival"):
-        Router({}, on_arrival="vanish")
+        Routes.of({}, on_arrival="vanish")
     with pytest.raises(ValueError, match="route of agent 3"):
-        Router({3: [[0.0, 0.0, 1.0]]})
+        Routes.of({3: [[0.0, 0.0, 1.0]]})
     with pytest.raises(ValueError, match="clearance"):
         RoadMap.build(PILLAR, clearance=0.0)
 
@@ -65,15 +68,38 @@ def test_agents_without_a_route_keep_their_goals_and_update_scales() -> None:
     import time
 
     state = sfm.State.create([[0.0, 0.0], [5.0, 5.0]], [[1.0, 1.0], [9.0, 9.0]], params=CROWD)
-    router = Router({0: [[3.0, 0.0], [3.0, 3.0]]})
-    out = router.update(state)
+    out = state.with_routes(Routes.of({0: [[3.0, 0.0], [3.0, 3.0]]}))
     np.testing.assert_array_equal(out.goals, [[3.0, 0.0], [9.0, 9.0]])
-    # 5 000 routed agents: one update is array work, not a loop over agents
+    # 5 000 routed agents: one advance is array work, not a loop over agents
     rng = np.random.default_rng(0)
     big = sfm.State.create(rng.uniform(0, 100, (5000, 2)), rng.uniform(0, 100, (5000, 2)), params=CROWD)
-    many = Router({i: rng.uniform(0, 100, (4, 2)) for i in range(5000)})
-    many.update(big)
+    many = Routes.of({i: rng.uniform(0, 100, (4, 2)) for i in range(5000)})
+    many.advance(big)
     t = time.perf_counter()
     for _ in range(10):
-        many.update(big)
+        many.advance(big)
     assert (time.perf_counter() - t) / 10 < 0.02
+
+
+def test_a_routed_run_branches_and_never_changes_what_it_was_given() -> None:
+    """Two continuations of one routed state (with re-planning and removal on the way) give the same result
+    as each other and leave the state, its routes and the caller's waypoints as they were."""
+    rng = np.random.default_rng(1)
+    state = sfm.State.create(place(rng, 30, -3, 3, -8, -2), np.tile(EXIT, (30, 1)), params=CROWD)
+    given = {int(i): [[float(EXIT[0]), float(EXIT[1])]] for i in state.ids}  # through the pillar: re-planned
+    kept = {i: [list(p) for p in r] for i, r in given.items()}
+    routed = state.with_routes(Routes.of(given, on_arrival="remove", road=RoadMap.build(PILLAR, 0.4)))
+    before = {name: getattr(routed.routes, name).copy() for name in ("waypoints", "current", "slow_since", "done")}
+    goals_before = routed.goals.copy()
+    a, traj_a = sfm.rollout(routed, 600, 0.05, obstacles=PILLAR, params=CROWD)
+    b, traj_b = sfm.rollout(routed, 600, 0.05, obstacles=PILLAR, params=CROWD)
+    np.testing.assert_array_equal(traj_a, traj_b)
+    assert a.routes.arrived == b.routes.arrived and len(a.routes.arrived) > 0
+    assert a.routes.replans == b.routes.replans > 0 and a.routes.waypoints.shape[1] > 1  # routes grew
+    assert given == kept  # the caller's waypoints
+    for name, value in before.items():  # the branch point's plan and progress
+        np.testing.assert_array_equal(getattr(routed.routes, name), value)
+    np.testing.assert_array_equal(routed.goals, goals_before)
+    assert routed.routes.arrived == () and routed.routes.replans == 0
+    with pytest.raises(ValueError):  # the plan's arrays cannot be written by anybody
+        routed.routes.current[0] = 2

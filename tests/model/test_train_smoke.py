@@ -15,7 +15,9 @@ from learned.cli import main
 from learned.model import losses
 from learned.model.checkpoint import load_generator
 from learned.model.networks import CVAEConfig, GeneratorConfig
-from learned.model.train import TrainConfig, _errors, _pick, build_nets, config_from_json, train, train_step, variant_config
+from learned.model.generator_stage import _errors, _pick, build_nets, train_step
+from learned.model.train import train
+from learned.model.train_config import TrainConfig, config_from_json, variant_config
 from tests.learned_fixtures import synthetic_set
 
 SMALL_G = GeneratorConfig(embedding_dim=16, encoder_hidden=32, decoder_hidden=48, noise_dim=8,

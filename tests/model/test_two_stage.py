@@ -18,7 +18,8 @@ from learned.model.checkpoint import load_generator
 from learned.model.goals import GoalTrainConfig, fit_goal_module, goal_diagnostics
 from learned.model.networks import CVAEConfig, GeneratorConfig, Generator, GoalCVAE, goal_path_baseline
 from learned.model.sampling import cluster, cluster_matched, sample
-from learned.model.train import TrainConfig, train, two_stage_config
+from learned.model.train import train
+from learned.model.train_config import TrainConfig, two_stage_config
 from learned.model.options import SamplingOptions
 from tests.learned_fixtures import synthetic_set
 from tests.network_reference import decode_reference
@@ -199,7 +200,7 @@ def test_separate_stages_train_write_reuse_and_resume(tmp_path: Path) -> None:
 
 
 def test_the_paper_configuration_stays_available() -> None:
-    from learned.model.train import variant_config
+    from learned.model.train_config import variant_config
 
     paper = variant_config("paper")
     assert paper == TrainConfig() and paper.goal_stage == "joint" and paper.generator.goal_path == "free"

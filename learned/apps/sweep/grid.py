@@ -57,7 +57,7 @@ KINDS = ("train", "evaluate", "simulate")
 SPEC_FILE = "job.json"
 RESULT_FILE = "result.json"
 LOG_FILE = "log.txt"
-VARIANTS = ("sofgan", "paper", "wo1", "wo2", "noforce")  # learned.model.train.VARIANTS (no torch import here)
+VARIANTS = ("sofgan", "paper", "wo1", "wo2", "noforce")  # learned.model.train_config.VARIANTS (no torch import here)
 _TOP_KEYS = {"name", "threads", "evaluations", "train", "weights", "simulate"}
 
 
@@ -289,7 +289,7 @@ def _check_config(config: Mapping, variants: list[str], where: str) -> None:
     """The overrides must make a valid TrainConfig for every variant (before anything runs). Needs torch;
     without it the training jobs would fail anyway, and the check is left to them."""
     try:
-        from learned.model.train import TrainConfig, variant_config
+        from learned.model.train_config import TrainConfig, variant_config
     except ImportError:
         return
     for v in variants:

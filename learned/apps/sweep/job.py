@@ -59,7 +59,10 @@ def run_job(job_dir: str | Path) -> dict[str, Any]:
 
 def _train(job_dir: Path, job: dict) -> dict[str, Any]:
     from learned.model.checkpoint import STATE_FILE
-    from learned.model.train import GOAL_REPORT_FILE, LOG_FILE, config_from_json, train
+    from learned.model.goal_stage import GOAL_REPORT_FILE
+    from learned.model.train import train
+    from learned.model.train_config import config_from_json
+    from learned.model.train_log import LOG_FILE
 
     spec = job["spec"]
     config = config_from_json(json.dumps(spec["config"]), spec["variant"])
