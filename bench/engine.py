@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import RESULTS, ROOT, machine, peak_rss_mb, save_log_log
-from bench.scene import counterflow_scene
+from sfm.benchmark_room import counterflow_scene
 
 SIZES = (10, 100, 1_000, 10_000, 100_000)
 DT = 0.05  # s, SPEC 2.5

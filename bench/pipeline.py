@@ -5,7 +5,7 @@ Usage::
     python -m bench.pipeline                          # N = 1 .. 2000, direct, k-means and online, 2 threads
     python -m bench.pipeline --sizes 1 100 --modes direct --reps 20
 
-For each N: N people walking in the counter-flow room of `bench/scene.py` (0.7 people/m², 20 pillars and
+For each N: N people walking in the counter-flow room of `sfm/benchmark_room.py` (0.7 people/m², 20 pillars and
 the walls as obstacles) are simulated by the engine for 2 s and then observed for 9 steps of 0.4 s; one
 frame is then ``Predictor.predict`` on those 9 steps with the obstacles (the shipped ZARA1 weights), timed
 end to end. ``direct``: 20 generator samples; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import RESULTS, machine, peak_rss_mb, save_log_log
-from bench.scene import counterflow_scene
+from sfm.benchmark_room import counterflow_scene
 
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads

@@ -4,7 +4,7 @@ with the pass criterion. `sofgan simulate --scenario NAME` runs one and prints i
 bench.verification` runs them all and writes `docs/verification.md`'s table and pictures.
 
 Every scenario takes the parameters (default `sfm.Params.crowd`), the time step and a seed, and returns a
-`Check`. The criteria: bodies 0.2 m: no two centres closer than 0.3 m (an overlap of at most 0.1 m, our
+`Check`; they are built and measured with the scenario kit (`sfm.scenes`). The criteria: bodies 0.2 m: no two centres closer than 0.3 m (an overlap of at most 0.1 m, our
 bound for a preset whose contact forces keep bodies apart). Walls: no centre crosses one. Door flow:
 within the 1.3-1.9 P/(m s) of the literature (Seyfried et al. 2009, Kretz et al. 2006). Fundamental
 diagram: mean speed falls with density and stays within 0.25 m/s RMS of Weidmann (1993) over 0.5-3 P/m².
@@ -20,9 +20,9 @@ import numpy as np
 from sfm.geometry import Obstacles
 from sfm.params import Params
 from sfm.routes import Routes
+from sfm.scenes import DT, closest_approach, crossings, outside_count, place, simulate, wall_obstacles
 from sfm.simulate import State, rollout, step
 
-DT = 0.05  # s: the time step every scenario runs at unless told otherwise (the suite's reference column)
 MIN_GAP = 0.3  # m: two 0.2 m bodies may squeeze to 0.3 m between centres, not closer
 FLOW_RANGE = (1.3, 1.9)  # P/(m s), specific flow through a bottleneck, the literature's spread
 
@@ -48,67 +48,11 @@ def weidmann(density) -> np.ndarray:
     return 1.34 * (1.0 - np.exp(-1.913 * (1.0 / rho - 1.0 / 5.4)))
 
 
-def place(rng: np.random.Generator, n: int, x0: float, x1: float, y0: float, y1: float, gap: float = 0.5
-          ) -> np.ndarray:
-    """``[n, 2]`` positions drawn uniformly in the box, each at least ``gap`` from the others (raises when
-    the box cannot hold them after 200 000 draws)."""
-    out: list[np.ndarray] = []
-    for _ in range(200_000):
-        if len(out) == n:
-            break
-        p = rng.uniform([x0, y0], [x1, y1])
-        if all(math.hypot(*(p - q)) >= gap for q in out):
-            out.append(p)
-    if len(out) < n:
-        raise ValueError(f"{n} agents {gap} m apart do not fit in [{x0}, {x1}] x [{y0}, {y1}]")
-    return np.array(out).reshape(n, 2)
-
-
-def run(state: State, seconds: float, dt: float, obstacles: Obstacles | None, params: Params
-        ) -> tuple[State, np.ndarray, float]:
-    """The final state, the positions ``[steps + 1, N, 2]`` and the closest approach of two centres."""
-    steps = int(round(seconds / dt))
-    traj = [state.positions]
-    for _ in range(steps):
-        state = step(state, dt, obstacles=obstacles, params=params)
-        traj.append(state.positions)
-    return state, np.array(traj), closest_approach(np.array(traj))
-
-
-def closest_approach(traj: np.ndarray) -> float:
-    """The smallest distance between two centres over a run ``[T, N, 2]`` (inf for fewer than 2 agents)."""
-    if traj.shape[1] < 2:
-        return math.inf
-    best = math.inf
-    for frame in traj:
-        d = np.hypot(*(frame[:, None] - frame[None]).transpose(2, 0, 1))
-        np.fill_diagonal(d, np.inf)
-        best = min(best, float(d.min()))
-    return best
-
-
-def crossings(traj: np.ndarray, y_wall: float, gap: tuple[float, float] | None = None) -> int:
-    """Moves of a run ``[T, N, 2]`` across the line y = y_wall outside the opening ``gap = (x0, x1)``."""
-    y0, y1 = traj[:-1, :, 1] - y_wall, traj[1:, :, 1] - y_wall
-    cross = np.sign(y0) != np.sign(y1)
-    if gap is None:
-        return int(cross.sum())
-    t = np.where(cross, y0 / np.where(cross, y0 - y1, 1.0), 0.0)
-    x = traj[:-1, :, 0] + t * (traj[1:, :, 0] - traj[:-1, :, 0])
-    return int((cross & ((x <= gap[0]) | (x >= gap[1]))).sum())
-
-
-def _walls(*segments) -> Obstacles:
-    from shapely.geometry import LineString
-
-    return Obstacles.from_geometries([LineString(s) for s in segments], merge=True)
-
-
 # ------------------------------------------------------------------------------------------------ scenarios
 def free_flow(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """RiMEA test 1: one person walks 40 m along a 2 m corridor at 1.33 m/s; 26-34 s (RiMEA: 'within the
     time the speed allows')."""
-    walls = _walls([(-1, -1), (45, -1)], [(-1, 1), (45, 1)])
+    walls = wall_obstacles([(-1, -1), (45, -1)], [(-1, 1), (45, 1)])
     state = State.create([[0.0, 0.0]], [[100.0, 0.0]], [[1.33, 0.0]], desired_speed=1.33, params=params)
     t, n = 0.0, 0
     while state.positions[0, 0] < 40.0 and n < 10_000:
@@ -144,7 +88,8 @@ def standing_person(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A walker exactly behind a standing person in open space: it goes around without touching closer than
     0.3 m and stops on its goal 5 m beyond."""
     state = State.create([[0.0, 0.0], [3.0, 0.0]], [[8.0, 0.0], [3.0, 0.0]], params=params)
-    end, traj, closest = run(state, 15.0, dt, None, params)
+    end, traj = simulate(state, 15.0, dt, None, params)
+    closest = closest_approach(traj)
     reached = float(np.hypot(*(end.positions[0] - [8.0, 0.0])))
     return Check("standing person", closest >= MIN_GAP and reached < 0.1,
                  "closest >= 0.3 m, goal reached", {"closest_m": closest, "goal_error_m": reached}, traj)
@@ -152,9 +97,10 @@ def standing_person(params: Params, dt: float = DT, seed: int = 0) -> Check:
 
 def narrow_corridor(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A standing person in a 0.7 m corridor (two bodies need 0.8 m): the walker behind never passes."""
-    walls = _walls([(-5, -0.35), (20, -0.35)], [(-5, 0.35), (20, 0.35)])
+    walls = wall_obstacles([(-5, -0.35), (20, -0.35)], [(-5, 0.35), (20, 0.35)])
     state = State.create([[0.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [3.0, 0.0]], params=params)
-    _, traj, closest = run(state, 15.0, dt, walls, params)
+    _, traj = simulate(state, 15.0, dt, walls, params)
+    closest = closest_approach(traj)
     behind = bool((traj[:, 0, 0] < traj[:, 1, 0] - MIN_GAP).all())
     inside = bool(np.abs(traj[:, :, 1]).max() < 0.35)
     return Check("standing person, 0.7 m corridor", closest >= MIN_GAP and behind and inside,
@@ -165,7 +111,8 @@ def overtaking(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """A 1.6 m/s walker exactly behind a 0.8 m/s one: it overtakes without coming closer than 0.3 m."""
     state = State.create([[0.0, 0.0], [1.5, 0.0]], [[40.0, 0.0], [40.0, 0.0]], [[1.6, 0.0], [0.8, 0.0]],
                          desired_speed=np.array([1.6, 0.8]), params=params)
-    _, traj, closest = run(state, 20.0, dt, None, params)
+    _, traj = simulate(state, 20.0, dt, None, params)
+    closest = closest_approach(traj)
     ahead = bool((traj[:, 0, 0] > traj[:, 1, 0] + 1.0).any())
     return Check("aligned overtaking", closest >= MIN_GAP and ahead, "overtakes, closest >= 0.3 m",
                  {"closest_m": closest, "overtook": ahead}, traj)
@@ -176,7 +123,8 @@ def offset_overtaking(params: Params, dt: float = DT, seed: int = 0, offset: flo
     two radii: their bodies would still collide on a straight line)."""
     state = State.create([[0.0, 0.0], [1.5, offset]], [[40.0, 0.0], [40.0, offset]], [[1.6, 0.0], [0.8, 0.0]],
                          desired_speed=np.array([1.6, 0.8]), params=params)
-    _, traj, closest = run(state, 20.0, dt, None, params)
+    _, traj = simulate(state, 20.0, dt, None, params)
+    closest = closest_approach(traj)
     ahead = bool((traj[:, 0, 0] > traj[:, 1, 0] + 1.0).any())
     return Check(f"offset overtaking ({offset:g} m)", closest >= MIN_GAP and ahead, "overtakes, closest >= 0.3 m",
                  {"closest_m": closest, "overtook": ahead}, traj)
@@ -204,9 +152,10 @@ def counterflow(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """15 against 15 in a 4 m corridor."""
     rng = np.random.default_rng(seed)
     left, right = place(rng, 15, -6, -1, -1.5, 1.5), place(rng, 15, 1, 6, -1.5, 1.5)
-    walls = _walls([(-12, -2), (12, -2)], [(-12, 2), (12, 2)])
+    walls = wall_obstacles([(-12, -2), (12, -2)], [(-12, 2), (12, 2)])
     state = State.create(np.vstack([left, right]), np.vstack([left + [14, 0], right - [14, 0]]), params=params)
-    _, traj, closest = run(state, 12.0, dt, walls, params)
+    _, traj = simulate(state, 12.0, dt, walls, params)
+    closest = closest_approach(traj)
     crossed = crossings(traj, -2.0) + crossings(traj, 2.0)
     return Check("counter-flow", closest >= MIN_GAP and crossed == 0, "closest >= 0.3 m, no wall crossed",
                  {"closest_m": closest, "wall_crossings": crossed}, traj)
@@ -219,9 +168,10 @@ def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0
     rng = np.random.default_rng(seed)
     pos = place(rng, agents, -5, 5, -12, -0.5)
     h = width / 2
-    walls = _walls([(-30, 0), (-h, 0)], [(h, 0), (30, 0)])
+    walls = wall_obstacles([(-30, 0), (-h, 0)], [(h, 0), (30, 0)])
     state = State.create(pos, np.tile([0.0, 8.0], (agents, 1)), params=params)
-    end, traj, closest = run(state, seconds, dt, walls, params)
+    end, traj = simulate(state, seconds, dt, walls, params)
+    closest = closest_approach(traj)
     through = traj[:, :, 1] > 0
     first = np.where(through.any(0), through.argmax(0), -1) * dt
     times = np.sort(first[first >= 0])
@@ -246,13 +196,6 @@ def pillar_exit(params: Params, dt: float = DT, seed: int = 0) -> Check:
                  {"out": len(end.routes.arrived)})
 
 
-def _outside_count(traj: np.ndarray, region) -> int:
-    """How many (frame, agent) positions of a run lie outside the walkable ``region`` (a shapely polygon)."""
-    from shapely import contains_xy
-
-    return int((~contains_xy(region, traj[..., 0], traj[..., 1])).sum())
-
-
 def _routed_exit(state: State, routes: Routes, walls: Obstacles, region, seconds: float, dt: float,
                  params: Params) -> tuple[int, int]:
     """Run agents that leave on arrival until all have left or ``seconds`` have passed; returns how many
@@ -261,7 +204,7 @@ def _routed_exit(state: State, routes: Routes, walls: Obstacles, region, seconds
     outside = 0
     for _ in range(int(round(seconds / dt))):
         state = step(state, dt, obstacles=walls, params=params)
-        outside += _outside_count(state.positions[None], region)
+        outside += outside_count(state.positions[None], region)
         if len(state) == 0:
             break
     return len(state.routes.arrived), outside
@@ -308,7 +251,7 @@ def demographics(params: Params, dt: float = DT, seed: int = 0) -> Check:
     start = np.column_stack([np.zeros(50), np.arange(50) * 3.0])  # 3 m apart: nobody meets anybody
     state = State.create(start, start + [200.0, 0.0], start * 0 + [[1.0, 0.0]] * speeds[:, None],
                          desired_speed=speeds, params=params)
-    _, traj, _ = run(state, 20.0, dt, None, params)
+    _, traj = simulate(state, 20.0, dt, None, params)
     half = len(traj) // 2  # the second half of the run: everybody is up to speed
     measured = (traj[-1, :, 0] - traj[half, :, 0]) / ((len(traj) - 1 - half) * dt)
     worst = float(np.max(np.abs(measured / speeds - 1.0)))
@@ -395,7 +338,7 @@ def corridor_speed(density: float, params: Params, dt: float = DT, seed: int = 0
     `fundamental_diagram` (a jittered lattice at t = 0)."""
     rng = np.random.default_rng(seed)
     n = int(round(density * length * width))
-    walls = _walls([(-10, 0), (length + 10, 0)], [(-10, width), (length + 10, width)])
+    walls = wall_obstacles([(-10, 0), (length + 10, 0)], [(-10, width), (length + 10, width)])
     rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
     cols = int(math.ceil(n / rows))
     gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)

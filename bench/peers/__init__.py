@@ -1,4 +1,4 @@
-"""Run the benchmark scene (`bench/scene.py`) through the peer simulators and time one step.
+"""Run the benchmark scene (`sfm/benchmark_room.py`) through the peer simulators and time one step.
 
 Peers (all optional, from the ``bench`` extra):
 
@@ -37,7 +37,7 @@ from bench.peers.pyrvo import run_pyrvo
 from bench.peers.pysocialforce import run_pysocialforce
 
 if TYPE_CHECKING:
-    from bench.scene import Scene
+    from sfm.benchmark_room import Scene
 
 __all__ = ["PEERS", "PeerResult", "PeerUnavailable", "run_all", "run_jupedsim", "run_pyrvo", "run_pysocialforce"]
 

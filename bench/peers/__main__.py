@@ -6,7 +6,7 @@ import argparse
 
 from bench.peers import PEERS, run_all
 from bench.peers._base import DEFAULT_DT, DEFAULT_WARMUP
-from bench.scene import counterflow_scene
+from sfm.benchmark_room import counterflow_scene
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Final
 import numpy as np
 
 if TYPE_CHECKING:
-    from bench.scene import Scene
+    from sfm.benchmark_room import Scene
 
 DEFAULT_DT: Final = 0.05  # s, issue 2 benchmark time step
 DEFAULT_WARMUP: Final = 5  # steps run before timing (first-call allocations, caches)

@@ -13,7 +13,7 @@ from bench.peers._base import PeerResult, check_args, import_peer, measured_resu
 from bench.peers._base import unit_towards, version_of
 
 if TYPE_CHECKING:
-    from bench.scene import Scene
+    from sfm.benchmark_room import Scene
 
 # JuPedSim's default and recommended time step. Its SocialForceModel (default stiffness: body force
 # 1.2e5 kg/s², friction 2.4e5 kg/(m s), mass 80 kg; first-order Euler) blows up at 0.05 s in this

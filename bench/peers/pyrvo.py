@@ -12,7 +12,7 @@ from bench.peers._base import PeerResult, check_args, import_peer, measured_resu
 from bench.peers._base import version_of
 
 if TYPE_CHECKING:
-    from bench.scene import Scene
+    from sfm.benchmark_room import Scene
 
 # ORCA has no built-in agent defaults: these are RVO2's "Blocks" example values (neighbour
 # distance 15 m, 10 neighbours, time horizons 5 s for agents and obstacles, max speed 2 m/s) with a

@@ -19,7 +19,7 @@ from bench.peers._base import PeerResult, PeerUnavailable, check_args, measured_
 from bench.peers._base import unit_towards, version_of
 
 if TYPE_CHECKING:
-    from bench.scene import Scene
+    from sfm.benchmark_room import Scene
 
 # PySocialForce's SocialForce builds several N·(N-1)×2 float64 temporaries per step
 # (64 MB each at N = 2000, 1.6 GB at N = 10 000), so larger N is not even attempted.

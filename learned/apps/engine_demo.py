@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import LineString, box
 
-from sfm import ROBOT, Obstacles, State, rollout
+from sfm import ROBOT, Obstacles, State
+from sfm.scenes import DT, closest_approach, lattice, simulate
 
 HALL = (0.0, 0.0, 24.0, 12.0)  # xmin, ymin, xmax, ymax, m
 
@@ -32,28 +33,21 @@ def run_demo(out_dir: str | Path = "demo_output", n_agents: int = 60, seconds: f
     rng = np.random.default_rng(seed)
     obstacles = Obstacles.from_geometries(hall_obstacles())
     half = n_agents // 2
-    left = _lattice(half, 0.8, 4.4, rng)
-    right = _lattice(n_agents - half, HALL[2] - 4.4, HALL[2] - 0.8, rng)
+    left = _start_area(half, 0.8, 4.4, rng)
+    right = _start_area(n_agents - half, HALL[2] - 4.4, HALL[2] - 0.8, rng)
     positions = np.concatenate([left, right])
     goals = np.column_stack([np.where(np.arange(n_agents) < half, HALL[2] - 0.8, 0.8), rng.uniform(1.0, 11.0, n_agents)])
     state = State.create(positions, goals, desired_speed=rng.normal(1.3, 0.15, n_agents).clip(0.8, 1.8))
     state = state.add([[1.0, 6.0]], [[23.0, 6.0]], kinds=[ROBOT], desired_speed=1.0)
 
-    dt = 0.05
+    dt = DT
     steps = int(round(seconds / dt))
     t0 = time.perf_counter()
-    final, traj = rollout(state, steps, dt, obstacles=obstacles)
+    final, traj = simulate(state, seconds, dt, obstacles)
     elapsed = time.perf_counter() - t0
 
     people = final.kinds == 0
-    walkers = traj[1:, people]
-    # Closest approach between two people who are both walking (> 0.3 m/s): the collision-prediction
-    # force scales with the walker's own speed, so people standing at a shared goal may touch.
-    walking = np.linalg.norm(np.diff(traj[:, people], axis=0), axis=-1) / dt > 0.3
-    gaps = np.linalg.norm(walkers[:, :, None] - walkers[:, None], axis=-1)
-    gaps[~(walking[:, :, None] & walking[:, None])] = np.inf
-    gaps[:, np.arange(gaps.shape[1]), np.arange(gaps.shape[1])] = np.inf
-    closest = float(gaps.min())
+    closest = closest_approach(traj[:, people], dt, min_speed=0.3)  # two walking people
     arrived = int(np.sum(np.linalg.norm(final.positions - final.goals, axis=1)[people] < 1.0))
     summary = {
         "agents": int(people.sum()),
@@ -81,13 +75,11 @@ def run_demo(out_dir: str | Path = "demo_output", n_agents: int = 60, seconds: f
     return summary
 
 
-def _lattice(n: int, x0: float, x1: float, rng: np.random.Generator) -> np.ndarray:
-    """``n`` start positions on a jittered lattice filling ``[x0, x1] x`` the hall's height."""
-    cols = max(1, int(np.ceil(np.sqrt(n * (x1 - x0) / (HALL[3] - 2.0)))))
-    rows = int(np.ceil(n / cols))
-    gx, gy = np.meshgrid(np.linspace(x0, x1, cols), np.linspace(1.0, HALL[3] - 1.0, rows))
-    points = np.column_stack([gx.ravel(), gy.ravel()])[:n]
-    return points + rng.uniform(-0.1, 0.1, points.shape)
+def _start_area(n: int, x0: float, x1: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` start positions on a jittered lattice (`sfm.scenes.lattice`) filling ``[x0, x1] x`` the hall's
+    height, 1 m from its walls, with a pitch that leaves at least ``n`` places."""
+    area = (x0, 1.0, x1, HALL[3] - 1.0)
+    return lattice(rng, n, area, spacing=float(np.sqrt((x1 - x0) * (HALL[3] - 2.0) / n)))
 
 
 def _plot(traj: np.ndarray, kinds: np.ndarray, goals: np.ndarray, path: Path) -> None:

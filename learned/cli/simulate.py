@@ -7,7 +7,8 @@ import time
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    from sfm.verification import DT, SCENARIOS  # the engine only (no torch), so --help stays quick
+    from sfm.scenes import DT
+    from sfm.verification import SCENARIOS  # the engine only (no torch), so --help stays quick
 
     sim = sub.add_parser("simulate", help="the engine alone: a crowd and a robot crossing a hall with pillars, or "
                                           "a verification scenario of the crowd preset (--scenario)")

@@ -83,7 +83,7 @@ def best_of_k(error: Tensor, window_of: Tensor, num_windows: int,
     (scene) or per pedestrian (agent). With it, ``variety_loss(error)`` is `reduce_over_windows` of
     ``error[idx, arange(P)]``,
     and the gradient of the minimum flows through the picked samples only, which is what lets
-    `learned.model.train` find the winners in a pass without autograd and back-propagate through them alone."""
+    `learned.model.generator_stage` find the winners in a pass without autograd and back-propagate through them alone."""
     if mode == "agent":
         return error.argmin(dim=0)
     if mode != "scene":

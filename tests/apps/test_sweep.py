@@ -110,8 +110,20 @@ def test_non_finite_values_are_left_out_and_counted() -> None:
 
 
 def test_engine_params_of_a_grid_point() -> None:
+    """Over the crowd preset by default, over the paper's parameters on request."""
+    import dataclasses
+
+    import sfm
+
+    crowd, paper = sfm.Params.crowd(), sfm.Params()
     p = engine_params({"params.person_from_person.A": 2.0, "params.desired_speed": 1.1})
-    assert p.person_from_person.A == 2.0 and p.person_from_person.B == 0.71 and p.desired_speed == 1.1
+    assert p.person_from_person.A == 2.0 and p.person_from_person.B == crowd.person_from_person.B
+    assert p.desired_speed == 1.1 and p == dataclasses.replace(
+        crowd, desired_speed=1.1, person_from_person=dataclasses.replace(crowd.person_from_person, A=2.0))
+    q = engine_params({"params.person_from_person.A": 2.0}, "paper")
+    assert q == dataclasses.replace(paper, person_from_person=dataclasses.replace(paper.person_from_person, A=2.0))
+    with pytest.raises(ValueError, match="preset"):
+        engine_params({}, "fast")
 
 
 def test_table_is_the_mean_and_sample_std_over_seeds() -> None:

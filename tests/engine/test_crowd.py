@@ -10,14 +10,16 @@ import pytest
 from shapely.geometry import LineString
 
 import sfm
-from sfm.verification import MIN_GAP, SCENARIOS, crossings, place, run
+from sfm.scenes import closest_approach, crossings, place, simulate
+from sfm.verification import MIN_GAP, SCENARIOS
 
 CROWD = sfm.Params.crowd()
 
 
 def _run(state, seconds, dt=0.05, obstacles=None, params=CROWD):
-    """Positions ``[steps + 1, N, 2]`` of a run, and the closest approach of any two centres in it."""
-    return run(state, seconds, dt, obstacles, params)
+    """The final state, the positions ``[steps + 1, N, 2]`` of a run and the closest approach of any two centres."""
+    end, traj = simulate(state, seconds, dt, obstacles, params)
+    return end, traj, closest_approach(traj)
 
 
 def test_the_paper_parameters_step_exactly_as_before() -> None:

@@ -9,7 +9,7 @@ from shapely.geometry import LineString, Point, box
 
 import sfm
 from sfm.routes import RoadMap, Routes
-from sfm.verification import place
+from sfm.scenes import place
 from tests.engine.test_crowd import CROWD
 
 PILLAR = sfm.Obstacles.from_geometries([box(-2.0, -0.25, 2.0, 0.25)], merge=True)

@@ -1,9 +1,12 @@
-"""Engine scenarios a simulation grid runs: each takes its options and a seed, simulates with `sfm.rollout`
-and returns a flat mapping of measured numbers, the columns of the sweep's simulation table.
+"""Engine scenarios a simulation grid runs: each takes its options and a seed, simulates with the scenario
+kit (`sfm.scenes`) and returns a flat mapping of measured numbers, the columns of the sweep's simulation
+table.
 
-Options whose name starts with ``params.`` set engine parameters over `sfm.Params()`:
-``params.desired_speed``, or an interaction's field, ``params.person_from_person.A``. The rest are the
-scenario's own (documented per scenario, defaults in ``Scenario.defaults``).
+Every scenario runs the crowd preset (`sfm.Params.crowd`: bodies, contact, walls that hold) unless its
+option ``preset = "paper"`` asks for the paper's parameters (`sfm.Params()`). Options whose name starts with
+``params.`` set engine parameters over that preset: ``params.desired_speed``, or an interaction's field,
+``params.person_from_person.A``. The rest are the scenario's own (documented per scenario, defaults in
+``Scenario.defaults``).
 """
 from __future__ import annotations
 
@@ -12,9 +15,9 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
-from shapely.geometry import LineString
 
-from sfm import Obstacles, Params, State, rollout
+from sfm import Params, State
+from sfm.scenes import closest_approach, lattice, simulate, wall_obstacles
 
 
 @dataclass(frozen=True)
@@ -28,20 +31,29 @@ class Scenario:
     def check(self, options: Mapping[str, Any], where: str) -> None:
         """ValueError naming an unknown option or engine parameter (before anything runs)."""
         own = {k for k in options if not k.startswith("params.")}
-        unknown = sorted(own - set(self.defaults))
+        unknown = sorted(own - set(self.defaults) - {"preset"})
         if unknown:
-            raise ValueError(f"{where}: unknown option(s) {unknown}; known: {sorted(self.defaults)} and params.*")
-        engine_params({k: v for k, v in options.items() if k.startswith("params.")})
+            raise ValueError(f"{where}: unknown option(s) {unknown}; known: {sorted(self.defaults)}, preset "
+                             "and params.*")
+        engine_params({k: v for k, v in options.items() if k.startswith("params.")}, options.get("preset", "crowd"))
 
     def run(self, options: Mapping[str, Any], seed: int) -> dict[str, float]:
-        own = {**self.defaults, **{k: v for k, v in options.items() if not k.startswith("params.")}}
-        params = engine_params({k: v for k, v in options.items() if k.startswith("params.")})
+        own = {**self.defaults, **{k: v for k, v in options.items() if not k.startswith("params.") and k != "preset"}}
+        params = engine_params({k: v for k, v in options.items() if k.startswith("params.")},
+                               options.get("preset", "crowd"))
         return self.run_fn(own, params, seed)
 
 
-def engine_params(overrides: Mapping[str, Any]) -> Params:
-    """`sfm.Params()` with ``params.<field>`` or ``params.<interaction>.<A|B|d>`` replaced."""
-    params = Params()
+PRESETS = {"crowd": Params.crowd, "paper": Params}
+"""The engine parameters a scenario starts from (option ``preset``)."""
+
+
+def engine_params(overrides: Mapping[str, Any], preset: str = "crowd") -> Params:
+    """The preset's parameters (``"crowd"``: `sfm.Params.crowd`, ``"paper"``: `sfm.Params()`) with
+    ``params.<field>`` or ``params.<interaction>.<A|B|d>`` replaced."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    params = PRESETS[preset]()
     for name, value in overrides.items():
         parts = name.split(".")[1:]
         if len(parts) == 1 and parts[0] in {f.name for f in dataclasses.fields(Params)}:
@@ -54,21 +66,6 @@ def engine_params(overrides: Mapping[str, Any]) -> Params:
     return params
 
 
-def _closest_walking(traj: np.ndarray, dt: float, min_speed: float = 0.3) -> float:
-    """Smallest centre distance between two agents that are both walking faster than ``min_speed``."""
-    speed = np.linalg.norm(np.diff(traj, axis=0), axis=-1) / dt
-    best = np.inf
-    for t in range(1, len(traj)):  # per step: [N, N] at most a few hundred agents
-        walking = speed[t - 1] > min_speed
-        p = traj[t, walking]
-        if len(p) < 2:
-            continue
-        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-        np.fill_diagonal(d, np.inf)
-        best = min(best, float(d.min()))
-    return best
-
-
 def _bottleneck(o: dict[str, Any], params: Params, seed: int) -> dict[str, float]:
     """A 10 m x 10 m room, ``agents`` people placed at random in it, all heading for a door of width
     ``door`` m in its right wall (x = 10) and a goal 3 m beyond. Measured: how many passed the door in
@@ -79,19 +76,18 @@ def _bottleneck(o: dict[str, Any], params: Params, seed: int) -> dict[str, float
     if not 0 < door < size:
         raise ValueError(f"door must be in (0, {size}) m, got {door}")
     lo, hi = size / 2 - door / 2, size / 2 + door / 2
-    walls = [LineString([(size, 0.0), (0.0, 0.0), (0.0, size), (size, size)]),
-             LineString([(size, size), (size, hi)]), LineString([(size, lo), (size, 0.0)])]
-    positions = _scatter(rng, n, (0.5, 0.5, size - 1.5, size - 0.5), spacing=0.5)
+    walls = wall_obstacles([(size, 0.0), (0.0, 0.0), (0.0, size), (size, size)], [(size, size), (size, hi)],
+                           [(size, lo), (size, 0.0)])
+    positions = lattice(rng, n, (0.5, 0.5, size - 1.5, size - 0.5), spacing=0.5)
     goals = np.tile([size + 3.0, size / 2], (n, 1))
     state = State.create(positions, goals, params=params)
-    steps = int(round(float(o["seconds"]) / params.dt))
-    _, traj = rollout(state, steps, obstacles=Obstacles.from_geometries(walls), params=params)
+    _, traj = simulate(state, float(o["seconds"]), params.dt, walls, params)
     crossed = traj[:, :, 0] > size
     passed = crossed[-1]
     first = np.argmax(crossed, axis=0)[passed] * params.dt
     flow = (passed.sum() - 1) / (first.max() - first.min()) / door if passed.sum() > 1 and np.ptp(first) > 0 else 0.0
     return {"passed": float(passed.sum()), "specific_flow": float(flow),
-            "closest_m": _closest_walking(traj, params.dt)}
+            "closest_m": closest_approach(traj, params.dt, min_speed=0.3)}
 
 
 def _counterflow(o: dict[str, Any], params: Params, seed: int) -> dict[str, float]:
@@ -101,31 +97,18 @@ def _counterflow(o: dict[str, Any], params: Params, seed: int) -> dict[str, floa
     approach."""
     rng = np.random.default_rng(seed)
     length, width, n = float(o["length"]), float(o["width"]), int(o["agents_per_side"])
-    walls = [LineString([(-1.0, 0.0), (length + 1.0, 0.0)]), LineString([(-1.0, width), (length + 1.0, width)])]
-    left = _scatter(rng, n, (0.3, 0.3, length * 0.2, width - 0.3), spacing=0.45)
-    right = _scatter(rng, n, (length * 0.8, 0.3, length - 0.3, width - 0.3), spacing=0.45)
+    walls = wall_obstacles([(-1.0, 0.0), (length + 1.0, 0.0)], [(-1.0, width), (length + 1.0, width)])
+    left = lattice(rng, n, (0.3, 0.3, length * 0.2, width - 0.3), spacing=0.45)
+    right = lattice(rng, n, (length * 0.8, 0.3, length - 0.3, width - 0.3), spacing=0.45)
     goals = np.concatenate([np.column_stack([np.full(n, length), left[:, 1]]),
                             np.column_stack([np.zeros(n), right[:, 1]])])
     state = State.create(np.concatenate([left, right]), goals, params=params)
-    steps = int(round(float(o["seconds"]) / params.dt))
-    final, traj = rollout(state, steps, obstacles=Obstacles.from_geometries(walls), params=params)
+    final, traj = simulate(state, float(o["seconds"]), params.dt, walls, params)
     arrived = np.linalg.norm(final.positions - goals, axis=1) < 0.5
     direction = np.where(np.arange(2 * n) < n, 1.0, -1.0)
     along = np.diff(traj[:, :, 0], axis=0) / params.dt * direction
     return {"arrived": float(arrived.mean()), "mean_speed": float(along.mean()),
-            "closest_m": _closest_walking(traj, params.dt)}
-
-
-def _scatter(rng: np.random.Generator, n: int, box: tuple[float, float, float, float], spacing: float) -> np.ndarray:
-    """``n`` points in ``box`` (x0, y0, x1, y1) on a jittered lattice of pitch ``spacing`` (ValueError if
-    the box cannot hold them)."""
-    x0, y0, x1, y1 = box
-    xs, ys = np.arange(x0, x1, spacing), np.arange(y0, y1, spacing)
-    cells = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-    if len(cells) < n:
-        raise ValueError(f"{n} agents do not fit {len(cells)} places {spacing} m apart")
-    chosen = cells[rng.choice(len(cells), n, replace=False)]
-    return chosen + rng.uniform(-0.1, 0.1, chosen.shape) * spacing
+            "closest_m": closest_approach(traj, params.dt, min_speed=0.3)}
 
 
 SCENARIOS: dict[str, Scenario] = {

@@ -1,4 +1,4 @@
-"""The benchmark scene of issue 2 (`bench/scene.py`): counts, density, clearance, goals, seeds."""
+"""The engine benchmark's room (`sfm/benchmark_room.py`): counts, density, clearance, goals, seeds."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import shapely
 
-from bench.scene import (
+from sfm.benchmark_room import (
     DENSITY,
     DESIRED_SPEED,
     GOAL_INSET,

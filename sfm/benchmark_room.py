@@ -1,6 +1,7 @@
-"""The counter-flow benchmark scene shared by our engine and its peers (issue 2, "Benchmark").
+"""The engine benchmark's room, part of the scenario kit (`sfm.scenes`): the counter-flow scene that our
+engine and its peers run in `bench/`.
 
-One function, `counterflow_scene`, builds the scene every simulator in `bench/` runs, so that the
+One function, `counterflow_scene`, builds the scene every simulator of the benchmark runs, so that the
 numbers compare: a square room at 0.7 agents/m² (side ``max(10, sqrt(N / 0.7))`` m), agents on
 a jittered lattice in counter-flow (the left half of the agents walks to the right wall, the right
 half to the left wall, each goal just inside the opposite wall at the agent's own ``y``), desired
@@ -21,11 +22,11 @@ import numpy as np
 import shapely
 from shapely.geometry.polygon import orient
 
-DENSITY: Final = 0.7  # agents/m², issue 2 "Benchmark"
-MIN_SIDE: Final = 10.0  # m, issue 2: "side at least 10 m"
-DESIRED_SPEED: Final = 1.3  # m/s, issue 2 "Benchmark"
-PILLAR_SIZE: Final = (1.0, 0.6)  # m (along x, along y), issue 2
-PILLAR_GRID: Final = (5, 4)  # pillars along x, along y: 20 in all, issue 2
+DENSITY: Final = 0.7  # agents/m²: a dense crowd that still walks freely
+MIN_SIDE: Final = 10.0  # m: small crowds still get a room to cross
+DESIRED_SPEED: Final = 1.3  # m/s: a common pedestrian walking speed
+PILLAR_SIZE: Final = (1.0, 0.6)  # m (along x, along y)
+PILLAR_GRID: Final = (5, 4)  # pillars along x, along y: 20 in all
 PILLAR_CLEARANCE: Final = 0.3  # m; no agent starts closer than this to a pillar (a body radius)
 GOAL_INSET: Final = 0.5  # m; goals lie this far inside the opposite wall
 JITTER: Final = 0.1  # lattice jitter, ± this fraction of the lattice spacing along each axis
