@@ -16,7 +16,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     d = OPTION_DEFAULTS
     ev = sub.add_parser("evaluate", help="leave-one-out ETH/UCY evaluation: mADE/mFDE (both modes) and %%c")
     ev.add_argument("--model", default=d["model"],
-                    help="; ".join(f"{name}: {row.summary}" for name, row in MODELS.items())
+                    help="; ".join(f"{name}: {row.summary}" for name, row in MODELS.items()).replace("%", "%%")
                     + f" (default: {d['model']})")
     ev.add_argument("--samples", type=int, default=d["samples"], help="k, samples per pedestrian (default: 20)")
     ev.add_argument("--scenes", nargs="+", default=list(d["scenes"]), metavar="SCENE",
