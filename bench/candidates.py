@@ -8,7 +8,7 @@ Usage::
 
 * **accuracy**: the shipped SoFGAN weights of each scene on that scene's *validation* split (the windows
   its training picked its epoch on; the test sets fill only the results table), 1000 → 20 replaced by
-  ``n`` → 20, with the benchmark's k-means mode (`learned.model.sampling.EVALUATION_KMEANS_MODE`) and the
+  ``n`` → 20, with the benchmark's k-means mode (`learned.model.options.EVALUATION_KMEANS_MODE`) and the
   model's own sampling (`learned.model.sampling.sample`, float32). Agent- and scene-mode ADE/FDE averaged
   over the scenes, and 20 direct samples as the floor.
 * **latency**: `Predictor.predict` with ``sampling="kmeans", n_candidates=n`` on the benchmark room of

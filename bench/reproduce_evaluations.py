@@ -7,7 +7,10 @@ result with the file. A refactoring that claims to change no number must leave e
 
     python -m bench.reproduce_evaluations docs/experiments/evaluate/v2/*.json [--jobs 2]
 
-Prints one line per file (``equal`` or what differs) and exits with status 1 if any differs.
+Prints one line per file (``equal`` or what differs) and exits with status 1 if any differs. A file records
+neither its weights nor ``--bf16-candidates``: only files of the shipped weights in float32 candidates (all of
+docs/experiments/evaluate/v2) can be rebuilt. The numbers depend on the CPU's kernels: compare files made on
+the same machine (the old code's ``sofgan evaluate --json`` beside the new code's), not a file from another.
 """
 from __future__ import annotations
 

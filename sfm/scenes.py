@@ -1,9 +1,9 @@
 """The scenario kit: what every engine scenario of this project is built and measured with.
 
-The verification suite (`sfm.verification`), the sweep's simulation grids (`learned.apps.sweep.simulations`),
-the engine demo (`learned.apps.engine_demo`) and the engine benchmark's room (`sfm.benchmark_room`) place
-their people, run them and measure them with these functions, so that "closest approach" or "crossed a
-wall" means one thing everywhere.
+The verification suite (`sfm.verification`), the sweep's simulation grids (`learned.apps.sweep.simulations`)
+and the engine demo (`learned.apps.engine_demo`) place their people, run them and measure them with these
+functions, so that "closest approach" or "crossed a wall" means one thing everywhere. The engine
+benchmark's room (`sfm.benchmark_room`, which the benchmark and its peers run) is the kit's fixed scene.
 
 * Placement: `place` (uniform, at least a gap apart) and `lattice` (a jittered square lattice, n of its
   points at random); `wall_obstacles` (line segments as merged engine obstacles).
@@ -100,9 +100,10 @@ def closest_approach(traj: np.ndarray, dt: float | None = None, min_speed: float
 
 
 def crossings(traj: np.ndarray, y_wall: float, gap: tuple[float, float] | None = None) -> int:
-    """Moves of a run ``[T, N, 2]`` across the line y = y_wall outside the opening ``gap = (x0, x1)``."""
+    """Moves of a run ``[T, N, 2]`` across the line y = y_wall outside the opening ``gap = (x0, x1)`` (a move
+    from or to NaN, an agent that left, is none)."""
     y0, y1 = traj[:-1, :, 1] - y_wall, traj[1:, :, 1] - y_wall
-    cross = np.sign(y0) != np.sign(y1)
+    cross = (np.sign(y0) != np.sign(y1)) & np.isfinite(y0) & np.isfinite(y1)
     if gap is None:
         return int(cross.sum())
     t = np.where(cross, y0 / np.where(cross, y0 - y1, 1.0), 0.0)
@@ -111,7 +112,9 @@ def crossings(traj: np.ndarray, y_wall: float, gap: tuple[float, float] | None =
 
 
 def outside_count(traj: np.ndarray, region) -> int:
-    """How many (frame, agent) positions of a run lie outside the walkable ``region`` (a shapely polygon)."""
+    """How many (frame, agent) positions of a run lie outside the walkable ``region`` (a shapely polygon; NaN
+    positions, agents that left, are nowhere)."""
     from shapely import contains_xy
 
-    return int((~contains_xy(region, traj[..., 0], traj[..., 1])).sum())
+    here = np.isfinite(traj[..., 0]) & np.isfinite(traj[..., 1])
+    return int((~contains_xy(region, traj[..., 0], traj[..., 1]) & here).sum())

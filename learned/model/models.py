@@ -94,8 +94,8 @@ class Evaluation:
             raise ValueError(f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
         if not isinstance(self.sampling, SamplingOptions):
             raise ValueError(f"sampling must be a SamplingOptions, got {type(self.sampling).__name__}")
-        if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
-                                         or self.threads < 1):
+        if self.row.trained and self.threads is not None and (
+                isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1):
             raise ValueError(f"threads must be a positive integer, got {self.threads!r}")
         object.__setattr__(self, "scenes", tuple(self.scenes))
 
@@ -104,12 +104,18 @@ class Evaluation:
         """An evaluation from ``sofgan evaluate``'s option names (underscores: ``samples``, ``sampling``,
         ``candidates``, ``kmeans_mode``, ``goals``, ``model``, ``weights``, ``threads``, ``bf16_candidates``,
         ``scenes``, ``min_peds``, ``seed``, ``data``, ``save_trajectories``); those left out take the command's
-        defaults. An unknown name or a bad value is a ValueError naming it."""
+        defaults; a baseline takes only ``samples`` of the sampling options. An unknown name or a bad value
+        is a ValueError naming it."""
         unknown = sorted(set(options) - set(OPTION_NAMES))
         if unknown:
             raise ValueError(f"unknown evaluation option(s) {', '.join(unknown)}; known: {', '.join(OPTION_NAMES)}")
         o = {**OPTION_DEFAULTS, **options}
-        sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
+        if o["model"] not in MODELS:
+            raise ValueError(f"unknown model {o['model']!r}; choose from {', '.join(MODELS)}")
+        if MODELS[o["model"]].trained:
+            sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
+        else:  # a baseline reads only k: the trained models' sampling options do not apply to it
+            sampling = SamplingOptions(o["samples"])
         return cls(model=o["model"], sampling=sampling, weights=o["weights"], threads=o["threads"],
                    bf16_candidates=bool(o["bf16_candidates"]), scenes=tuple(o["scenes"]), min_peds=o["min_peds"],
                    seed=o["seed"], data_root=o["data"], save_trajectories=o["save_trajectories"])

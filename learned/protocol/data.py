@@ -25,6 +25,7 @@ import numpy as np
 DT: Final = 0.4  # s per dataset step: 10 video frames at 25 fps (SPEC 1; ETH really is ~0.67 s, see learned/protocol/assets/README.md)
 OBS_LEN: Final = 8  # observed steps, 3.2 s (paper section 5)
 PRED_LEN: Final = 12  # predicted steps, 4.8 s (paper section 5)
+GRID_EPS: Final = 1e-6  # s: a live frame this close to a grid time t0 + n DT is on it (a regular tracker's float stamps)
 DECIMALS: Final = 4  # rounding of positions, as Social GAN's loader
 SCENES: Final = ("eth", "hotel", "zara1", "zara2", "univ")  # the paper's column order
 SPLITS: Final = ("train", "val", "test")

@@ -41,11 +41,10 @@ import numpy as np
 
 from learned.features.tracks import StepForces
 from learned.model.options import N_CANDIDATES
-from learned.protocol.data import DT
+from learned.protocol.data import DT, GRID_EPS
 from learned.runtime.predictor import (ObstaclesLike, PredictionResult, Predictor, as_obstacles, check_track_id,
                                       sampling_options)
 
-GRID_EPS = 1e-6  # s: a frame this close to a grid time is on it (float time stamps of a regular tracker)
 
 
 class _Table:
@@ -177,6 +176,11 @@ class OnlinePredictor:
     def latest(self) -> PredictionResult | None:
         """The latest prediction (None before the first grid time)."""
         return self._latest
+
+    @property
+    def last_time(self) -> float | None:
+        """The time of the last frame taken (None before the first): a frame that raised was not taken."""
+        return self._t_last
 
     @property
     def live_tracks(self) -> tuple:

@@ -103,3 +103,15 @@ def test_a_routed_run_branches_and_never_changes_what_it_was_given() -> None:
     assert routed.routes.arrived == () and routed.routes.replans == 0
     with pytest.raises(ValueError):  # the plan's arrays cannot be written by anybody
         routed.routes.current[0] = 2
+
+
+def test_the_kit_measures_skip_agents_that_left() -> None:
+    """A rollout marks an agent that left as NaN: it crosses nothing, is nowhere, and is nobody's neighbour."""
+    from shapely.geometry import box as rect
+
+    from sfm.scenes import closest_approach, crossings, outside_count
+
+    traj = np.array([[[0.0, -1.0], [0.3, -1.0]], [[0.0, 1.0], [np.nan, np.nan]], [[0.0, 2.0], [np.nan, np.nan]]])
+    assert crossings(traj, 0.0) == 1 and crossings(traj, 0.0, gap=(-0.5, 0.5)) == 0
+    assert outside_count(traj, rect(-1, -1.5, 1, 1.5)) == 1  # the first agent at y = 2 only
+    assert closest_approach(traj) == pytest.approx(0.3)

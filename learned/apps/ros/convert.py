@@ -11,8 +11,7 @@ from typing import Any
 import numpy as np
 
 import sfm
-from learned.protocol.data import DT
-from learned.runtime.online import GRID_EPS
+from learned.protocol.data import DT, GRID_EPS
 from sfm.maps import mask_to_polygons, ros_transform
 
 OCCUPIED = 65  # map_server's occupied_thresh 0.65, in the OccupancyGrid's 0-100 scale
@@ -51,7 +50,7 @@ class GridStamps:
     `learned.OnlinePredictor` counts time in float seconds, and a float cannot hold a ROS stamp of 1.7e9 s
     to the nanosecond (1700000000.4 is 1700000000.400000095). The node therefore never turns a float back
     into a stamp: a prediction from grid time τ is stamped with the frame that landed on τ (within the
-    predictor's ``GRID_EPS``), exactly as that frame's header had it, and a grid time that no frame landed
+    predictor's ``learned.protocol.data.GRID_EPS``), exactly as that frame's header had it, and a grid time that no frame landed
     on (a tracker off the 0.4 s grid) with the first frame's stamp plus n · 0.4 s in integer nanoseconds.
     """
 

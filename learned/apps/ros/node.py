@@ -162,6 +162,9 @@ class SofganNode:
         try:
             result = self.online.update(t, detections, robot_pose=self.robot, predict=predict)
         except (ValueError, TypeError) as exc:
+            if self.online.last_time == t:  # taken, then its prediction failed: its stamp still counts
+                self.last_stamp = t
+                self.stamps.add(t, msg.header.stamp)
             self.rospy.logwarn(f"frame at {t:.3f} s dropped: {exc}")
             return
         self.last_stamp = t

@@ -257,7 +257,7 @@ def _evaluation_jobs(t: Mapping, where: str, evaluations: Mapping, scene: str, s
 
 
 def _simulate_jobs(t: Mapping, where: str, threads: int) -> list[Job]:
-    from learned.apps.sweep.simulations import SCENARIOS  # NumPy and sfm only
+    from learned.apps.sweep.simulations import DEFAULT_PRESET, SCENARIOS  # NumPy and sfm only
 
     _known_keys(t, where, {"label", "scenario", "seeds", "fixed", "grid", "threads"})
     scenario = t.get("scenario")
@@ -277,8 +277,10 @@ def _simulate_jobs(t: Mapping, where: str, threads: int) -> list[Job]:
         point = dict(zip(names, values))
         SCENARIOS[scenario].check({**fixed, **point}, f"{where}")
         for seed in seeds:
+            # The preset resolved (its default included): a default that changes changes the key.
+            preset = {**fixed, **point}.get("preset", DEFAULT_PRESET)
             spec = {"kind": "simulate", "scenario": scenario, "fixed": fixed, "point": point, "seed": seed,
-                    "threads": threads}
+                    "threads": threads, "preset": preset}
             tag = "-".join(f"{_slug(k)}{v}" for k, v in point.items())
             jobs.append(Job("simulate", f"{scenario}-{tag}-s{seed}" if tag else f"{scenario}-s{seed}", spec,
                             label, seed, (), threads))

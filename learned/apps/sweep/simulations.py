@@ -3,7 +3,9 @@ kit (`sfm.scenes`) and returns a flat mapping of measured numbers, the columns o
 table.
 
 Every scenario runs the crowd preset (`sfm.Params.crowd`: bodies, contact, walls that hold) unless its
-option ``preset = "paper"`` asks for the paper's parameters (`sfm.Params()`). Options whose name starts with
+option ``preset = "paper"`` asks for the paper's parameters (`sfm.Params()`); the resolved preset is part of
+a job's key. The scenes' walls are merged obstacles (`sfm.scenes.wall_obstacles`), so ``"paper"`` does not
+give the numbers of tables made before the kit, whose walls were separate pieces. Options whose name starts with
 ``params.`` set engine parameters over that preset: ``params.desired_speed``, or an interaction's field,
 ``params.person_from_person.A``. The rest are the scenario's own (documented per scenario, defaults in
 ``Scenario.defaults``).
@@ -35,20 +37,21 @@ class Scenario:
         if unknown:
             raise ValueError(f"{where}: unknown option(s) {unknown}; known: {sorted(self.defaults)}, preset "
                              "and params.*")
-        engine_params({k: v for k, v in options.items() if k.startswith("params.")}, options.get("preset", "crowd"))
+        engine_params({k: v for k, v in options.items() if k.startswith("params.")}, options.get("preset", DEFAULT_PRESET))
 
     def run(self, options: Mapping[str, Any], seed: int) -> dict[str, float]:
         own = {**self.defaults, **{k: v for k, v in options.items() if not k.startswith("params.") and k != "preset"}}
         params = engine_params({k: v for k, v in options.items() if k.startswith("params.")},
-                               options.get("preset", "crowd"))
+                               options.get("preset", DEFAULT_PRESET))
         return self.run_fn(own, params, seed)
 
 
 PRESETS = {"crowd": Params.crowd, "paper": Params}
 """The engine parameters a scenario starts from (option ``preset``)."""
+DEFAULT_PRESET = "crowd"
 
 
-def engine_params(overrides: Mapping[str, Any], preset: str = "crowd") -> Params:
+def engine_params(overrides: Mapping[str, Any], preset: str = DEFAULT_PRESET) -> Params:
     """The preset's parameters (``"crowd"``: `sfm.Params.crowd`, ``"paper"``: `sfm.Params()`) with
     ``params.<field>`` or ``params.<interaction>.<A|B|d>`` replaced."""
     if preset not in PRESETS:
