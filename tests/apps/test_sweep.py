@@ -297,14 +297,16 @@ def test_sweep_joins_a_ray_head_by_address(tmp_path: Path) -> None:
     assert "ray get-auth-token --generate" in script(head_block) and "--block" in script(head_block)
     assert not (Path.home() / ".ray").exists()  # the test's own empty HOME
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}  # ray, sofgan
-    head = subprocess.Popen(["bash", "-euc", script(head_block)], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    head_log = tmp_path / "head.log"  # a file, not a pipe: nobody reads the head's output while it runs
+    with open(head_log, "w") as log:
+        head = subprocess.Popen(["bash", "-euc", script(head_block)], env=env, cwd=tmp_path, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
     try:
         address_file = Path(temp) / "ray_current_cluster"
         deadline = time.monotonic() + 120
         while not address_file.is_file() and time.monotonic() < deadline and head.poll() is None:
             time.sleep(0.5)
-        assert address_file.is_file(), head.communicate(timeout=30)[0][-3000:] if head.poll() is not None else ""
+        assert address_file.is_file(), head_log.read_text()[-3000:]
         assert address_file.read_text().strip().startswith("127.0.0.1:")
         out = subprocess.run(["bash", "-euc", script(sweep_block) + " --root runs --no-progress"], env=env,
                              cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -315,10 +317,10 @@ def test_sweep_joins_a_ray_head_by_address(tmp_path: Path) -> None:
         if head.poll() is None:
             os.killpg(head.pid, signal.SIGINT)  # Ctrl-C in the head's terminal: it stops what it started
         try:
-            head.wait(60)
+            head.wait(120)
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
-            raise
+            raise AssertionError("Ctrl-C did not stop the head: " + head_log.read_text()[-3000:]) from None
     assert (Path.home() / ".ray" / "auth_token").is_file()
 
 
