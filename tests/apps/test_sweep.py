@@ -308,19 +308,22 @@ def test_sweep_joins_a_ray_head_by_address(tmp_path: Path) -> None:
             time.sleep(0.5)
         assert address_file.is_file(), head_log.read_text()[-3000:]
         assert address_file.read_text().strip().startswith("127.0.0.1:")
-        out = subprocess.run(["bash", "-euc", script(sweep_block) + " --root runs --no-progress"], env=env,
+        sweep, stop = script(sweep_block).splitlines()
+        assert stop.startswith("pkill -f ")
+        out = subprocess.run(["bash", "-euc", sweep + " --root runs --no-progress"], env=env,
                              cwd=tmp_path, capture_output=True, text=True, timeout=600)
         assert out.returncode == 0 and "2 done" in out.stdout, out.stdout[-3000:] + out.stderr[-3000:]
         table = json.loads((tmp_path / "runs" / "sim" / "table.json").read_text())
         assert table["simulation"][0]["metrics"]["closest_m"]["n"] == 2
+        subprocess.run(["bash", "-euc", stop], env=env, check=True, timeout=60)  # the page's way to stop it
+        head.wait(60)
+        time.sleep(2)
+        left = subprocess.run(["pgrep", "-f", temp], capture_output=True, text=True).stdout.split()
+        assert left == [], f"processes of the head are still running: {left}"
     finally:
         if head.poll() is None:
-            os.killpg(head.pid, signal.SIGINT)  # Ctrl-C in the head's terminal: it stops what it started
-        try:
-            head.wait(120)
-        except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
-            raise AssertionError("Ctrl-C did not stop the head: " + head_log.read_text()[-3000:]) from None
+        subprocess.run(["pkill", "-9", "-f", temp], capture_output=True)
     assert (Path.home() / ".ray" / "auth_token").is_file()
 
 
