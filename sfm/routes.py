@@ -223,13 +223,9 @@ class Routes:
             checked[int(i)] = r
         ids = np.array(sorted(checked), dtype=np.int64)
         m = len(ids)
-        waypoints = np.zeros((m, max([len(r) for r in checked.values()] or [1]), 2))
-        lengths = np.zeros(m, np.int64)
+        waypoints, lengths = np.zeros((m, 1, 2)), np.zeros(m, np.int64)
         for row, i in enumerate(ids.tolist()):
-            route = checked[i]
-            waypoints[row, :len(route)] = route
-            waypoints[row, len(route):] = route[-1]
-            lengths[row] = len(route)
+            waypoints, lengths = _set_route(waypoints, lengths, row, checked[i])
         return cls(ids, waypoints, lengths, np.zeros(m, np.int64), np.full(m, np.nan), np.zeros(m, bool), **options)
 
     @classmethod
@@ -240,13 +236,6 @@ class Routes:
         road = RoadMap.build(obstacles, clearance)
         routes = {int(i): road.route(p, g) for i, p, g in zip(state.ids, state.positions, goals)}
         return cls.of(routes, road=road, **options)
-
-    def route(self, agent_id: int) -> np.ndarray:
-        """The waypoints ``[K, 2]`` of one agent (KeyError: it has no route)."""
-        row = np.searchsorted(self.ids, agent_id)
-        if row >= len(self.ids) or self.ids[row] != agent_id:
-            raise KeyError(f"agent {agent_id} has no route")
-        return self.waypoints[row, :self.lengths[row]]
 
     def advance(self, state):
         """The state with every routed agent's goal on its current waypoint (advanced past the waypoints it

@@ -82,17 +82,10 @@ class Batch:
             last_pos: ``[P, 2]`` m, each one's last observed position (kept in float64).
             future: ``[P, L, 2]`` m, the ground truth relative to ``last_pos``; None: unknown (zeros of
                 ``pred_len`` steps).
-
-        Raises:
-            ValueError: a field with NaN or inf (named, with the first pedestrian that has it).
         """
         P = features.num_peds
         arrays = {name: getattr(features, name) for name in FEATURE_FIELDS}
         arrays["future"] = np.zeros((P, pred_len, 2)) if future is None else future
-        for name, a in arrays.items():
-            bad = ~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1)
-            if bad.any():
-                raise ValueError(f"{name} has NaN or inf at pedestrian {int(np.flatnonzero(bad)[0])}")
         tensors = {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)) for k, v in arrays.items()}
         tensors["last_pos"] = torch.from_numpy(np.ascontiguousarray(last_pos, dtype=np.float64))
         return cls.from_rows(tensors, features.seq_start_end)
@@ -156,13 +149,24 @@ class WindowSet:
 
     @classmethod
     def from_arrays(cls, features, traj: np.ndarray) -> WindowSet:
-        """From a `learned.features.inputs.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m)."""
+        """From a `learned.features.inputs.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m).
+
+        Raises:
+            ValueError: a field with NaN or inf (named, with the first pedestrian that has it).
+        """
         traj = np.asarray(traj, dtype=np.float64)
         T = features.X_rel.shape[1]
         if traj.shape[0] != features.num_peds or traj.ndim != 3 or traj.shape[1] <= T:
             raise ValueError(f"traj has shape {traj.shape}, expected ({features.num_peds}, > {T}, 2)")
         last = traj[:, T - 1]
-        return cls.from_batch(Batch.from_features(features, last, traj[:, T:] - last[:, None]))
+        future = traj[:, T:] - last[:, None]
+        # Files can hold anything; live tracks' features come from checked inputs, so the predictor's
+        # per-frame conversion skips this pass.
+        for name, a in [*((n, getattr(features, n)) for n in FEATURE_FIELDS), ("future", future)]:
+            bad = ~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1)
+            if bad.any():
+                raise ValueError(f"{name} has NaN or inf at pedestrian {int(np.flatnonzero(bad)[0])}")
+        return cls.from_batch(Batch.from_features(features, last, future))
 
     @classmethod
     def from_split(cls, scene: str, split: str, *, min_peds: int = 1, obstacles: str = "mask",

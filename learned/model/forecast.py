@@ -66,8 +66,6 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
     """
     if output not in ("traj", "ftraj"):
         raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
-    if not isinstance(options, SamplingOptions):
-        raise ValueError(f"options must be a learned.model.options.SamplingOptions, got {type(options).__name__}")
     root = Path(weights) if weights is not None else WEIGHTS_ROOT
 
     def forecast(windows: Windows, samples: int, rng: np.random.Generator) -> np.ndarray:

@@ -110,12 +110,11 @@ class Evaluation:
         if unknown:
             raise ValueError(f"unknown evaluation option(s) {', '.join(unknown)}; known: {', '.join(OPTION_NAMES)}")
         o = {**OPTION_DEFAULTS, **options}
-        if o["model"] not in MODELS:
-            raise ValueError(f"unknown model {o['model']!r}; choose from {', '.join(MODELS)}")
-        if MODELS[o["model"]].trained:
-            sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
-        else:  # a baseline reads only k: the trained models' sampling options do not apply to it
+        row = MODELS.get(o["model"])  # an unknown name is named by the constructor
+        if row is not None and not row.trained:  # a baseline reads only k: the rest does not apply to it
             sampling = SamplingOptions(o["samples"])
+        else:
+            sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
         return cls(model=o["model"], sampling=sampling, weights=o["weights"], threads=o["threads"],
                    bf16_candidates=bool(o["bf16_candidates"]), scenes=tuple(o["scenes"]), min_peds=o["min_peds"],
                    seed=o["seed"], data_root=o["data"], save_trajectories=o["save_trajectories"])

@@ -160,15 +160,15 @@ class SofganNode:
         rate = float(self.p["rate"])
         predict = predict and not (rate > 0 and t - self.last_prediction < 1.0 / rate)
         try:
-            result = self.online.update(t, detections, robot_pose=self.robot, predict=predict)
+            result, error = self.online.update(t, detections, robot_pose=self.robot, predict=predict), None
         except (ValueError, TypeError) as exc:
-            if self.online.last_time == t:  # taken, then its prediction failed: its stamp still counts
-                self.last_stamp = t
-                self.stamps.add(t, msg.header.stamp)
-            self.rospy.logwarn(f"frame at {t:.3f} s dropped: {exc}")
+            result, error = None, exc
+        if self.online.last_time == t:  # the predictor took the frame (even if its prediction then failed)
+            self.last_stamp = t
+            self.stamps.add(t, msg.header.stamp)
+        if error is not None:
+            self.rospy.logwarn(f"frame at {t:.3f} s dropped: {error}")
             return
-        self.last_stamp = t
-        self.stamps.add(t, msg.header.stamp)
         if result is None or result is self.last_result or len(result.ids) == 0:
             return  # nothing new: a frame between two grid times returns the previous prediction
         self.last_result, self.last_prediction = result, t

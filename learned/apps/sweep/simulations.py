@@ -32,18 +32,23 @@ class Scenario:
 
     def check(self, options: Mapping[str, Any], where: str) -> None:
         """ValueError naming an unknown option or engine parameter (before anything runs)."""
-        own = {k for k in options if not k.startswith("params.")}
-        unknown = sorted(own - set(self.defaults) - {"preset"})
+        own, _ = self._split(options)
+        unknown = sorted(set(own) - set(self.defaults))
         if unknown:
             raise ValueError(f"{where}: unknown option(s) {unknown}; known: {sorted(self.defaults)}, preset "
                              "and params.*")
-        engine_params({k: v for k, v in options.items() if k.startswith("params.")}, options.get("preset", DEFAULT_PRESET))
 
     def run(self, options: Mapping[str, Any], seed: int) -> dict[str, float]:
-        own = {**self.defaults, **{k: v for k, v in options.items() if not k.startswith("params.") and k != "preset"}}
+        own, params = self._split(options)
+        return self.run_fn({**self.defaults, **own}, params, seed)
+
+    @staticmethod
+    def _split(options: Mapping[str, Any]) -> tuple[dict[str, Any], Params]:
+        """The scenario's own options, and the engine parameters (``preset`` and ``params.*``, checked)."""
+        own = {k: v for k, v in options.items() if not k.startswith("params.") and k != "preset"}
         params = engine_params({k: v for k, v in options.items() if k.startswith("params.")},
                                options.get("preset", DEFAULT_PRESET))
-        return self.run_fn(own, params, seed)
+        return own, params
 
 
 PRESETS = {"crowd": Params.crowd, "paper": Params}
