@@ -71,3 +71,18 @@ def kinds(value, n: int, n_kinds: int) -> np.ndarray:
         row = int(np.flatnonzero(bad)[0])
         raise ValueError(f"kinds has {array[row]} at row {row}; valid kinds are 0 .. {n_kinds - 1}")
     return np.ascontiguousarray(array, dtype=np.int64)
+
+
+def worlds(value, n: int) -> np.ndarray | None:
+    """The world of each agent, int64 ``[N]`` >= 0 (any numbers: a caller's episode or sample numbers), or
+    None for None (one world)."""
+    if value is None:
+        return None
+    array = np.asarray(value)
+    if array.shape != (n,):
+        raise ValueError(f"worlds must have shape ({n},), got {array.shape}")
+    if n and array.dtype.kind not in "iu":
+        raise ValueError(f"worlds must be integers (one world number per agent), got dtype {array.dtype}")
+    if n and array.min() < 0:
+        raise ValueError(f"worlds is negative at row {int(np.flatnonzero(array < 0)[0])}")
+    return np.ascontiguousarray(array, dtype=np.int64)

@@ -13,7 +13,7 @@ from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
-from sfm.neighbors import CellGrid
+from sfm.neighbors import CellGrid, compact_worlds
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
 
 BinFrame = Literal["world", "heading"]
@@ -70,6 +70,7 @@ def compute_forces(
     bin_frame: BinFrame = "world",
     headings: np.ndarray | None = None,
     neighbor_search: NeighborSearch = "grid",
+    worlds: np.ndarray | None = None,
 ) -> Forces:
     """Social forces on every agent of a scene.
 
@@ -88,6 +89,9 @@ def compute_forces(
         headings: ``[N]`` radians, the reference heading of agents slower than ``params.heading_min_speed``
             (default +x).
         neighbor_search: ``"grid"`` (O(N) at constant density) or ``"all_pairs"`` (O(N²) reference).
+        worlds: ``[N]`` non-negative ints: agents of different worlds do not push each other (independent
+            scenes in one call: a predictor's samples, a vectorised environment's episodes), while every world
+            feels the same obstacles; the result equals one call per world. None: one world.
 
     Returns:
         The :class:`Forces`.
@@ -99,6 +103,7 @@ def compute_forces(
         positions, velocities, goals, obstacles, params, kinds, desired_speed, k)
     n = len(positions)
     headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
+    worlds_ = _validate.worlds(worlds, n)
     thresholds = bin_thresholds(n_bins)
     if bin_frame not in ("world", "heading"):
         raise ValueError(f"bin_frame must be 'world' or 'heading', got {bin_frame!r}")
@@ -109,7 +114,7 @@ def compute_forces(
     _goal_force(positions, velocities, goals, speed0, k_, goal)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
     bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
-    agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search)
+    agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search, worlds_)
     obstacle, obstacle_bins = _obstacle_terms(positions, obstacles, params, bins)
     total = goal + agent + obstacle
     return Forces(
@@ -126,17 +131,17 @@ def compute_forces(
 
 
 def step_forces(positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, kinds: np.ndarray,
-                desired_speed: np.ndarray, k: np.ndarray, obstacles: Obstacles | None, params: Params
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                desired_speed: np.ndarray, k: np.ndarray, obstacles: Obstacles | None, params: Params,
+                worlds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ``goal``, ``agent`` and ``obstacle`` fields of `compute_forces` ``[N, 2]``, equal bit for bit, without
     the bins, headings and times to collision that a simulation step does not read (`sfm.step`). The inputs
-    are those `checked_inputs` returns."""
+    are those `checked_inputs` returns (and ``worlds`` as `sfm._validate.worlds` returns them)."""
     n = len(positions)
     goal = np.empty((n, 2))
     _goal_force(positions, velocities, goals, desired_speed, k, goal)
     # One world-frame bin is the total, and the kernels then read no heading: any unit vector will do.
     bins = (np.ones(n), np.zeros(n), bin_thresholds(1), False)
-    agent, _, _ = _agent_terms(positions, velocities, kinds, params, bins, "grid")
+    agent, _, _ = _agent_terms(positions, velocities, kinds, params, bins, "grid", worlds)
     obstacle, _ = _obstacle_terms(positions, obstacles, params, bins)
     return goal, agent, obstacle
 
@@ -162,20 +167,24 @@ def checked_inputs(positions, velocities, goals, obstacles, params, kinds, desir
 
 
 def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarray, params: Params, bins: tuple,
-                  neighbor_search: NeighborSearch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  neighbor_search: NeighborSearch, worlds: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Agent forces ``[N, 2]``, their bins ``[N, M, 2]`` and times to collision ``[N]`` (the `Forces` fields),
-    through the cell grid or all pairs. ``bins`` is ``(cos_h, sin_h, thresholds, heading_frame)``."""
+    through the cell grid or all pairs (within each world of ``worlds``). ``bins`` is ``(cos_h, sin_h,
+    thresholds, heading_frame)``."""
     n, n_bins = len(positions), len(bins[2])  # M: one threshold per bin
     agent = np.zeros((n, 2))
     agent_bins = np.zeros((n, n_bins, 2))
     ttc = np.full(n, math.inf)
     if n < 2:
         return agent, agent_bins, ttc
-    # Below a few dozen agents scanning everybody is cheaper than building a grid, and equal to it.
-    if neighbor_search == "grid" and n > _SMALL_SCENE:
-        grid = CellGrid.build(positions, params.agent_cutoff)
+    # Below a few dozen agents a world is cheaper to scan whole than through a grid, and equal to it.
+    worlds = compact_worlds(worlds)
+    largest = n if worlds is None else int(np.bincount(worlds).max())
+    if neighbor_search == "grid" and largest > _SMALL_SCENE:
+        grid = CellGrid.build(positions, params.agent_cutoff, worlds=worlds)
     else:
-        grid = CellGrid.all_pairs(n)
+        grid = CellGrid.all_pairs(n, worlds)
     order = grid.order
     kinds_s = np.ascontiguousarray(kinds[order])
     agent_forces(

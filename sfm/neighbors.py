@@ -8,6 +8,10 @@ the area of its cut-off circle instead of 2.9 times for a square of 3 x 3 cells 
 Neighbours are the agents at distance strictly below the cut-off. At constant density the work per agent
 is constant, so a step is O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding
 everybody: the O(N²) reference path, sharing every line of force code with the fast path.
+
+Independent worlds (``worlds``, one integer per agent) get a plane of cells each, numbered world after world:
+a row range never leaves its world's plane, so no agent sees another world's agents, and the kernels are the
+same ones (`row_range` finds the plane from the cell number).
 """
 from __future__ import annotations
 
@@ -28,7 +32,8 @@ class CellGrid:
         nx, ny: number of cells along x and y.
         reach: rows of cells to visit above and below, ``ceil(cutoff / cell)``.
         row_reach: ``[2 reach + 1]`` cells to visit left and right in row offset ``dy`` (index ``dy + reach``).
-        cell_start: ``[nx * ny + 1]`` offsets into the sorted order; cell (ix, iy) is ``iy * nx + ix``.
+        cell_start: ``[worlds * nx * ny + 1]`` offsets into the sorted order; cell (ix, iy) of world w is
+            ``(w * ny + iy) * nx + ix``.
         order: ``[N]`` original index of each sorted agent.
         cell_of: ``[N]`` cell of each sorted agent.
     """
@@ -44,23 +49,27 @@ class CellGrid:
     cell_of: np.ndarray
 
     @classmethod
-    def build(cls, positions: np.ndarray, cutoff: float, *, cell: float | None = None) -> "CellGrid":
+    def build(cls, positions: np.ndarray, cutoff: float, *, cell: float | None = None,
+              worlds: np.ndarray | None = None) -> "CellGrid":
         """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 4``).
 
         The cell grows when the agents are spread so widely that the grid would need more than about
-        ``4 N`` cells, so memory stays O(N) whatever the positions.
+        ``4 N`` cells, so memory stays O(N) whatever the positions. ``worlds`` ``[N]`` (int64, as
+        `compact_worlds` returns them): one plane of cells per world number (None: one world).
         """
         n = len(positions)
         if n == 0:
             return cls.all_pairs(0)
+        n_worlds = 1 if worlds is None else int(worlds.max()) + 1
+        worlds = np.zeros(n, np.int64) if worlds is None else worlds
         lo, hi = _bounds(positions)  # NumPy's min(axis=0) over [N, 2] is strided: 40x slower here
         extent = hi - lo
         side = cutoff / 4.0 if cell is None else float(cell)
         max_cells = 4 * n + 16
-        side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) / max_cells), 1e-6)
+        side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) * n_worlds / max_cells), 1e-6)
         nx = int(extent[0] // side) + 1
         ny = int(extent[1] // side) + 1
-        while nx * ny > 4 * max_cells:  # one very long, thin extent
+        while n_worlds * nx * ny > 4 * max_cells:  # one very long, thin extent
             side *= 2.0
             nx = int(extent[0] // side) + 1
             ny = int(extent[1] // side) + 1
@@ -69,7 +78,7 @@ class CellGrid:
         # cells apart; visit a cell only when that lower bound is below the cut-off.
         gaps = np.maximum(np.abs(np.arange(-reach, reach + 1)) - 1, 0) * side
         row_reach = np.ceil(np.sqrt(np.maximum(cutoff**2 - gaps**2, 0.0)) / side).astype(np.int64)
-        cell_start, order, cell_of = _counting_sort(positions, lo[0], lo[1], side, nx, ny)
+        cell_start, order, cell_of = _counting_sort(positions, worlds, n_worlds, lo[0], lo[1], side, nx, ny)
         return cls(lo.astype(np.float64), side, nx, ny, reach, row_reach, cell_start, order, cell_of)
 
     def kernel_args(self) -> tuple:
@@ -80,15 +89,20 @@ class CellGrid:
     def max_candidates(self) -> int:
         """An upper bound on the agents any agent scans: window cells x the fullest cell, at most N."""
         n = len(self.order)
+        fullest = int(np.max(self.cell_start[1:] - self.cell_start[:-1])) if n else 0
         if self.nx * self.ny == 1:
-            return n
+            return fullest  # all pairs: the largest world
         window_cells = int(np.sum(2 * np.minimum(self.row_reach, self.nx) + 1))
-        fullest = int(np.max(self.cell_start[1:] - self.cell_start[:-1]))
         return min(n, window_cells * fullest)
 
     @classmethod
-    def all_pairs(cls, n: int) -> "CellGrid":
-        """One cell with every agent: the all-pairs reference path."""
+    def all_pairs(cls, n: int, worlds: np.ndarray | None = None) -> "CellGrid":
+        """One cell with every agent: the all-pairs reference path; with ``worlds`` (as in `build`), one cell
+        per world holding its agents."""
+        if worlds is not None and n:
+            cell_start, order, cell_of = _counting_sort(np.zeros((n, 2)), worlds, int(worlds.max()) + 1,
+                                                        0.0, 0.0, 1.0, 1, 1)
+            return cls(np.zeros(2), math.inf, 1, 1, 0, np.zeros(1, dtype=np.int64), cell_start, order, cell_of)
         return cls(
             origin=np.zeros(2),
             cell=math.inf,
@@ -114,19 +128,31 @@ def _bounds(positions):
     return lo, hi
 
 
+def compact_worlds(worlds: np.ndarray | None) -> np.ndarray | None:
+    """Checked worlds (int64 ``[N]``, non-negative; `sfm._validate.worlds`) as the grid takes them: unchanged
+    when they are below N, else renumbered 0 .. K - 1 in order of their values, so that the grid never holds
+    more planes than agents. None stays None (one world)."""
+    if worlds is None or not len(worlds) or int(worlds.max()) < len(worlds):
+        return worlds
+    return np.unique(worlds, return_inverse=True)[1].astype(np.int64).reshape(-1)
+
+
 @njit(cache=True)
-def _counting_sort(positions, x0, y0, cell, nx, ny):
-    # positions [N, 2]; returns cell_start [nx*ny + 1], order [N], cell_of [N] (sorted)
+def _counting_sort(positions, worlds, n_worlds, x0, y0, cell, nx, ny):
+    # positions [N, 2], worlds [N] in 0 .. n_worlds - 1; returns cell_start [n_worlds*nx*ny + 1], order [N],
+    # cell_of [N] (sorted)
     n = positions.shape[0]
+    plane = nx * ny
+    n_cells = n_worlds * plane
     cells = np.empty(n, np.int64)
-    cell_start = np.zeros(nx * ny + 1, np.int64)
+    cell_start = np.zeros(n_cells + 1, np.int64)
     for i in range(n):
         ix = min(max(int((positions[i, 0] - x0) / cell), 0), nx - 1)
         iy = min(max(int((positions[i, 1] - y0) / cell), 0), ny - 1)
-        c = iy * nx + ix
+        c = worlds[i] * plane + iy * nx + ix
         cells[i] = c
         cell_start[c + 1] += 1
-    for c in range(nx * ny):
+    for c in range(n_cells):
         cell_start[c + 1] += cell_start[c]
     cursor = cell_start[:-1].copy()
     order = np.empty(n, np.int64)
@@ -141,14 +167,18 @@ def _counting_sort(positions, x0, y0, cell, nx, ny):
 
 @njit(cache=True, inline="always")
 def row_range(cell_start, c, nx, ny, reach, dy):
-    """Sorted-index range ``[start, end)`` of the cells in row ``iy + dy`` within ``reach`` columns of cell ``c``.
+    """Sorted-index range ``[start, end)`` of the cells in row ``iy + dy`` within ``reach`` columns of cell ``c``,
+    in the plane (world) of cell ``c``.
 
     Returns (0, 0) when that row is outside the grid.
     """
-    ix = c % nx
-    iy = c // nx + dy
+    plane = nx * ny
+    base = (c // plane) * plane
+    local = c - base
+    ix = local % nx
+    iy = local // nx + dy
     if iy < 0 or iy >= ny:
         return 0, 0
     lo = max(ix - reach, 0)
     hi = min(ix + reach, nx - 1)
-    return cell_start[iy * nx + lo], cell_start[iy * nx + hi + 1]
+    return cell_start[base + iy * nx + lo], cell_start[base + iy * nx + hi + 1]

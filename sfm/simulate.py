@@ -2,7 +2,8 @@
 
 A :class:`State` is an immutable snapshot; :func:`step` returns a new one, so a caller can keep, compare or
 branch states freely. Agents carry stable integer ``ids`` so that adding and removing agents between steps
-never confuses who is who. A state may carry routes (`sfm.Routes`, ``state.with_routes``): `step` then moves
+never confuses who is who. Agents may live in independent worlds (``worlds``: one number per agent; no force
+and no contact across worlds, the same obstacles in all), so that K scenes step in one call. A state may carry routes (`sfm.Routes`, ``state.with_routes``): `step` then moves
 the routed agents' goals along them, and `rollout` is the same loop for routed and unrouted states.
 """
 from __future__ import annotations
@@ -38,6 +39,8 @@ class State:
         next_id: the id the next added agent gets.
         radius: ``[N]`` m, body radii (read only by the crowd preset's contact, `Params.crowd`).
         routes: the agents' routes and their progress along them (`sfm.Routes`), or None.
+        worlds: ``[N]`` int64 world of each agent (agents of different worlds do not interact; the obstacles
+            are every world's), or None: one world.
     """
 
     positions: np.ndarray
@@ -50,6 +53,7 @@ class State:
     next_id: int = 0
     radius: np.ndarray | None = None
     routes: Routes | None = None
+    worlds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.radius is None:  # built directly rather than by create: the preset's default radius
@@ -67,9 +71,10 @@ class State:
         params: Params | None = None,
         time: float = 0.0,
         radius: float | np.ndarray | None = None,
+        worlds: np.ndarray | None = None,
     ) -> "State":
         """A validated state; velocities default to zero, desired speed to ``params.desired_speed``, radii
-        to ``params.body_radius``."""
+        to ``params.body_radius``; ``worlds`` ``[N]`` non-negative ints (None: one world)."""
         params = DEFAULT_PARAMS if params is None else params
         pos = _validate.points("positions", positions)
         n = len(pos)
@@ -84,6 +89,7 @@ class State:
             time=float(time),
             next_id=n,
             radius=_validate.per_agent("radius", radius, n, params.body_radius),
+            worlds=_validate.worlds(worlds, n),
         )
 
     def __len__(self) -> int:
@@ -99,11 +105,18 @@ class State:
         desired_speed: float | np.ndarray | None = None,
         params: Params | None = None,
         radius: float | np.ndarray | None = None,
+        worlds: np.ndarray | None = None,
     ) -> "State":
-        """A new state with more agents appended; they get fresh ids."""
+        """A new state with more agents appended; they get fresh ids (and ``worlds``, world 0 by default,
+        when this state or the new agents have worlds)."""
         new = State.create(positions, goals, velocities, kinds=kinds, desired_speed=desired_speed, params=params,
-                           radius=radius)
+                           radius=radius, worlds=worlds)
         m = len(new)
+        if self.worlds is None and new.worlds is None:
+            joined = None
+        else:
+            joined = np.concatenate([np.zeros(len(self), np.int64) if self.worlds is None else self.worlds,
+                                     np.zeros(m, np.int64) if new.worlds is None else new.worlds])
         return State(
             positions=np.concatenate([self.positions, new.positions]),
             velocities=np.concatenate([self.velocities, new.velocities]),
@@ -115,6 +128,7 @@ class State:
             next_id=self.next_id + m,
             radius=np.concatenate([self.radius, new.radius]),
             routes=self.routes,
+            worlds=joined,
         )
 
     def remove(self, which: np.ndarray) -> "State":
@@ -142,6 +156,7 @@ class State:
             desired_speed=self.desired_speed[keep],
             ids=self.ids[keep],
             radius=self.radius[keep],
+            worlds=None if self.worlds is None else self.worlds[keep],
         )
 
     def with_goals(self, goals: np.ndarray) -> "State":
@@ -186,7 +201,8 @@ def step(
     With the paper's parameters (``Params()``) this is `integrate` of `compute_forces` (SPEC 2.5). With the
     crowd preset (`Params.crowd`) the social forces get the side preference and the arrival slow-down, and
     bodies, contact and walls that hold are integrated in sub-steps (`sfm._contact`). A routed state's goals
-    then move along its routes (`sfm.Routes.advance`; arrived agents may leave the state).
+    then move along its routes (`sfm.Routes.advance`; arrived agents may leave the state). Agents of different
+    worlds (``state.worlds``) neither push nor touch each other.
     """
     params = DEFAULT_PARAMS if params is None else params
     dt = params.dt if dt is None else dt
@@ -198,7 +214,8 @@ def step(
     # it was built by hand rather than by State.create; for a created state they are the same arrays.
     state = replace(state, positions=positions, velocities=velocities, goals=goals, kinds=kinds,
                     desired_speed=desired,
-                    radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius))
+                    radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
+                    worlds=_validate.worlds(state.worlds, len(positions)))
     if params.arrival_radius > 0.0:
         desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
     near = None
@@ -208,7 +225,8 @@ def step(
         near = near_field(state, params, dt)  # headway lanes and contact pairs, in one scan
         if near.speed_cap is not None:
             desired = np.minimum(desired, near.speed_cap)
-    goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params)
+    goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params,
+                                        state.worlds)
     total = _total(goal, agent, obstacle, params.side_preference)
     if not params.contact:
         state = _integrate(state, total, dt, params)

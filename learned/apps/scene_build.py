@@ -7,6 +7,12 @@ Two sources, both in the Social-GAN world frame of the ETH/UCY data (metres), re
   by `sfm.Obstacles.from_mask`: one polygon per connected non-walkable region, simplified within half a pixel.
 * ``"map"`` (ETH and HOTEL only): OpenTraj's ``map.xml``. Its segments, chained where one ends exactly where
   the next begins, become line strings (walls); its circles become polygons.
+* ``"scene"`` (all five scenes): the mask polygons minus the area the recorded people walk (`walked_area`):
+  every track of the scene (all its files, every split), widened by `CLEARANCE`, and continued by
+  `EXIT_REACH` out of view where it starts or ends near the image border. The mask marks some places people
+  use as non-walkable (ZARA2's shop fronts and door, HOTEL's tram doors, UNIV's lawns, ETH's entrance at the
+  image border); a map that pushes people off the paths they walk is wrong for every force built on it.
+  The free area grows only there (`carve_report` says by how much).
 
 Run once, when an asset changes; everything else reads the WKT files (`learned.protocol.scenes.scene_obstacles`).
 """
@@ -17,11 +23,22 @@ from pathlib import Path
 from typing import Final, Sequence
 
 import numpy as np
-from shapely.geometry import LineString, Point
+import shapely
+from shapely.geometry import LineString, Point, Polygon
+from shapely.ops import unary_union
 
 import sfm
-from learned.protocol.data import SCENES
-from learned.protocol.scenes import MAP_SCENES, obstacle_file, read_homography, read_map_xml, read_walkable, scene_dir, write_wkt
+from learned.protocol.data import SCENES, data_root, read_sgan_txt
+from learned.protocol.scenes import (
+    MAP_SCENES,
+    image_size,
+    obstacle_file,
+    read_homography,
+    read_map_xml,
+    read_walkable,
+    scene_dir,
+    write_wkt,
+)
 
 # Non-walkable regions smaller than this are dropped from the mask obstacles. A speck of a few pixels is
 # annotation noise, not an obstacle, and each one would cost the kernels a shape. 0.05 m² is about
@@ -32,6 +49,12 @@ MIN_AREA: Final = 0.05  # m²
 # Circles of map.xml become regular polygons with 4 * CIRCLE_QUAD_SEGS sides (32: the polygon's inradius
 # is 0.5 % short of the radius, 1 mm for HOTEL's 0.2 m poles).
 CIRCLE_QUAD_SEGS: Final = 8
+
+# The scene maps: the walked area is every track widened by a body radius (the crowd preset's 0.2 m), and a
+# track that starts or ends within EXIT_REACH of the image border is continued that far along its first or
+# last step, out of view: people enter and leave there, so the border is no obstacle for them.
+CLEARANCE: Final = 0.2  # m
+EXIT_REACH: Final = 2.0  # m
 
 _CHAIN_TOL: Final = 1e-9  # m: segments whose ends are this close are joined into one line string
 
@@ -76,6 +99,71 @@ def mask_geometries(scene: str, root: str | Path | None = None, min_area: float 
     return kept, len(polygons) - len(kept)
 
 
+def scene_tracks(scene: str, data: str | Path | None = None) -> list[np.ndarray]:
+    """Every recorded track of ``scene`` ``[T_i, 2]`` (m, frame order): each trajectory file of the data
+    folder whose sequence is filmed there (`learned.features.dataset.obstacle_scene`), read once by file name
+    (the same file sits in several leave-one-out splits)."""
+    from learned.features.dataset import obstacle_scene
+
+    files: dict[str, Path] = {}
+    for f in sorted(data_root(data).glob("*/*/*.txt")):
+        files.setdefault(f.name, f)
+    tracks = []
+    for f in files.values():
+        if obstacle_scene(f) != scene:
+            continue
+        rows = read_sgan_txt(f)
+        rows = rows[np.lexsort((rows[:, 0], rows[:, 1]))]  # by person, then frame
+        cuts = np.flatnonzero(np.diff(rows[:, 1])) + 1
+        tracks.extend(t[:, 2:4] for t in np.split(rows, cuts))
+    return tracks
+
+
+def image_outline(scene: str, root: str | Path | None = None) -> Polygon:
+    """The reference image's outline in world metres (its corners through ``H_sgan``)."""
+    H = read_homography(scene, root)
+    width, height = image_size(scene, root)
+    corners = np.array([[0, 0, 1], [width, 0, 1], [width, height, 1], [0, height, 1]], dtype=np.float64) @ H.T
+    return Polygon(corners[:, :2] / corners[:, 2:3])
+
+
+def walked_area(tracks: Sequence[np.ndarray], outline: Polygon, clearance: float = CLEARANCE,
+                exit_reach: float = EXIT_REACH):
+    """The area the tracks cover, each widened by ``clearance`` (m); a track whose first (last) position is
+    within ``exit_reach`` of the image ``outline`` and whose first (last) step points out of view is
+    continued by ``exit_reach`` along that step, out of the image."""
+    edge = outline.exterior
+    pieces = []
+    for track in tracks:
+        if len(track) > 1:
+            ends = []
+            for end, step in ((track[0], track[0] - track[1]), (track[-1], track[-1] - track[-2])):
+                norm = float(np.hypot(*step))
+                beyond = end + step / max(norm, 1e-9) * exit_reach
+                leaves = norm > 1e-3 and edge.distance(Point(end)) < exit_reach and not outline.contains(Point(beyond))
+                ends.append(beyond[None] if leaves else np.empty((0, 2)))
+            line = LineString(np.concatenate([ends[0], track, ends[1]]))
+            pieces.append(line.buffer(clearance, quad_segs=4))
+        else:
+            pieces.append(Point(track[0]).buffer(clearance, quad_segs=4))
+    return unary_union(pieces)
+
+
+def scene_geometries(scene: str, root: str | Path | None = None, data: str | Path | None = None,
+                     min_area: float = MIN_AREA) -> tuple[list, float, float]:
+    """The scene map: the mask polygons minus `walked_area` of the scene's tracks, pieces smaller than
+    ``min_area`` dropped, simplified within 1 cm.
+
+    Returns:
+        The polygons (largest first), the mask's area and the area taken off it (m²).
+    """
+    mask = unary_union(mask_geometries(scene, root, min_area)[0])
+    carved = mask.difference(walked_area(scene_tracks(scene, data), image_outline(scene, root)))
+    parts = [p.simplify(0.01) for p in getattr(carved, "geoms", [carved]) if p.area >= min_area]
+    parts = sorted((p for p in parts if p.is_valid and not p.is_empty), key=lambda p: -p.area)
+    return parts, float(mask.area), float(mask.area - sum(p.area for p in parts))
+
+
 # ------------------------------------------------------------------------------------------- building
 @dataclass(frozen=True)
 class BuiltFile:
@@ -84,12 +172,15 @@ class BuiltFile:
     path: Path
     shapes: int
     dropped: int = 0
+    note: str = ""
 
 
 def build(
-    scenes: Sequence[str] = SCENES, root: str | Path | None = None, min_area: float = MIN_AREA
+    scenes: Sequence[str] = SCENES, root: str | Path | None = None, min_area: float = MIN_AREA,
+    data: str | Path | None = None,
 ) -> list[BuiltFile]:
-    """Rebuild ``obstacles_mask.wkt`` (all scenes) and ``obstacles_map.wkt`` (ETH, HOTEL) under ``root``."""
+    """Rebuild ``obstacles_mask.wkt``, ``obstacles_scene.wkt`` (all scenes) and ``obstacles_map.wkt`` (ETH,
+    HOTEL) under ``root``; ``data``: the trajectory folder the scene maps are carved with."""
     built = []
     for scene in scenes:
         polygons, dropped = mask_geometries(scene, root, min_area)
@@ -100,6 +191,15 @@ def build(
             "Built by `sofgan scenes build`; do not edit by hand.",
         ])
         built.append(BuiltFile(path, len(polygons), dropped))
+        parts, area, taken = scene_geometries(scene, root, data, min_area)
+        path = obstacle_file(scene, "scene", root)
+        note = f"{taken:.1f} of the mask's {area:.1f} m2 opened ({100 * taken / area:.1f} %)"
+        write_wkt(path, parts, [
+            f"{scene} scene map: obstacles_mask.wkt minus the area its recorded tracks walk (every file of the scene,",
+            f"every split; widened by {CLEARANCE} m, continued {EXIT_REACH} m out of view at the image border);",
+            f"{note}; {len(parts)} polygons. Built by `sofgan scenes build`; do not edit by hand.",
+        ])
+        built.append(BuiltFile(path, len(parts), note=note))
         if scene in MAP_SCENES:
             geoms = map_geometries(scene, root)
             path = obstacle_file(scene, "map", root)

@@ -1,4 +1,4 @@
-"""Overlay pictures ``docs/scenes/<scene>.png``: obstacles and test-set trajectories on ``reference.png``.
+"""Overlay pictures ``docs/scenes/<scene>.png``: obstacles and the recorded trajectories on ``reference.png``.
 
 World geometry is taken to pixels through ``inv(H_sgan)``; a homography maps straight lines to straight
 lines, so mapping the vertices maps the shapes. If the obstacles, the image and the tracks line up here,
@@ -12,6 +12,7 @@ from typing import Final, Sequence
 import numpy as np
 from shapely.geometry import Polygon
 
+from learned.apps.scene_build import scene_tracks
 from learned.protocol.data import SCENES, read_sgan_txt, split_files
 from learned.protocol.scenes import (
     MAP_SCENES,
@@ -42,14 +43,16 @@ def draw_scene(
     data_root: str | Path | None = None,
     n_tracks: int = N_TRACKS,
 ) -> dict[str, float]:
-    """Draw one scene's overlay and return the share of its test positions outside each obstacle source.
+    """Draw one scene's overlay and return the share of its recorded positions outside each obstacle source.
 
-    Mask obstacles are filled red, map.xml obstacles (ETH, HOTEL) drawn in blue; every test position is a
-    dot (yellow, magenta when inside a mask obstacle); ``n_tracks`` pedestrians drawn at random with ``rng``
-    are lines, with a circle at their first position.
+    The scene map (``obstacles_scene.wkt``) is filled red, the mask it was opened from outlined in orange
+    (dashed), map.xml obstacles (ETH, HOTEL) drawn in blue; every recorded position of the scene (all its
+    files, every split: `learned.apps.scene_build.scene_tracks`) is a dot (yellow, magenta when inside a
+    scene-map obstacle); ``n_tracks`` test pedestrians drawn at random with ``rng`` are lines, with a circle at
+    their first position.
 
     Returns:
-        ``{"mask": pct, "map": pct}`` (map only for ETH/HOTEL): percent of test positions outside.
+        ``{"scene": pct, "mask": pct, "map": pct}`` (map only for ETH/HOTEL): percent of the positions outside.
     """
     from matplotlib import colormaps
     from matplotlib.figure import Figure  # not pyplot: no backend chosen for the whole process
@@ -59,22 +62,26 @@ def draw_scene(
 
     H = read_homography(scene, scenes_root)
     width, height = image_size(scene, scenes_root)
-    rows = np.concatenate([read_sgan_txt(f) for f in split_files(scene, "test", data_root)])
+    positions = np.concatenate(scene_tracks(scene, data_root))
+    scene_geoms = read_wkt(obstacle_file(scene, "scene", scenes_root))
     mask_geoms = read_wkt(obstacle_file(scene, "mask", scenes_root))
-    inside = inside_any(mask_geoms, rows[:, 2:4])
-    pct = {"mask": 100.0 * (1.0 - inside.mean())}
+    inside = inside_any(scene_geoms, positions)
+    pct = {"scene": 100.0 * (1.0 - inside.mean()), "mask": 100.0 * (1.0 - inside_any(mask_geoms, positions).mean())}
 
     dpi = 100
     fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
     ax = fig.add_axes((0, 0, 1, 1))
     with Image.open(scene_dir(scene, scenes_root) / "reference.png") as img:
         ax.imshow(np.asarray(img.convert("RGB")), extent=(-0.5, width - 0.5, height - 0.5, -0.5))
-    for geom in mask_geoms:
+    for geom in scene_geoms:
         ax.add_patch(PathPatch(_polygon_path(H, geom, MplPath), facecolor=(1, 0, 0, 0.28),
                                edgecolor=(1, 0.1, 0.1, 0.9), lw=1.2))
+    for geom in mask_geoms:
+        ax.add_patch(PathPatch(_polygon_path(H, geom, MplPath), facecolor="none", edgecolor=(1, 0.6, 0, 0.9),
+                               lw=1.0, ls="--"))
     if scene in MAP_SCENES:
         map_geoms = read_wkt(obstacle_file(scene, "map", scenes_root))
-        pct["map"] = 100.0 * (1.0 - inside_any(map_geoms, rows[:, 2:4]).mean())
+        pct["map"] = 100.0 * (1.0 - inside_any(map_geoms, positions).mean())
         for geom in map_geoms:
             if isinstance(geom, Polygon):
                 ax.add_patch(PathPatch(_polygon_path(H, geom, MplPath), facecolor=(0, 0.3, 1, 0.5),
@@ -82,7 +89,7 @@ def draw_scene(
             else:
                 px = world_to_pixel(H, np.asarray(geom.coords))
                 ax.plot(px[:, 0], px[:, 1], color="blue", lw=2.5)
-    px = world_to_pixel(H, rows[:, 2:4])
+    px = world_to_pixel(H, positions)
     ax.scatter(px[~inside, 0], px[~inside, 1], s=0.6, c="yellow", alpha=0.35, linewidths=0)
     ax.scatter(px[inside, 0], px[inside, 1], s=2.0, c="magenta", alpha=0.8, linewidths=0)
     # Tracks of a random sample: ped ids are unique per file, so key a pedestrian by (file, id).
@@ -101,7 +108,8 @@ def draw_scene(
     ax.set_xlim(-0.5, width - 0.5)
     ax.set_ylim(height - 0.5, -0.5)
     ax.axis("off")
-    text = f"{scene} test positions outside obstacles: mask (red) {pct['mask']:.1f}%"
+    text = (f"{scene}, all recorded positions outside obstacles: scene map (red) {pct['scene']:.2f}%, "
+            f"mask (orange) {pct['mask']:.1f}%")
     if "map" in pct:
         text += f", map.xml (blue) {pct['map']:.1f}%"
     ax.text(6, 16, text, color="white", fontsize=9, bbox=dict(facecolor="black", alpha=0.6, lw=0))

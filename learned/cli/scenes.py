@@ -10,7 +10,7 @@ from learned.protocol.data import SCENES
 def add_parser(sub) -> argparse.ArgumentParser:
     sc = sub.add_parser("scenes", help="build the scene obstacle files (learned/protocol/assets/scenes) or draw their pictures")
     sc.add_argument("action", choices=("build", "draw"),
-                    help="build: obstacles_*.wkt from oracle.png/H_sgan.txt/map.xml; draw: docs/scenes/*.png")
+                    help="build: obstacles_*.wkt from oracle.png/H_sgan.txt/map.xml and the tracks; draw: docs/scenes/*.png")
     sc.add_argument("--scenes", nargs="+", default=list(SCENES), metavar="SCENE",
                     help=f"scenes (default: {' '.join(SCENES)})")
     sc.add_argument("--out", help="draw: output folder (default: docs/scenes)")
@@ -23,7 +23,8 @@ def run(args: argparse.Namespace) -> int:
         from learned.apps.scene_build import build
 
         for f in build(tuple(args.scenes)):
-            print(f"{f.path}: {f.shapes} shapes" + (f", {f.dropped} specks dropped" if f.dropped else ""))
+            print(f"{f.path}: {f.shapes} shapes" + (f", {f.dropped} specks dropped" if f.dropped else "")
+                  + (f", {f.note}" if f.note else ""))
         return 0
     from learned.apps.scene_pictures import DOCS_SCENES, draw_all
 

@@ -8,9 +8,12 @@ Two obstacle sources, both in the Social-GAN world frame of the ETH/UCY data (me
   non-walkable region, simplified within half a pixel.
 * ``"map"`` (ETH and HOTEL only; UCY has no such map): OpenTraj's ``map.xml``. Its segments, chained where
   one ends exactly where the next begins, become line strings (walls); its circles become polygons.
+* ``"scene"`` (all five scenes): the mask opened where the recorded people walk (their tracks of every split,
+  widened by a body radius, and continued out of view where they enter or leave it), so that no true position
+  lies inside an obstacle: the map a rollout of people and the scene metrics use.
 
-``sofgan scenes build`` (`learned.apps.scene_build`) writes ``assets/scenes/<scene>/obstacles_mask.wkt`` and,
-for ETH/HOTEL, ``obstacles_map.wkt``; `scene_obstacles` reads those shipped files, so nothing is rebuilt at
+``sofgan scenes build`` (`learned.apps.scene_build`) writes ``assets/scenes/<scene>/obstacles_mask.wkt``,
+``obstacles_scene.wkt`` and, for ETH/HOTEL, ``obstacles_map.wkt``; `scene_obstacles` reads those shipped files, so nothing is rebuilt at
 run time. ``sofgan scenes draw`` makes the overlay pictures (`learned.apps.scene_pictures`).
 """
 from __future__ import annotations
@@ -25,8 +28,8 @@ from shapely.geometry import LineString, Polygon
 
 import sfm
 
-ObstacleSource = Literal["mask", "map"]
-OBSTACLE_SOURCES: Final = ("mask", "map")
+ObstacleSource = Literal["mask", "map", "scene"]
+OBSTACLE_SOURCES: Final = ("mask", "map", "scene")
 MAP_SCENES: Final = ("eth", "hotel")  # the scenes with an OpenTraj map.xml
 
 SCENES_ROOT: Final = Path(__file__).resolve().parent / "assets" / "scenes"  # package data (assets/README.md)
@@ -188,7 +191,7 @@ def scene_obstacles(scene: str, source: ObstacleSource = "mask", root: str | Pat
 
     Args:
         scene: ``eth``, ``hotel``, ``univ``, ``zara1`` or ``zara2``.
-        source: ``"mask"`` (all scenes) or ``"map"`` (ETH and HOTEL).
+        source: ``"mask"`` or ``"scene"`` (all scenes), or ``"map"`` (ETH and HOTEL).
         root: folder holding ``<scene>/obstacles_<source>.wkt``; defaults to the package's ``assets/scenes``.
 
     Raises:
@@ -209,7 +212,7 @@ def _check_source(scene: str, source: str) -> None:
 
 def sources_of(scene: str) -> tuple[str, ...]:
     """The obstacle sources available for ``scene``."""
-    return OBSTACLE_SOURCES if scene in MAP_SCENES else ("mask",)
+    return OBSTACLE_SOURCES if scene in MAP_SCENES else ("mask", "scene")
 
 
 def inside_any(geometries: Sequence, points: np.ndarray) -> np.ndarray:

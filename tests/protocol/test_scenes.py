@@ -71,7 +71,7 @@ def test_shipped_files_are_what_the_builder_makes(tmp_path: Path) -> None:
             if (SCENES_DIR / scene / name).is_file():
                 shutil.copy(SCENES_DIR / scene / name, dst / name)
     built = B.build(root=tmp_path)
-    assert len(built) == 7 and all(b.dropped == 0 for b in built)
+    assert len(built) == 12 and all(b.dropped == 0 for b in built)
     for b in built:
         shipped = SCENES_DIR / b.path.parent.name / b.path.name
         assert b.path.read_bytes() == shipped.read_bytes(), shipped
@@ -87,6 +87,49 @@ def test_scene_assets_match_their_manifest() -> None:
         blob = (SCENES_DIR / e["file"]).read_bytes()
         assert len(blob) == int(e["bytes"])
         assert hashlib.sha1(b"blob %d\0" % len(blob) + blob).hexdigest() == e["git_blob_sha1"], e["file"]
+
+
+# ------------------------------------------------------------------------------------ scene maps
+DATA_DIR = Path(__file__).resolve().parents[2] / "learned" / "protocol" / "assets" / "eth_ucy"
+
+
+@pytest.mark.parametrize("split", SCENES)
+def test_scene_maps_hold_at_most_half_a_percent_of_every_parts_positions(split: str) -> None:
+    # Every file of the split's train, val and test parts, scored against the scene map of the scene it was
+    # filmed in (uni_examples has none).
+    from learned.features.dataset import obstacle_scene
+
+    for part in ("train", "val", "test"):
+        inside = total = 0
+        for f in sorted((DATA_DIR / split / part).glob("*.txt")):
+            scene = obstacle_scene(f)
+            if scene is None:
+                continue
+            xy = read_sgan_txt(f)[:, 2:4]
+            inside += int(S.inside_any(S.read_wkt(S.obstacle_file(scene, "scene")), xy).sum())
+            total += len(xy)
+        assert total > 1000
+        assert inside <= 0.005 * total, f"{split}/{part}: {inside} of {total} positions inside the scene map"
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_scene_maps_open_the_mask_only_where_people_walk(scene: str) -> None:
+    mask = shapely.union_all(S.read_wkt(S.obstacle_file(scene, "mask")))
+    carved = shapely.union_all(S.read_wkt(S.obstacle_file(scene, "scene")))
+    assert mask.buffer(0.011).contains(carved)  # nothing added (1 cm: the simplification)
+    opened = mask.difference(carved.buffer(0.011))
+    # Every opened place lies within the clearance of a recorded track, or within reach of the image border
+    # (where people leave the view), but for the specks the carving cuts off (each below MIN_AREA, dropped).
+    tree = shapely.STRtree([shapely.LineString(t) for t in B.scene_tracks(scene) if len(t) > 1])
+    border = B.image_outline(scene).exterior
+    rng = np.random.default_rng(0)
+    lo_x, lo_y, hi_x, hi_y = opened.bounds
+    pts = rng.uniform((lo_x, lo_y), (hi_x, hi_y), (40000, 2))
+    pts = shapely.points(pts[shapely.contains_xy(opened, pts[:, 0], pts[:, 1])])
+    _, track_distance = tree.query_nearest(pts, return_distance=True, all_matches=False)
+    explained = (track_distance <= B.CLEARANCE + 0.02) | (shapely.distance(border, pts) <= B.EXIT_REACH + B.CLEARANCE)
+    assert opened.area > 0.1 and len(pts) > 100
+    assert (1 - explained.mean()) * opened.area < 2 * B.MIN_AREA
 
 
 # ------------------------------------------------------------------------------------ alignment
