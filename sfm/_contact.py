@@ -439,19 +439,21 @@ def near_field(state, params, dt: float) -> NearField:
       (the speed-headway relation of Seyfried et al. 2005, d = a + T v), s the free distance ahead in its lane
       along the direction to its goal. Nobody farther ahead than ``headway_gap + headway_time v_max`` can slow
       anybody down (the cap there is above every top speed).
-    * Contact (``params.contact``): the pairs closer than ``2 r_max + 2 v_max dt``. No other pair can touch
-      before the step ends, so the sub-steps only read these lists.
+    * Contact (bodies: ``params.body_stiffness`` or ``body_friction`` set): the pairs closer than
+      ``2 r_max + 2 v_max dt``. No other pair can touch before the step ends, so the sub-steps only read these
+      lists. Walls that hold without bodies need none (a pair's contact force is then zero).
     """
     from sfm.forces import _chunks
     from sfm.neighbors import CellGrid, compact_worlds
 
     n = len(state)
     lanes = params.headway_time > 0.0
-    if n < 2 or not (lanes or params.contact):
+    bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # walls alone need no pair lists
+    if n < 2 or not (lanes or bodies):
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
     r_max = float(state.radius.max())
     v_max = params.max_speed_factor * float(state.desired_speed.max())
-    touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if params.contact else 0.0
+    touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if bodies else 0.0
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
     # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
     # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.

@@ -101,9 +101,9 @@ def mask_geometries(scene: str, root: str | Path | None = None, min_area: float 
 
 def scene_tracks(scene: str, data: str | Path | None = None) -> list[np.ndarray]:
     """Every recorded track of ``scene`` ``[T_i, 2]`` (m, frame order): each trajectory file of the data
-    folder whose sequence is filmed there (`learned.features.dataset.obstacle_scene`), read once by file name
+    folder whose sequence is filmed there (`learned.protocol.scenes.obstacle_scene`), read once by file name
     (the same file sits in several leave-one-out splits)."""
-    from learned.features.dataset import obstacle_scene
+    from learned.protocol.scenes import obstacle_scene
 
     files: dict[str, Path] = {}
     for f in sorted(data_root(data).glob("*/*/*.txt")):

@@ -44,6 +44,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     ev.add_argument("--goals", choices=GOAL_SOURCES, default=d["goals"],
                     help="trained models: goals from the prior (the model, default) or the ORACLES "
                          "posterior q(z|X, g_GT) and the true goal (labelled in the output)")
+    ev.add_argument("--rollout", metavar="JSON",
+                    help="the rollout model: changes to the fitted dynamics (learned.model.rollout.RolloutParams "
+                         "fields) as a JSON object, e.g. '{\"people\": false}' for the ablation without "
+                         "person forces (labelled in the output)")
     ev.add_argument("--save-trajectories", metavar="DIR",
                     help="write every test window (obs, gt, samples) in the Joint-Metrics-Matter layout "
                          "DIR/<scene>/<file>/<last observed frame>/")
@@ -55,7 +59,13 @@ def run(args: argparse.Namespace) -> int:
     from learned.protocol.evaluate import format_tables
 
     t0 = time.perf_counter()
-    evaluation = Evaluation.from_options({name: getattr(args, name) for name in OPTION_NAMES})
+    options = {name: getattr(args, name) for name in OPTION_NAMES}
+    if args.rollout is not None:
+        try:
+            options["rollout"] = json.loads(args.rollout)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--rollout is not JSON: {exc}") from None
+    evaluation = Evaluation.from_options(options)
     if evaluation.row.trained:
         openmp_threads(evaluation.threads)
     result = evaluation.run(progress=not args.no_progress)

@@ -15,10 +15,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                     help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
                          "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
                          "augmentation), noforce (sofgan without the force inputs R_p and F_total_obs)")
-    tr.add_argument("--stage", choices=("both", "goal", "generator"), default="both",
+    tr.add_argument("--stage", choices=("both", "goal", "generator", "rollout"), default="both",
                     help="two-stage variants: 'goal' trains only stage 1 (the goal module), 'generator' only "
                          "stage 2 (needs stage 1's result in --out); 'both' (default) trains stage 1, or reuses "
-                         "its saved result, then the generator")
+                         "its saved result, then the generator; 'rollout' fits the scene rollout's dynamics to "
+                         "the training split and writes rollout.json to --out (no torch, minutes)")
     tr.add_argument("--config", metavar="JSON",
                     help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
                          "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")
@@ -40,6 +41,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     openmp_threads(args.threads)
+    if args.stage == "rollout":
+        return _fit_rollout(args)
     from learned.model.train import profile_steps, saved_config, train
     from learned.model.train_config import config_from_json, default_out_dir
 
@@ -69,4 +72,23 @@ def run(args: argparse.Namespace) -> int:
     if args.stage == "goal":
         best = "goal module trained (goal_stage.json)"
     print(f"{args.scene}: {state}; {result.epochs_done} epochs, {best}; {result.seconds:.0f} s; {result.out_dir}")
+    return 0
+
+
+def _fit_rollout(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from learned.model.rollout_fit import fit_split
+    from learned.model.train_config import default_out_dir
+
+    out = Path(args.out or default_out_dir(args.scene, args.variant or "sofgan"))
+    out.mkdir(parents=True, exist_ok=True)
+    params = fit_split(args.scene, data_root=args.data, seed=args.seed, progress=not args.no_progress,
+                       log=None if args.no_progress else print)
+    path = params.save(out)
+    fit, val = params.fit, params.fit["validation"]
+    print(f"{args.scene}: rollout fitted in {fit['seconds']:.0f} s ({fit['trials']} trials); training ADE "
+          f"{fit['start']['ade']:.4f} -> {fit['fitted']['ade']:.4f} m, %c {fit['start']['collision_pct']:.3f} -> "
+          f"{fit['fitted']['collision_pct']:.3f}; validation ADE {val['default']['ade']:.4f} -> "
+          f"{val['fitted']['ade']:.4f} m; {path}")
     return 0

@@ -28,7 +28,7 @@ import sfm
 from learned.features import inputs
 from learned.features.inputs import _FIELDS, N_BINS, Features, assemble
 from learned.protocol.data import DT, SCENES, SPLITS, FrameTable, Windows, load_split, split_files
-from learned.protocol.scenes import MAP_SCENES, obstacle_file, read_wkt
+from learned.protocol.scenes import MAP_SCENES, obstacle_file, obstacle_scene, read_wkt
 
 FEATURES_VERSION: Final = 1  # bump when the definitions of learned.features.inputs change
 CACHE_ENV: Final = "SOFGAN_CACHE"
@@ -46,24 +46,9 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sofgan" / "features"
 
 
-ObstacleChoice = Literal["mask", "map", "none"]
-OBSTACLE_CHOICES: Final = ("mask", "map", "none")
+ObstacleChoice = Literal["mask", "map", "scene", "none"]
+OBSTACLE_CHOICES: Final = ("mask", "map", "scene", "none")
 
-# The scene whose obstacles act on each sequence. Train/val splits hold other scenes' sequences, and each
-# file feels its own scene's obstacles. crowds_zara03 was filmed by the ZARA camera (OpenTraj gives it the
-# same H.txt as zara01/02); 87 % of its positions fall on zara2's walkable pixels (zara1's: 87.2 %).
-# uni_examples has no reference frame and its view is not documented (Y-Net's tracker:
-# https://github.com/HarshayuGirase/Human-Path-Prediction/issues/46), so it gets none.
-SEQUENCE_SCENE: Final[dict[str, str | None]] = {
-    "biwi_eth": "eth",
-    "biwi_hotel": "hotel",
-    "crowds_zara01": "zara1",
-    "crowds_zara02": "zara2",
-    "crowds_zara03": "zara2",
-    "students001": "univ",
-    "students003": "univ",
-    "uni_examples": None,
-}
 
 @dataclass(frozen=True, eq=False)
 class FrameForces:
@@ -180,28 +165,11 @@ def compute_features(
                     seq_start_end=windows.seq_start_end, ped_ids=windows.ped_ids, frames=windows.frames)
 
 
-def sequence_of(path: str | Path) -> str:
-    """The sequence of a Social-GAN file: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
-    stem = Path(path).stem
-    for suffix in ("_train", "_val"):
-        if stem.endswith(suffix):
-            return stem[: -len(suffix)]
-    return stem
-
-
-def obstacle_scene(path: str | Path) -> str | None:
-    """The scene whose obstacles act in file ``path`` (`SEQUENCE_SCENE`); ValueError if unknown."""
-    seq = sequence_of(path)
-    if seq not in SEQUENCE_SCENE:
-        raise ValueError(f"{path}: unknown sequence {seq!r} (known: {sorted(SEQUENCE_SCENE)}); "
-                         "pass obstacles='none' for data without scene obstacles")
-    return SEQUENCE_SCENE[seq]
-
-
 def obstacle_paths(files: Sequence[str | Path], obstacles: ObstacleChoice,
                    scenes_root: str | Path | None = None) -> list[Path | None]:
     """The WKT file used for each trajectory file (None: no obstacles). ``"map"`` uses map.xml obstacles
-    for ETH/HOTEL sequences and the mask for UCY ones, which have no map."""
+    for ETH/HOTEL sequences and the mask for UCY ones, which have no map; ``"scene"`` the scene maps (the mask
+    opened where people walk, `learned.protocol.scenes`)."""
     if obstacles not in OBSTACLE_CHOICES:
         raise ValueError(f"obstacles must be one of {OBSTACLE_CHOICES}, got {obstacles!r}")
     if obstacles == "none":
@@ -212,7 +180,7 @@ def obstacle_paths(files: Sequence[str | Path], obstacles: ObstacleChoice,
         if scene is None:
             out.append(None)
         else:
-            source = "map" if obstacles == "map" and scene in MAP_SCENES else "mask"
+            source = "mask" if obstacles == "map" and scene not in MAP_SCENES else obstacles
             out.append(obstacle_file(scene, source, scenes_root))
     return out
 

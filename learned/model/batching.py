@@ -147,6 +147,11 @@ class WindowSet:
     def num_windows(self) -> int:
         return len(self.seq_start_end)
 
+    @property
+    def window_of(self) -> np.ndarray:
+        """``[P]`` int64, the window of each pedestrian."""
+        return np.repeat(np.arange(self.num_windows), np.diff(self.seq_start_end, axis=1)[:, 0])
+
     @classmethod
     def from_arrays(cls, features, traj: np.ndarray) -> WindowSet:
         """From a `learned.features.inputs.Features` and the matching ``traj [P, T + L, 2]`` (absolute, m).

@@ -1,16 +1,19 @@
-"""A trained generator as an evaluation model: the ``sofgan``, ``fsofgan`` and ``goal-ca`` forecasts.
+"""A trained generator as an evaluation model: the ``sofgan``, ``fsofgan``, ``goal-ca`` and ``rollout`` forecasts.
 
 `make_forecast` turns weights into a `learned.protocol.evaluate.ForecastFn`: for the windows it is given it
 takes their leave-one-out scene (which they carry from `learned.protocol.data.load_split`, `scene_of`), that
 scene's weights, and their input features (the cached split when the windows are exactly that split, else
 computed with the obstacles of each file, `features_for`), and samples with `learned.model.sampling.sample`.
+The ``rollout`` path moves the people of each window among the scene map of its file (``obstacles_scene.wkt``,
+`learned.model.rollout.window_surroundings`) with the dynamics fitted with the weights (``<scene>/rollout.json``) unless the
+options name others.
 """
 from __future__ import annotations
 
 import functools
 from dataclasses import replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, Mapping
 
 import numpy as np
 import torch
@@ -21,6 +24,7 @@ from learned.model.batching import WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
 from learned.model.options import EVALUATION_OPTIONS, SamplingOptions
+from learned.model.rollout import ROLLOUT_FILE, RolloutParams, window_surroundings
 from learned.model.sampling import sample
 from learned.model.threads import torch_threads
 from learned.protocol.data import Windows
@@ -45,6 +49,13 @@ def features_for(windows: Windows, obstacles: str = "mask") -> Features:
     return compute_features(windows, load_obstacles(obstacle_paths(windows.files, obstacles)))
 
 
+def rollout_params(folder: Path, options: SamplingOptions) -> RolloutParams:
+    """The options' rollout dynamics, else those fitted with the weights in ``folder``, else the defaults."""
+    if options.rollout is not None:
+        return options.rollout
+    return RolloutParams.load(folder) if (folder / ROLLOUT_FILE).is_file() else RolloutParams()
+
+
 @functools.lru_cache(maxsize=8)
 def _cached_generator(path: str) -> Generator:
     return load_generator(path)
@@ -52,7 +63,7 @@ def _cached_generator(path: str) -> Generator:
 
 def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
                   options: SamplingOptions = EVALUATION_OPTIONS, threads: int | None = None,
-                  bf16_candidates: bool = False) -> ForecastFn:
+                  bf16_candidates: bool = False, rollout_changes: Mapping[str, Any] | None = None) -> ForecastFn:
     """A `learned.protocol.evaluate.ForecastFn` for a trained generator.
 
     Args:
@@ -63,6 +74,8 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
             `EVALUATION_OPTIONS`); its k is replaced by the ``samples`` each call asks for.
         threads: torch threads while sampling, restored afterwards (None: leave torch's setting).
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
+        rollout_changes: the ``"rollout"`` path: fields of `learned.model.rollout.RolloutParams` changed over
+            each split's fitted dynamics (an ablation: ``{"people": False}``).
     """
     if output not in ("traj", "ftraj"):
         raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
@@ -78,7 +91,14 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
             obstacles = model.metadata.get("obstacles", "mask")
             data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
             gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
-            s = sample(model, data, replace(options, k=samples), generator=gen, rng=rng,
+            opts, surroundings = replace(options, k=samples), None
+            if opts.path == "rollout":
+                fitted = rollout_params(file.parent, opts)
+                if rollout_changes:
+                    fitted = RolloutParams.from_dict({**fitted.to_dict(), **dict(rollout_changes)})
+                opts = replace(opts, rollout=fitted)
+                surroundings = window_surroundings(windows)
+            s = sample(model, data, opts, generator=gen, rng=rng, surroundings=surroundings,
                        candidate_dtype=torch.bfloat16 if bf16_candidates else None)
         rel = s.traj if output == "traj" else s.ftraj
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel

@@ -2,7 +2,7 @@
 the sweep's evaluations.
 
 `MODELS` lists every model the benchmark knows: the baselines of `learned.protocol.evaluate` (``cvm-s``,
-``cvm``, ``gt``) and the trained generator read three ways (``sofgan``, ``fsofgan``, ``goal-ca``). A new
+``cvm``, ``gt``) and the trained generator read four ways (``sofgan``, ``fsofgan``, ``goal-ca``, ``rollout``). A new
 model is a new `ModelRow` here, and the command line, the sweep and the benchmarks have it at once.
 
 `Evaluation` is one run of the leave-one-out benchmark: the model, its sampling (one
@@ -32,7 +32,8 @@ class ModelRow:
         summary: what it is, in a line (``--help``).
         baseline: the forecast function of an untrained model; None for the trained ones.
         output: a trained model's trajectory: ``"traj"`` (SoFGAN) or ``"ftraj"`` (fSoFGAN).
-        path: a trained model's path to its goals: ``"generator"``, or ``"baseline"`` (constant acceleration).
+        path: a trained model's path to its goals: ``"generator"``, ``"baseline"`` (constant acceleration) or
+            ``"rollout"`` (a social force simulation of the scene, `learned.model.rollout`).
     """
 
     name: str
@@ -55,6 +56,8 @@ MODELS: dict[str, ModelRow] = {row.name: row for row in (
     ModelRow("fsofgan", "the trained generator's integrated forces (fSoFGAN)", output="ftraj"),
     ModelRow("goal-ca", "the constant-acceleration path to the trained model's goals, no generator",
              path="baseline"),
+    ModelRow("rollout", "the trained model's goals reached by a social force rollout of each sample's scene "
+             "(people, robots, scene map), no generator", path="rollout"),
 )}
 """Every evaluation model, by name."""
 
@@ -76,6 +79,8 @@ class Evaluation:
         seed: seeds one generator per scene.
         data_root: the ETH/UCY folder (default `learned.protocol.data.data_root`).
         save_trajectories: a folder for every window's forecasts (Joint-Metrics-Matter layout), or None.
+        rollout: the ``rollout`` model: changes to each split's fitted dynamics
+            (`learned.model.rollout.RolloutParams` fields, e.g. ``{"people": False}``), or None.
     """
 
     model: str = "cvm-s"
@@ -88,10 +93,17 @@ class Evaluation:
     seed: int = 0
     data_root: str | Path | None = None
     save_trajectories: str | Path | None = None
+    rollout: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
+        if self.rollout is not None:
+            from learned.model.rollout import RolloutParams  # no torch
+
+            if self.row.path != "rollout":
+                raise ValueError(f"rollout changes apply to the rollout model, not to {self.model!r}")
+            RolloutParams.from_dict(dict(self.rollout))  # names and values checked now
         if not isinstance(self.sampling, SamplingOptions):
             raise ValueError(f"sampling must be a SamplingOptions, got {type(self.sampling).__name__}")
         if self.row.trained and self.threads is not None and (
@@ -103,7 +115,7 @@ class Evaluation:
     def from_options(cls, options: Mapping[str, Any]) -> Evaluation:
         """An evaluation from ``sofgan evaluate``'s option names (underscores: ``samples``, ``sampling``,
         ``candidates``, ``kmeans_mode``, ``goals``, ``model``, ``weights``, ``threads``, ``bf16_candidates``,
-        ``scenes``, ``min_peds``, ``seed``, ``data``, ``save_trajectories``); those left out take the command's
+        ``scenes``, ``min_peds``, ``seed``, ``data``, ``save_trajectories``, ``rollout``); those left out take the command's
         defaults; a baseline takes only ``samples`` of the sampling options. An unknown name or a bad value
         is a ValueError naming it."""
         unknown = sorted(set(options) - set(OPTION_NAMES))
@@ -117,7 +129,8 @@ class Evaluation:
             sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
         return cls(model=o["model"], sampling=sampling, weights=o["weights"], threads=o["threads"],
                    bf16_candidates=bool(o["bf16_candidates"]), scenes=tuple(o["scenes"]), min_peds=o["min_peds"],
-                   seed=o["seed"], data_root=o["data"], save_trajectories=o["save_trajectories"])
+                   seed=o["seed"], data_root=o["data"], save_trajectories=o["save_trajectories"],
+                   rollout=o["rollout"])
 
     @property
     def row(self) -> ModelRow:
@@ -131,7 +144,8 @@ class Evaluation:
         from learned.model.forecast import make_forecast  # torch: only for a trained model
 
         return make_forecast(row.output, weights=self.weights, options=replace(self.sampling, path=row.path),
-                             threads=self.threads, bf16_candidates=self.bf16_candidates)
+                             threads=self.threads, bf16_candidates=self.bf16_candidates,
+                             rollout_changes=self.rollout)
 
     def run(self, progress: bool = True) -> dict:
         """`learned.protocol.evaluate.evaluate` of the model; a trained model's result also records its
@@ -145,6 +159,9 @@ class Evaluation:
                                   "goals": s.goal_source}
             if s.goal_source != "prior":
                 result["model"] = f"{result['model']} oracle-{s.goal_source}"
+            if self.rollout:
+                result["rollout"] = dict(self.rollout)
+                result["model"] += " " + " ".join(f"{k}={v}" for k, v in self.rollout.items())
         return result
 
 
@@ -152,6 +169,7 @@ OPTION_DEFAULTS: dict[str, Any] = {
     "model": "cvm-s", "samples": 20, "sampling": EVALUATION_OPTIONS.method, "candidates": N_CANDIDATES,
     "kmeans_mode": EVALUATION_OPTIONS.kmeans_mode, "goals": "prior", "weights": None, "threads": 2,
     "bf16_candidates": False, "scenes": SCENES, "min_peds": 1, "seed": 0, "data": None, "save_trajectories": None,
+    "rollout": None,
 }
 """``sofgan evaluate``'s options and their defaults (`Evaluation.from_options`)."""
 OPTION_NAMES = tuple(OPTION_DEFAULTS)

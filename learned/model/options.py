@@ -11,14 +11,15 @@ from typing import Literal
 import numpy as np
 
 from learned.model.kmeans import KmeansFn, kmeans
+from learned.model.rollout import RolloutParams
 
 SAMPLING_METHODS = ("kmeans", "direct")
 KMEANS_MODES = ("pedestrian", "joint", "matched")
 GOAL_SOURCES = ("prior", "posterior", "truth")
-PATH_KINDS = ("generator", "baseline")
+PATH_KINDS = ("generator", "baseline", "rollout")
 KmeansMode = Literal["pedestrian", "joint", "matched"]
 GoalSource = Literal["prior", "posterior", "truth"]
-PathKind = Literal["generator", "baseline"]
+PathKind = Literal["generator", "baseline", "rollout"]
 # The evaluation's default: one latent and noise draw per window and sample, k-means of a window's goal
 # candidates as one point per draw. Chosen on zara1 validation (two-stage model, 1000 -> 20): scene mode
 # 0.417/0.899 m against 0.549/1.275 per pedestrian and 0.444/0.972 matched; agent mode 0.195/0.348 against
@@ -45,7 +46,10 @@ class SamplingOptions:
         kmeans_mode: how ``"kmeans"`` clusters CVAE goal candidates (None: the model's default; see
             `learned.model.sampling.sample`).
         goal_source: ``"prior"``, or the labelled oracles ``"posterior"`` and ``"truth"``.
-        path: ``"generator"``, or ``"baseline"``: the constant-acceleration path to each goal.
+        path: ``"generator"``; ``"baseline"``: the constant-acceleration path to each goal; ``"rollout"``: a
+            social force simulation of each sample's scene toward its goals (`learned.model.rollout`).
+        rollout: the rollout's dynamics (None: those fitted with the weights, `learned.model.rollout.ROLLOUT_FILE`,
+            or the defaults where none were fitted).
         kmeans: the clustering function (`learned.model.kmeans.kmeans`); a comparison passes another with
             its signature (`bench.kmeans_equality`). Not part of equality.
     """
@@ -56,6 +60,7 @@ class SamplingOptions:
     kmeans_mode: KmeansMode | None = None
     goal_source: GoalSource = "prior"
     path: PathKind = "generator"
+    rollout: RolloutParams | None = None
     kmeans: KmeansFn = field(default=kmeans, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -71,6 +76,8 @@ class SamplingOptions:
             raise ValueError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
         if self.path not in PATH_KINDS:
             raise ValueError(f"path must be one of {PATH_KINDS}, got {self.path!r}")
+        if self.rollout is not None and not isinstance(self.rollout, RolloutParams):
+            raise ValueError(f"rollout must be a learned.model.rollout.RolloutParams, got {self.rollout!r}")
         if not callable(self.kmeans):
             raise ValueError(f"kmeans must be a function like learned.model.kmeans.kmeans, got {self.kmeans!r}")
 

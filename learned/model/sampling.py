@@ -24,6 +24,7 @@ from learned.model.batching import Batch, WindowSet
 from learned.model.kmeans import KmeansFn, MapFn, kmeans
 from learned.model.networks import Generator, goal_path_baseline, shared_randn
 from learned.model.options import SamplingOptions
+from learned.model.rollout import RolloutParams, Surroundings, roll_out
 
 
 # ---------------------------------------------------------------------------------------------- sampling
@@ -51,6 +52,7 @@ def sample(
     kmeans_chunk: int = 128,
     candidate_dtype: torch.dtype | None = None,
     device: torch.device | str = "cpu",
+    surroundings: Surroundings | None = None,
 ) -> Samples:
     """``options.k`` samples for every pedestrian of ``data``.
 
@@ -68,6 +70,7 @@ def sample(
         candidate_dtype: dtype of the CVAE decoder for the goal candidates (None: the model's, float32;
             ``torch.bfloat16``: ~2.5x faster on CPUs with AMX; the centres and the generator stay float32).
         device: where the model runs.
+        surroundings: the obstacles and robots of the windows, for the ``"rollout"`` path (None: none).
 
     The options' fields beyond k, method and candidates:
         kmeans_mode: how the samples of a window's pedestrians relate, for CVAE models (ignored without a
@@ -81,7 +84,11 @@ def sample(
             from q(z | X, g_GT): the CVAE sees the true goal) and ``"truth"`` (every sample gets the true
             goal).
         path: ``"generator"``, or ``"baseline"``: no generator, the constant-acceleration path to each goal
-            (`learned.model.networks.goal_path_baseline`; both trajectories are that path).
+            (`learned.model.networks.goal_path_baseline`; both trajectories are that path), or ``"rollout"``:
+            no generator, one social force simulation of each window per sample toward its goals, among the
+            ``surroundings`` (`learned.model.rollout.roll_out` with ``options.rollout``, default
+            `learned.model.rollout.RolloutParams`; every window and sample in one engine call; both
+            trajectories are the rollout).
     """
     opts = options
     if not isinstance(opts, SamplingOptions):
@@ -101,17 +108,30 @@ def sample(
         chunk = kmeans_chunk
     else:
         chunk = max(1, rows_per_chunk // n_candidates)
+    rollout = opts.path == "rollout"
+    goals = np.empty((k, P, 2)) if rollout else None
     was_training = model.training
     model.eval()
     try:
         with torch.no_grad():
             for start, stop in window_chunks(data.seq_start_end, chunk):
                 batch = data.peds(start, stop).to(device)
+                if rollout:  # the goals now, every window's rollout at once below
+                    g = _goals(model, batch, opts, generator, rng, candidate_dtype)
+                    goals[:, start:stop] = (g - batch.X_r[None, :, -1]).double().cpu().numpy()
+                    continue
                 t, f = _sample_chunk(model, batch, opts, generator, rng, candidate_dtype)
                 traj[:, start:stop] = t
                 ftraj[:, start:stop] = f
     finally:
         model.train(was_training)
+    if rollout:
+        last = data.tensors["last_pos"].numpy()
+        steps = data.tensors["X_rel"][:, -1].double().numpy()
+        futures = roll_out(last, steps, last[None] + goals, data.window_of, opts.rollout or RolloutParams(),
+                           surroundings or Surroundings(), pred_len=L)
+        traj[:] = futures - last[None, :, None]
+        ftraj[:] = traj
     return Samples(traj=traj, ftraj=ftraj)
 
 
@@ -212,26 +232,9 @@ def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptio
                              generator: torch.Generator | None, rng: np.random.Generator,
                              candidate_dtype: torch.dtype | None) -> tuple[np.ndarray, np.ndarray]:
     """CVAE models with an explicit k-means mode, oracle goals or the baseline path (see `sample`)."""
-    n, k, method, goal_source = batch.num_peds, opts.k, opts.method, opts.goal_source
-    mode = opts.kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
-    share = batch.window_of if mode in ("joint", "matched") else None
-    cvae = model.cvae
-    draws = opts.n_candidates if method == "kmeans" else k
-    if goal_source == "truth":
-        goals = batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
-    else:
-        if goal_source == "posterior":
-            cand = cvae.sample_posterior(batch.X_r, batch.g_r_GT, draws, generator, share)[0]
-        else:
-            cand = cvae.sample_prior(batch.X_r, draws, generator, dtype=candidate_dtype, window_of=share)
-        if method == "kmeans":
-            c = cand.double().cpu().numpy()
-            w = None if share is None else share.cpu().numpy()
-            centres = (cluster_matched(c, k, rng, w, opts.kmeans) if mode == "matched"
-                       else cluster(c, k, rng, w, kmeans_fn=opts.kmeans))
-            goals = torch.from_numpy(centres).to(batch.X_r)
-        else:
-            goals = cand
+    n, k = batch.num_peds, opts.k
+    share = batch.window_of if _kmeans_mode(model, opts) in ("joint", "matched") else None
+    goals = _goals(model, batch, opts, generator, rng, candidate_dtype)
     if opts.path == "baseline":
         base, _ = goal_path_baseline(batch.X_rel[:, -1], goals - batch.X_r[None, :, -1], model.config.pred_len)
         b = base.double().cpu().numpy()
@@ -239,3 +242,31 @@ def _sample_goals_then_paths(model: Generator, batch: Batch, opts: SamplingOptio
     noise = shared_randn(k, n, model.config.noise_dim, generator, batch.X_rel, share)
     out = model.run(batch, goals, noise)
     return out.traj.double().cpu().numpy(), out.ftraj.double().cpu().numpy()
+
+
+def _kmeans_mode(model: Generator, opts: SamplingOptions) -> str:
+    return opts.kmeans_mode or ("joint" if model.config.latent_sharing == "window" else "pedestrian")
+
+
+def _goals(model: Generator, batch: Batch, opts: SamplingOptions, generator: torch.Generator | None,
+           rng: np.random.Generator, candidate_dtype: torch.dtype | None) -> torch.Tensor:
+    """``[k, n, 2]`` goals of a CVAE model (in the frame of ``batch.X_r``): prior, posterior or true, drawn
+    directly or as k-means centres of ``n_candidates`` draws (see `sample`)."""
+    k, method, goal_source = opts.k, opts.method, opts.goal_source
+    mode = _kmeans_mode(model, opts)
+    share = batch.window_of if mode in ("joint", "matched") else None
+    cvae = model.cvae
+    draws = opts.n_candidates if method == "kmeans" else k
+    if goal_source == "truth":
+        return batch.g_r_GT.unsqueeze(0).expand(k, -1, -1).contiguous()
+    if goal_source == "posterior":
+        cand = cvae.sample_posterior(batch.X_r, batch.g_r_GT, draws, generator, share)[0]
+    else:
+        cand = cvae.sample_prior(batch.X_r, draws, generator, dtype=candidate_dtype, window_of=share)
+    if method != "kmeans":
+        return cand
+    c = cand.double().cpu().numpy()
+    w = None if share is None else share.cpu().numpy()
+    centres = (cluster_matched(c, k, rng, w, opts.kmeans) if mode == "matched"
+               else cluster(c, k, rng, w, kmeans_fn=opts.kmeans))
+    return torch.from_numpy(centres).to(batch.X_r)

@@ -423,6 +423,28 @@ def _concat(parts: Sequence[tuple], obs_len: int, pred_len: int) -> Windows:
     )
 
 
+def select_windows(windows: Windows, keep: np.ndarray) -> Windows:
+    """The windows ``keep`` (indices, in the order given) with their pedestrians; files and frame tables are
+    kept whole. The result is no longer a whole split, so its ``split`` is None (its scene and folder stay)."""
+    keep = np.asarray(keep, dtype=np.int64).reshape(-1)
+    if keep.size and (keep.min() < 0 or keep.max() >= windows.num_windows):
+        raise ValueError(f"window index out of range for {windows.num_windows} windows")
+    sse = windows.seq_start_end[keep]
+    rows = np.concatenate([np.arange(a, b) for a, b in sse]) if keep.size else np.empty(0, np.int64)
+    counts = sse[:, 1] - sse[:, 0]
+    ends = np.cumsum(counts)
+    return replace(
+        windows,
+        traj=np.ascontiguousarray(windows.traj[rows]),
+        seq_start_end=np.column_stack([ends - counts, ends]).astype(np.int64).reshape(-1, 2),
+        ped_ids=windows.ped_ids[rows].copy(),
+        frames=windows.frames[keep].copy(),
+        start_index=windows.start_index[keep].copy(),
+        source=windows.source[keep].copy(),
+        split=None,
+    )
+
+
 def load_files(
     paths: Sequence[str | Path],
     min_peds: int = 1,

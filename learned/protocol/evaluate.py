@@ -18,7 +18,8 @@ from tqdm import tqdm
 from learned.protocol.baselines import cvm, cvm_s
 from learned.protocol.data import SCENES, Windows, load_split
 from learned.protocol.formats import write_jmm
-from learned.protocol.metrics import ade_fde, collision_pct
+from learned.protocol.metrics import ade_fde, collision_pct, crossing_pct
+from learned.protocol.scenes import obstacle_file, obstacle_scene, read_wkt
 
 ForecastFn = Callable[[Windows, int, np.random.Generator], np.ndarray]
 """(windows, samples, rng) -> (k, P, pred_len, 2) absolute positions (m). A deterministic one may return k = 1."""
@@ -60,8 +61,9 @@ def evaluate_windows(
     model's name in error messages, default the function's).
 
     Returns:
-        ``{"scene_mode": {"ade", "fde"}, "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians",
-        "num_windows", "samples"}`` (metres, percent; ``samples`` is the k the forecast returned).
+        ``{"scene_mode": {"ade", "fde"}, "agent_mode": {"ade", "fde"}, "collision_pct", "crossing_pct":
+        {"predicted", "true"}, "num_pedestrians", "num_windows", "samples"}`` (metres, percent; ``samples`` is
+        the k the forecast returned; `scene_crossings` for the crossings).
     """
     name = _name(forecast, name)
     if samples < 1:
@@ -82,10 +84,32 @@ def evaluate_windows(
         "scene_mode": {"ade": s_ade, "fde": s_fde},
         "agent_mode": {"ade": a_ade, "fde": a_fde},
         "collision_pct": collision_pct(pred, sse),
+        "crossing_pct": scene_crossings(windows, pred),
         "num_pedestrians": windows.num_peds,
         "num_windows": windows.num_windows,
         "samples": int(pred.shape[0]),
     }
+
+
+def scene_crossings(windows: Windows, pred: np.ndarray, source: str = "scene") -> dict[str, float]:
+    """``{"predicted", "true"}``: percent of the predicted paths (every sample) and of the true ones that
+    cross a static obstacle of the scene map of their file (`learned.protocol.metrics.crossing_pct`; the
+    ``source`` obstacles of `learned.protocol.scenes`), over the pedestrians of files filmed in a scene
+    (0 when there are none)."""
+    window_of = windows.window_of
+    start = windows.obs[:, -1]
+    totals = {"predicted": [0.0, 0], "true": [0.0, 0]}
+    for f, path in enumerate(windows.files):
+        scene = obstacle_scene(path)
+        people = np.flatnonzero(windows.source[window_of] == f)
+        if scene is None or not len(people):
+            continue
+        geoms = read_wkt(obstacle_file(scene, source))
+        for key, paths in (("predicted", pred[:, people]), ("true", windows.pred[people][None])):
+            n = paths.shape[0] * len(people)
+            totals[key][0] += crossing_pct(paths, start[people], geoms) * n
+            totals[key][1] += n
+    return {key: (total / n if n else 0.0) for key, (total, n) in totals.items()}
 
 
 def evaluate(
@@ -118,7 +142,8 @@ def evaluate(
 
     Returns:
         ``{"model", "samples", "min_peds", "results": {scene: {"scene_mode": {"ade", "fde"},
-        "agent_mode": {"ade", "fde"}, "collision_pct", "num_pedestrians", "num_windows"}, ..., "avg": ...}}``.
+        "agent_mode": {"ade", "fde"}, "collision_pct", "crossing_pct": {"predicted", "true"}, "num_pedestrians",
+        "num_windows"}, ..., "avg": ...}}``.
         ``samples`` is the k actually evaluated (1 for ``cvm`` and ``gt``). ``avg`` is the plain mean of
         the scenes' errors and ``%c`` (as the paper's tables), with ``num_pedestrians`` and ``num_windows``
         summed.
@@ -151,6 +176,8 @@ def _average(rows: Sequence[Mapping]) -> dict:
         "scene_mode": {m: mean(lambda r: r["scene_mode"][m]) for m in ("ade", "fde")},
         "agent_mode": {m: mean(lambda r: r["agent_mode"][m]) for m in ("ade", "fde")},
         "collision_pct": mean(lambda r: r["collision_pct"]),
+        **({"crossing_pct": {m: mean(lambda r: r["crossing_pct"][m]) for m in ("predicted", "true")}}
+           if all("crossing_pct" in r for r in rows) else {}),
         "num_pedestrians": int(sum(r["num_pedestrians"] for r in rows)),
         "num_windows": int(sum(r["num_windows"] for r in rows)),
     }
@@ -164,8 +191,9 @@ def _label(result: Mapping) -> str:
 def format_tables(results: Mapping | Iterable[Mapping]) -> str:
     """The paper's layout as Markdown tables: rows = models, columns = scenes then AVG.
 
-    Three tables: ``scene`` mode and ``agent`` mode (cells ``mADE/mFDE``, metres, 2 decimals) and ``%c``
-    (3 decimals).
+    Four tables: ``scene`` mode and ``agent`` mode (cells ``mADE/mFDE``, metres, 2 decimals), ``%c`` (3
+    decimals) and, when every result has them, the paths crossing a static obstacle (``predicted/true``, %,
+    1 decimal).
 
     Args:
         results: one `evaluate` result or several (one row each); columns are the scenes of the first.
@@ -194,5 +222,8 @@ def format_tables(results: Mapping | Iterable[Mapping]) -> str:
             table("mADE/mFDE (m), scene mode (best sample per window, Social GAN)", errors("scene_mode")),
             table("mADE/mFDE (m), agent mode (best sample per pedestrian)", errors("agent_mode")),
             table("%c (colliding pedestrians per frame, %)", lambda c: f"{c['collision_pct']:.3f}"),
+            *([table("paths crossing a static obstacle of the scene map (%), predicted/true",
+                     lambda c: f"{c['crossing_pct']['predicted']:.1f}/{c['crossing_pct']['true']:.1f}")]
+              if all("crossing_pct" in r["results"][c] for r in rows for c in cols) else []),
         ]
     ) + "\n"

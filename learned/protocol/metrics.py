@@ -6,12 +6,18 @@
   GAN's ``evaluate_model`` does), so the best-ADE and best-FDE samples of a window may differ. ``agent``
   takes the minimum per pedestrian. Agent mode is never larger than scene mode.
 * `collision_pct`: ``%c`` of the paper's eq. 39.
+* `crossing_pct`: the share of paths (the last observed position, then the predicted ones) that cross a static
+  obstacle: enter a polygon's interior, or cross a wall.
 """
 from __future__ import annotations
 
 from typing import Literal
 
+from typing import Sequence
+
 import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
 
 from learned.protocol._metric_kernels import colliding_counts
 
@@ -141,3 +147,42 @@ def collision_pct(
     sizes = np.diff(np.asarray(seq_start_end, dtype=np.int64), axis=1)[:, 0]  # (W,)
     # Every sample has the same W*T frames, so the mean over (j, i) equals mean_j of mean_i.
     return float((100.0 * counts / sizes[None, :, None]).mean())
+
+
+def crossing_pct(paths: np.ndarray, start: np.ndarray, obstacles: Sequence) -> float:
+    """Percent of the paths that cross a static obstacle.
+
+    A path is the polyline from ``start`` through its points. It crosses a polygon when it meets the
+    polygon's interior (running along its edge is no crossing), and a wall (line string) when it meets it;
+    a closed wall outlines an object and counts as the polygon it encloses (as
+    `learned.protocol.scenes.inside_any`).
+
+    Args:
+        paths: ``[k, P, L, 2]`` m (or ``[P, L, 2]``).
+        start: ``[P, 2]`` m, where each path starts (the last observed position).
+        obstacles: shapely polygons and line strings (`learned.protocol.scenes.read_wkt`).
+    """
+    paths = _check_pred(paths if np.ndim(paths) == 4 else np.asarray(paths)[None])
+    k, P, L, _ = paths.shape
+    start = np.asarray(start, dtype=np.float64)
+    if start.shape != (P, 2):
+        raise ValueError(f"start has shape {start.shape}, expected ({P}, 2)")
+    if not len(obstacles) or not k * P:
+        return 0.0
+    points = np.concatenate([np.broadcast_to(start, (k, P, 2))[:, :, None], paths], axis=2).reshape(k * P, L + 1, 2)
+    lines = shapely.linestrings(points)
+    solids, walls = [], []
+    for geom in obstacles:
+        if isinstance(geom, LineString) and geom.is_closed and len(geom.coords) >= 4:
+            geom = Polygon(geom.coords)
+        (solids if isinstance(geom, Polygon) else walls).append(geom)
+    hit = np.zeros(k * P, dtype=bool)
+    if solids:
+        solid = shapely.union_all(solids)
+        shapely.prepare(solid)
+        hit |= shapely.intersects(solid, lines) & ~shapely.touches(solid, lines)
+    if walls:
+        wall = shapely.union_all(walls)
+        shapely.prepare(wall)
+        hit |= shapely.intersects(wall, lines)
+    return 100.0 * float(hit.mean())

@@ -140,6 +140,42 @@ def _floats(element: ET.Element, names: Sequence[str], path: Path) -> tuple[floa
     return values
 
 
+# ----------------------------------------------------------------------------------------- sequences
+# The scene whose obstacles act on each sequence. Train/val splits hold other scenes' sequences, and each
+# file feels its own scene's obstacles. crowds_zara03 was filmed by the ZARA camera (OpenTraj gives it the
+# same H.txt as zara01/02); 87 % of its positions fall on zara2's walkable pixels (zara1's: 87.2 %).
+# uni_examples has no reference frame and its view is not documented (Y-Net's tracker:
+# https://github.com/HarshayuGirase/Human-Path-Prediction/issues/46), so it gets none.
+SEQUENCE_SCENE: Final[dict[str, str | None]] = {
+    "biwi_eth": "eth",
+    "biwi_hotel": "hotel",
+    "crowds_zara01": "zara1",
+    "crowds_zara02": "zara2",
+    "crowds_zara03": "zara2",
+    "students001": "univ",
+    "students003": "univ",
+    "uni_examples": None,
+}
+
+
+def sequence_of(path: str | Path) -> str:
+    """The sequence of a Social-GAN file: ``crowds_zara01_train.txt`` -> ``crowds_zara01``."""
+    stem = Path(path).stem
+    for suffix in ("_train", "_val"):
+        if stem.endswith(suffix):
+            return stem[: -len(suffix)]
+    return stem
+
+
+def obstacle_scene(path: str | Path) -> str | None:
+    """The scene whose obstacles act in file ``path`` (`SEQUENCE_SCENE`); ValueError if unknown."""
+    seq = sequence_of(path)
+    if seq not in SEQUENCE_SCENE:
+        raise ValueError(f"{path}: unknown sequence {seq!r} (known: {sorted(SEQUENCE_SCENE)}); "
+                         "pass obstacles='none' for data without scene obstacles")
+    return SEQUENCE_SCENE[seq]
+
+
 # ------------------------------------------------------------------------------------------- WKT files
 def obstacle_file(scene: str, source: ObstacleSource = "mask", root: str | Path | None = None) -> Path:
     """Path of the shipped WKT file of ``scene`` and ``source``."""

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Literal, Sequence
 
 import numpy as np
@@ -32,6 +32,7 @@ import torch
 
 from learned.model.networks import Generator
 from learned.model.options import SamplingOptions
+from learned.model.rollout import RolloutParams, Surroundings, roll_out
 from learned.model.sampling import cluster
 from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 
@@ -344,6 +345,7 @@ class Timings:
 
     network: float = 0.0  # CVAE goal decoder, encoder, decoder
     kmeans: float = 0.0  # clustering the candidates
+    rollout: float = 0.0  # the scene rollout (path "rollout")
     other: float = 0.0  # drawing the random numbers, batching, copies
 
 
@@ -407,6 +409,7 @@ def sample_fast(
     rng: np.random.Generator | None = None,
     kmeans_chunk: int = 128,
     pool: ThreadPoolExecutor | None = None,
+    surroundings: Surroundings | None = None,
 ) -> FastSamples:
     """``options.k`` samples of every pedestrian of ``batch`` (one scene) through ``fast``.
 
@@ -422,16 +425,20 @@ def sample_fast(
         batch: a `learned.model.batching.Batch` of the scene's pedestrians (one window when the model shares
             latents per window).
         options: as `learned.model.sampling.sample`: k, the method and the candidates; the model's own
-            sampling only (`SamplingOptions.plain`: no k-means mode, oracle goals or baseline path).
+            sampling (`SamplingOptions.plain`: no k-means mode, oracle goals or baseline path), with its
+            generator or (``path="rollout"``) the scene rollout toward the goals (`learned.model.rollout`).
         generator, rng: as `learned.model.sampling.sample`.
         kmeans_chunk: pedestrians clustered together; more of them are clustered in parallel chunks, each
             chunk seeded by its own child of ``rng`` (``Generator.spawn``).
         pool: worker threads, or None.
+        surroundings: the scene's obstacles and robots, for the rollout (None: none).
     """
     opts = options
-    if not isinstance(opts, SamplingOptions) or not opts.plain:
+    if not isinstance(opts, SamplingOptions) or not replace(opts, path="generator").plain \
+            or opts.path == "baseline" or (opts.path == "rollout" and fast.model.cvae is None):
         raise ValueError("sample_fast draws the model's own sampling: pass SamplingOptions without kmeans_mode, "
-                         f"oracle goals or the baseline path (learned.model.sampling.sample has them), got {opts!r}")
+                         "oracle goals or the baseline path (learned.model.sampling.sample has them); the rollout "
+                         f"needs a model with a CVAE; got {opts!r}")
     k, method = opts.k, opts.method
     timings = Timings()
     t0 = time.perf_counter()
@@ -446,7 +453,8 @@ def sample_fast(
         if method == "kmeans" and fast.model.cvae is None:
             _clustered_paths(fast, batch, opts, generator, rng, joint, pool, timings, traj, ftraj)
         else:
-            _paths_to_goals(fast, batch, opts, generator, rng, joint, kmeans_chunk, pool, timings, traj, ftraj)
+            _paths_to_goals(fast, batch, opts, generator, rng, joint, kmeans_chunk, pool, timings, traj, ftraj,
+                            surroundings)
     return FastSamples(traj=traj, ftraj=ftraj, timings=timings)
 
 
@@ -474,9 +482,11 @@ def _clustered_paths(fast: FastGenerator, batch, opts: SamplingOptions, generato
 
 def _paths_to_goals(fast: FastGenerator, batch, opts: SamplingOptions, generator: torch.Generator | None,
                     rng: np.random.Generator, joint: bool, kmeans_chunk: int, pool: ThreadPoolExecutor | None,
-                    timings: Timings, traj: np.ndarray, ftraj: np.ndarray) -> None:
+                    timings: Timings, traj: np.ndarray, ftraj: np.ndarray,
+                    surroundings: Surroundings | None = None) -> None:
     """k goals per pedestrian (CVAE prior draws, or with ``"kmeans"`` the centres of ``n_candidates`` of them;
-    none without a CVAE), then the generator's paths to them, written into ``traj`` and ``ftraj``."""
+    none without a CVAE), then the generator's paths to them (or the scene rollout toward them), written into
+    ``traj`` and ``ftraj``."""
     model, P, k = fast.model, batch.num_peds, opts.k
     cvae = model.cvae is not None
     t1 = time.perf_counter()
@@ -485,6 +495,20 @@ def _paths_to_goals(fast: FastGenerator, batch, opts: SamplingOptions, generator
         z = fast.draw_latents(opts.n_candidates if opts.method == "kmeans" else k, P, generator, joint)
     if opts.method == "kmeans":
         goals = _kmeans_goals(fast, batch.X_r, z, opts, rng, joint, kmeans_chunk, pool, timings, t1)
+    if opts.path == "rollout":
+        if goals is None:  # direct: the prior goals themselves
+            goals = torch.cat(_map(pool, lambda ab: fast.prior_goals(batch.X_r[ab[0]:ab[1]], z[:, ab[0]:ab[1]]),
+                                   _blocks(P, max(1, MAX_ROWS // k), _workers(pool))), dim=1)
+            timings.network += time.perf_counter() - t1
+        t2 = time.perf_counter()
+        last = batch.last_pos.numpy()
+        rel = goals.double().numpy() - batch.X_r[None, :, -1].double().numpy()
+        futures = roll_out(last, batch.X_rel[:, -1].double().numpy(), last[None] + rel, np.zeros(P, np.int64),
+                           opts.rollout or RolloutParams(), surroundings or Surroundings(), pred_len=traj.shape[2])
+        traj[:] = futures - last[None, :, None]
+        ftraj[:] = traj
+        timings.rollout += time.perf_counter() - t2
+        return
     t3 = time.perf_counter()
     noise = model.noise(k, P, generator, batch.X_rel, batch.window_of if joint else None)
     timings.other += time.perf_counter() - t3

@@ -151,7 +151,7 @@ class OnlinePredictor:
             raise ValueError(f"predictor must be a learned.Predictor, got {type(predictor).__name__}")
         if not (isinstance(forget_after, (int, float)) and math.isfinite(forget_after) and forget_after > 0):
             raise ValueError(f"forget_after must be a positive number of seconds, got {forget_after!r}")
-        self.options = sampling_options(None, samples, sampling, n_candidates)  # checked before any frame
+        self.options = predictor.sampling_options(None, samples, sampling, n_candidates)  # checked before any frame
         self.predictor = predictor
         self.obstacles = predictor.obstacles if obstacles is None else as_obstacles(obstacles)
         self.forget_after = float(forget_after)
@@ -229,8 +229,8 @@ class OnlinePredictor:
                 robots = {"robot": _xy(robot_pose, "robot_pose")}
         return t, ids, xy.reshape(-1, 2), robots
 
-    def update(self, t: float, detections: Mapping, robot_pose=None, *, predict: bool = True
-               ) -> PredictionResult | None:
+    def update(self, t: float, detections: Mapping, robot_pose=None, *, predict: bool = True,
+               robot_plan=None) -> PredictionResult | None:
         """Feed one tracker frame; returns the latest prediction (see the module docstring).
 
         Args:
@@ -243,11 +243,16 @@ class OnlinePredictor:
                 (a ROS node with frames queued) feeds the backlog with False and predicts only from the
                 newest frame. The result equals a frame-by-frame run's at that grid time, except that a
                 track forgotten by a frame after it is no longer predicted.
+            robot_plan: where the robot will be at the next 12 steps of 0.4 s, ``[L, 2]`` m (with one robot),
+                or a mapping of robot id to ``[L, 2]``; the scene rollout moves the people among the robots
+                along their plans (`Predictor.predict`'s ``robot_plans``). None: each robot keeps its
+                velocity. A plan applies to the predictions of this frame only.
 
         Raises:
             ValueError, TypeError: bad input; nothing has changed then.
         """
         t, ids, xy, robots = self._check_frame(t, detections, robot_pose)
+        plans = _plans(robot_plan, robots)
         # Everything below is valid input: the state changes only from here.
         if ids and self._id_type is None:
             self._id_type = type(ids[0])
@@ -269,15 +274,39 @@ class OnlinePredictor:
         if count:
             self._pending = (float(taus[-1]), n_last)
         if predict and self._pending is not None:
-            self._latest = self._predict(*self._pending)
+            self._latest = self._predict(*self._pending, plans)
             self._pending = None
         return self._latest
 
-    def _predict(self, tau: float, n: int) -> PredictionResult:
+    def _predict(self, tau: float, n: int, plans: dict | None = None) -> PredictionResult:
         people, robots = self._people, self._robots
         seed = int(np.random.SeedSequence([self._entropy, n]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+        robot_plans = None
+        if plans:  # rows of the robot table; a robot not seen now needs none (it is not in the rollout)
+            L = self.predictor.pred_len
+            robot_plans = np.zeros((len(robots.ids), L, 2))
+            for row, robot in enumerate(robots.ids):
+                if robot in plans:
+                    plan = plans[robot][:L]
+                    robot_plans[row] = np.concatenate([plan, np.repeat(plan[-1:], L - len(plan), axis=0)])
+                elif robots.valid[row, -1]:
+                    raise ValueError(f"robot {robot!r} is seen now but has no plan; give every robot one")
         result = self.predictor.predict(
             people.pos, mask=people.valid, robots=robots.pos, robot_mask=robots.valid, obstacles=self.obstacles,
-            options=self.options, seed=seed, time=tau, step_cache=self.step_cache)
+            options=self.options, seed=seed, time=tau, step_cache=self.step_cache, robot_plans=robot_plans)
         return replace(result, ids=tuple(people.ids[r] for r in result.ids),
                        skipped=tuple(people.ids[r] for r in result.skipped))
+
+
+def _plans(robot_plan, robots: dict) -> dict | None:
+    """``{robot id: [L, 2]}`` from `OnlinePredictor.update`'s ``robot_plan`` (checked), or None."""
+    if robot_plan is None:
+        return None
+    items = robot_plan.items() if isinstance(robot_plan, Mapping) else [(next(iter(robots), "robot"), robot_plan)]
+    out = {}
+    for robot, plan in items:
+        a = np.asarray(plan, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2 or len(a) < 1 or not np.all(np.isfinite(a)):
+            raise ValueError(f"the plan of robot {robot!r} must be finite (L, 2) positions, got shape {a.shape}")
+        out[robot] = a
+    return out

@@ -17,6 +17,7 @@ any rate, see `learned.runtime.online.OnlinePredictor`.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import threading
@@ -37,6 +38,7 @@ from learned.model.batching import Batch, WindowSet
 from learned.model.checkpoint import GENERATOR_FILE, WEIGHTS_ROOT, load_generator
 from learned.model.networks import Generator
 from learned.model.options import N_CANDIDATES, SamplingOptions
+from learned.model.rollout import ROLLOUT_FILE, RolloutParams, Robots, Surroundings
 from learned.model.sampling import sample
 from learned.protocol.data import DT
 from learned.runtime.inference import FastGenerator, Precision, resolve_precision, sample_fast
@@ -165,7 +167,8 @@ class PredictionResult:
         sampling: ``"direct"`` or ``"kmeans"``.
         seed: the seed the samples were drawn with (pass it back to `Predictor.predict` to repeat them).
         precision: ``"bf16"``, ``"fp32"`` or ``"exact"``.
-        timings: seconds spent in ``features``, ``network``, ``kmeans``, ``other`` and ``total``.
+        timings: seconds spent in ``features``, ``network``, ``kmeans``, ``rollout``, ``other`` and ``total``.
+        path: how the samples reach their goals: ``"rollout"`` (the scene rollout) or ``"generator"``.
     """
 
     ids: tuple
@@ -180,6 +183,7 @@ class PredictionResult:
     seed: int = 0
     precision: str = "fp32"
     timings: dict = field(default_factory=dict)
+    path: str = "generator"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_index", {i: n for n, i in enumerate(self.ids)})
@@ -265,7 +269,8 @@ class Predictor:
     """
 
     def __init__(self, model: Generator, *, threads: int | None = 2, precision: Precision = "auto",
-                 obstacles: ObstaclesLike = None, params: sfm.Params | None = None, padding: Padding = "cv") -> None:
+                 obstacles: ObstaclesLike = None, params: sfm.Params | None = None, padding: Padding = "cv",
+                 rollout: RolloutParams | None = None) -> None:
         if not isinstance(model, Generator):
             raise ValueError(f"model must be a learned.model.Generator, got {type(model).__name__}")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
@@ -274,7 +279,12 @@ class Predictor:
             raise ValueError(f"padding must be one of {PADDINGS}, got {padding!r}")
         if params is not None and not isinstance(params, sfm.Params):
             raise ValueError(f"params must be an sfm.Params, got {type(params).__name__}")
+        if rollout is not None and not isinstance(rollout, RolloutParams):
+            raise ValueError(f"rollout must be a learned.model.rollout.RolloutParams, got {type(rollout).__name__}")
+        if rollout is not None and model.cvae is None:
+            raise ValueError("the scene rollout needs a model with a CVAE goal module")
         self.model = model.eval()
+        self.rollout = rollout
         self.precision = resolve_precision(precision)
         self.threads = threads
         self.obstacles = as_obstacles(obstacles)
@@ -291,8 +301,18 @@ class Predictor:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> Predictor:
         """A predictor from a generator file (or a folder holding ``generator.safetensors``); ``kwargs``
-        are the constructor's."""
+        are the constructor's. The scene rollout fitted beside the weights (``rollout.json``) is its decoder
+        unless ``rollout`` is passed (``rollout=None`` keeps the generator)."""
+        folder = Path(path) if Path(path).is_dir() else Path(path).parent
+        if "rollout" not in kwargs and (folder / ROLLOUT_FILE).is_file():
+            kwargs["rollout"] = RolloutParams.load(folder)
         return cls(load_generator(path), **kwargs)
+
+    @property
+    def path(self) -> str:
+        """How predictions reach their goals by default: ``"rollout"`` (with fitted rollout dynamics, a social
+        force simulation of each sample's scene: people, robots, obstacles) or ``"generator"``."""
+        return "rollout" if self.rollout is not None else "generator"
 
     @classmethod
     def from_pretrained(cls, name: str = "zara1", **kwargs) -> Predictor:
@@ -378,6 +398,7 @@ class Predictor:
         n_candidates: int | None = None,
         step_cache: StepForces | None = None,
         options: SamplingOptions | None = None,
+        robot_plans=None,
     ) -> PredictionResult:
         """k samples of the next 12 positions (0.4 s apart) of every track observed now.
 
@@ -408,18 +429,33 @@ class Predictor:
             step_cache: a `learned.features.tracks.StepForces` kept between calls on a sliding history:
                 the engine's forces of a step seen before are taken from it (the same result; what
                 `OnlinePredictor` does).
+            robot_plans: ``[R, L, 2]`` m, where each robot of ``robots`` (in their order) will be at the next
+                L = 12 steps: the scene rollout moves the people among the robots along these paths ("what do
+                the people do if I take this path?"). None: each robot keeps its last observed velocity (at
+                rest with one observation). A plan shorter than 12 steps holds its last point.
 
         Raises:
             ValueError: bad shapes or values (NaN, an unknown option); TypeError: a track id that is not
                 an int or a str.
         """
-        opts = sampling_options(options, samples, sampling, n_candidates)
+        opts = self.sampling_options(options, samples, sampling, n_candidates)
         with self._lock:
             return self._predict(history, mask, obstacles, robots, robot_mask, opts, seed, time, targets,
-                                 step_cache)
+                                 step_cache, robot_plans)
+
+    def sampling_options(self, options: SamplingOptions | None = None, samples: int | None = None,
+                         sampling: str | None = None, n_candidates: int | None = None) -> SamplingOptions:
+        """`sampling_options` with this predictor's decoder (`path`) and rollout dynamics when the caller
+        gives keywords rather than whole options."""
+        opts = sampling_options(options, samples, sampling, n_candidates)
+        if options is None and self.rollout is not None:
+            opts = dataclasses.replace(opts, path="rollout", rollout=self.rollout)
+        elif opts.path == "rollout" and opts.rollout is None:
+            opts = dataclasses.replace(opts, rollout=self.rollout or RolloutParams())
+        return opts
 
     def _predict(self, history, mask, obstacles, robots, robot_mask, opts: SamplingOptions, seed, time, targets,
-                 step_cache: StepForces | None = None) -> PredictionResult:
+                 step_cache: StepForces | None = None, robot_plans=None) -> PredictionResult:
         t0 = perf_counter()
         seed = _check_time_and_seed(time, seed)
         ids, pos, valid = _history(history, mask)
@@ -430,8 +466,11 @@ class Predictor:
             sf = scene_features(pos, valid, targets=target_mask, robots=rpos, robot_valid=rmask, obstacles=obst,
                                 params=self.params, padding=self.padding, obs_len=self.obs_len, n_bins=self.n_bins,
                                 cache=step_cache)
-            timings = {"features": perf_counter() - t0, "network": 0.0, "kmeans": 0.0, "other": 0.0}
-            traj, ftraj = self._sample(sf, opts, seed, pool, timings)
+            timings = {"features": perf_counter() - t0, "network": 0.0, "kmeans": 0.0, "rollout": 0.0, "other": 0.0}
+            surroundings = None
+            if opts.path == "rollout":
+                surroundings = Surroundings(obst, _robot_paths(rpos, rmask, robot_plans, self.pred_len))
+            traj, ftraj = self._sample(sf, opts, seed, pool, timings, surroundings)
         t3 = perf_counter()
         last = sf.last_pos
         predicted = np.zeros(len(ids), bool)
@@ -452,13 +491,14 @@ class Predictor:
             seed=seed,
             precision=self.precision,
             timings=timings,
+            path=opts.path,
         )
         timings["other"] += perf_counter() - t3
         timings["total"] = perf_counter() - t0
         return result
 
-    def _sample(self, sf, opts: SamplingOptions, seed: int, pool: ThreadPoolExecutor | None, timings: dict
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _sample(self, sf, opts: SamplingOptions, seed: int, pool: ThreadPoolExecutor | None, timings: dict,
+                surroundings: Surroundings | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``[k, P, L, 2]`` SoFGAN and fSoFGAN samples relative to the last positions of the P tracks of
         ``sf`` (`learned.features.tracks.SceneFeatures`), adding the seconds spent to ``timings``."""
         P, L = len(sf.rows), self.pred_len
@@ -468,11 +508,12 @@ class Predictor:
         gen = torch.Generator().manual_seed(seed)
         if self._fast is None:
             t2 = perf_counter()
-            s = sample(self.model, WindowSet.from_batch(batch), opts, generator=gen)
+            s = sample(self.model, WindowSet.from_batch(batch), opts, generator=gen, surroundings=surroundings)
             timings["network"] = perf_counter() - t2
             return s.traj, s.ftraj
-        s = sample_fast(self._fast, batch, opts, generator=gen, pool=pool)
-        timings.update(network=s.timings.network, kmeans=s.timings.kmeans, other=s.timings.other)
+        s = sample_fast(self._fast, batch, opts, generator=gen, pool=pool, surroundings=surroundings)
+        timings.update(network=s.timings.network, kmeans=s.timings.kmeans, rollout=s.timings.rollout,
+                       other=s.timings.other)
         return s.traj, s.ftraj
 
 
@@ -490,6 +531,35 @@ def sampling_options(options: SamplingOptions | None, samples: int | None = None
         return options
     return SamplingOptions(20 if samples is None else samples, "direct" if sampling is None else sampling,
                            N_CANDIDATES if n_candidates is None else n_candidates)
+
+
+def _robot_paths(rpos: np.ndarray, rmask: np.ndarray, plans, pred_len: int) -> Robots | None:
+    """The robots present now (``rpos [R, S, 2]``, ``rmask [R, S]``) along their plans ``[R, L, 2]``, or, without
+    plans, at their last observed velocity (`learned.model.rollout.Robots`); None without robots."""
+    R = len(rpos)
+    if plans is not None:
+        try:
+            plans = np.asarray(plans, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"robot_plans must be numbers of shape (R, L, 2): {exc}") from exc
+        if plans.ndim != 3 or plans.shape[0] != R or plans.shape[2] != 2 or plans.shape[1] < 1:
+            raise ValueError(f"robot_plans must have shape ({R}, L, 2) for {R} robots, got {plans.shape}")
+        if not np.all(np.isfinite(plans)):
+            raise ValueError("robot_plans hold NaN or inf")
+    if R == 0:
+        return None
+    present = np.asarray(rmask, dtype=bool)[:, -1]
+    now = rpos[:, -1]
+    if plans is not None:
+        path = np.concatenate([now[:, None], plans[:, :pred_len]], axis=1)[present]
+        return Robots(path, np.zeros(len(path), np.int64))
+    valid = np.asarray(rmask, dtype=bool)
+    velocity = np.zeros((R, 2))
+    for r in np.flatnonzero(present):  # robots are few: a loop over them, not over people
+        seen = np.flatnonzero(valid[r])
+        if len(seen) >= 2:
+            velocity[r] = (rpos[r, seen[-1]] - rpos[r, seen[-2]]) / (DT * (seen[-1] - seen[-2]))
+    return Robots.constant_velocity(now[present], velocity[present], pred_len)
 
 
 def _check_time_and_seed(time, seed) -> int:

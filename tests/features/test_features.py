@@ -11,6 +11,7 @@ from shapely.geometry import box
 import sfm
 from learned.features import dataset as F
 from learned.protocol.data import DT, load_split, read_sgan_txt, split_files, windows
+from learned.protocol import scenes as S
 from learned.protocol.scenes import scene_obstacles
 
 OBS = 8
@@ -256,7 +257,7 @@ def test_cache_is_reused_and_rebuilt_when_data_or_parameters_change(tmp_path: Pa
 
 def test_obstacle_choice_per_sequence() -> None:
     files = split_files("eth", "train")
-    paths = dict(zip([F.sequence_of(f) for f in files], F.obstacle_paths(files, "map")))
+    paths = dict(zip([S.sequence_of(f) for f in files], F.obstacle_paths(files, "map")))
     assert paths["biwi_hotel"].name == "obstacles_map.wkt" and paths["biwi_hotel"].parent.name == "hotel"
     assert paths["crowds_zara03"].parent.name == "zara2" and paths["crowds_zara03"].name == "obstacles_mask.wkt"
     assert paths["uni_examples"] is None

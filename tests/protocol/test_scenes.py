@@ -97,7 +97,7 @@ DATA_DIR = Path(__file__).resolve().parents[2] / "learned" / "protocol" / "asset
 def test_scene_maps_hold_at_most_half_a_percent_of_every_parts_positions(split: str) -> None:
     # Every file of the split's train, val and test parts, scored against the scene map of the scene it was
     # filmed in (uni_examples has none).
-    from learned.features.dataset import obstacle_scene
+    from learned.protocol.scenes import obstacle_scene
 
     for part in ("train", "val", "test"):
         inside = total = 0

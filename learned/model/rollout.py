@@ -1,0 +1,326 @@
+"""The scene rollout decoder: every sample a social force simulation of the people, the robots and the walls.
+
+Sample j of a window is one engine simulation of the next ``pred_len`` steps of all its predicted people,
+each heading for its own sample-j goal (the CVAE goal module's, after its k-means), with the robots moving
+along their plans and the static obstacles in place. The k samples of every window are k independent worlds of
+one engine call (`sfm.State.worlds`), so a split's windows and samples step together.
+
+Each person follows the goal-reaching path the goal module implies (the constant-acceleration path from its
+last observed state to the goal, `learned.model.networks.goal_path_baseline`) as a tracked reference::
+
+    dv/dt = a_ref + k_v (v_ref - v) + k_p (x_ref - x) + f_agents + f_obstacles
+
+so that with nothing in the way the rollout *is* that path (exactly, at every 0.4 s step), and a robot, a
+wall or another person bends it and slows it down; the tracking pulls the person back toward its path once
+past. The tracking enters the engine as its own goal force ``k (v_des - v)`` (SPEC 2.1) toward a desired
+velocity ``v_des = v + (a_ref + k_v (v_ref - v) + k_p (x_ref - x)) / k`` (k = 1 / dt: v_des is the velocity the
+tracking alone would reach after the step), so the step is `sfm.step`'s, with its
+collision-predictive agent forces (SPEC 2.3), obstacle forces (SPEC 2.2), kinds (a robot pushes with the
+person <- robot row) and walls that hold. `RolloutParams` holds what the fit chooses (`learned.model.rollout_fit`).
+
+No torch here: the predictor's fast path (`learned.runtime.inference`) and the evaluation call the same function.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+import sfm
+from learned.features.dataset import load_obstacles, obstacle_paths
+from learned.protocol.data import Windows
+
+ROLLOUT_FILE: Final = "rollout.json"
+STEP: Final = 0.4  # s, the benchmark's step (learned.protocol.data.DT)
+# Nobody walks faster than this times the speed its tracking asks for (`sfm.Params.max_speed_factor`): room
+# for a push sideways, and a bound on how far a step can go (the engine's wall lists reach that far).
+MAX_SPEED_FACTOR: Final = 2.0
+
+
+@dataclass(frozen=True)
+class RolloutParams:
+    """What the scene rollout's dynamics depend on (SPEC 2 names; fitted per split, `ROLLOUT_FILE`).
+
+    Attributes:
+        k_v: 1/s, how fast a person's velocity returns to its goal-reaching path's.
+        k_p: 1/s², how hard its position is pulled back to that path.
+        person: the person <- person interaction (A m/s², B m, d m) of SPEC 2.3.
+        robot: the person <- robot interaction.
+        obstacle: the person <- obstacle interaction (SPEC 2.2).
+        dt: s, the engine step (a divisor of the 0.4 s benchmark step).
+        walls_hold: no step moves a person across an obstacle boundary (`sfm.Params.walls_hold`).
+        people, robots, obstacles: which forces act (the ablations switch one off).
+    """
+
+    k_v: float = 1.5
+    k_p: float = 0.3
+    person: sfm.Interaction = sfm.Interaction(A=1.13, B=0.71, d=0.0)
+    robot: sfm.Interaction = sfm.Interaction(A=2.66, B=0.79, d=0.4)
+    obstacle: sfm.Interaction = sfm.Interaction(A=10.0, B=0.1, d=0.2)
+    dt: float = 0.1
+    walls_hold: bool = True
+    people: bool = True
+    robots: bool = True
+    obstacles: bool = True
+    fit: dict = field(default_factory=dict, compare=False, repr=False)  # how the values were chosen (the fit's record)
+
+    def __post_init__(self) -> None:
+        for name in ("k_v", "k_p"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"rollout {name} must be a finite number >= 0, got {value!r}")
+        steps = STEP / self.dt
+        if not (self.dt > 0 and abs(steps - round(steps)) < 1e-9):
+            raise ValueError(f"rollout dt must divide the {STEP} s step, got {self.dt!r}")
+
+    @property
+    def substeps(self) -> int:
+        """Engine steps per 0.4 s step."""
+        return int(round(STEP / self.dt))
+
+    def engine(self) -> sfm.Params:
+        """The `sfm.Params` of the rollout's steps: the paper's model with these interactions, the goal force's
+        k = 1 / dt (`roll_out`), nobody faster than twice the speed its tracking asks for, and, when asked,
+        walls that hold (checked once per engine step: there are no bodies to sub-step)."""
+        off = sfm.Interaction(A=0.0, B=1.0, d=0.0)
+        return sfm.Params(
+            k_person=1.0 / self.dt, k_robot=1.0 / self.dt, max_speed_factor=MAX_SPEED_FACTOR,
+            walls_hold=self.walls_hold, contact_dt=self.dt,
+            person_from_person=self.person if self.people else off,
+            person_from_robot=self.robot if self.robots else off,
+            robot_from_person=off, robot_from_robot=off,
+            obstacle=self.obstacle,
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "RolloutParams":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown rollout parameters {unknown}; known: {sorted(known)}")
+        values = dict(values)
+        for name in ("person", "robot", "obstacle"):
+            if name in values and isinstance(values[name], dict):
+                values[name] = sfm.Interaction(**values[name])
+        return cls(**values)
+
+    def save(self, folder: str | Path) -> Path:
+        path = Path(folder) / ROLLOUT_FILE
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        return path
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "RolloutParams":
+        path = Path(folder) / ROLLOUT_FILE
+        try:
+            return cls.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, json.JSONDecodeError, TypeError) as exc:
+            raise ValueError(f"cannot read rollout parameters {path}: {exc}") from exc
+
+    def ablated(self, *, people: bool | None = None, robots: bool | None = None,
+                obstacles: bool | None = None) -> "RolloutParams":
+        """The same rollout with some forces switched off (None: unchanged)."""
+        change = {k: v for k, v in dict(people=people, robots=robots, obstacles=obstacles).items() if v is not None}
+        return replace(self, **change)
+
+
+@dataclass(frozen=True)
+class Robots:
+    """Robots moving through the predicted scene along known paths (their plans).
+
+    Attributes:
+        path: ``[R, L + 1, 2]`` m, each robot's position now (row 0) and at the next L steps of 0.4 s.
+        window: ``[R]`` int, the window (scene) each robot is in (0 for a single scene).
+    """
+
+    path: np.ndarray
+    window: np.ndarray
+
+    def __post_init__(self) -> None:
+        path = np.asarray(self.path, dtype=np.float64)
+        if path.ndim != 3 or path.shape[2] != 2 or path.shape[1] < 2:
+            raise ValueError(f"robot paths must have shape (R, L + 1, 2), got {path.shape}")
+        if not np.all(np.isfinite(path)):
+            raise ValueError("robot paths hold NaN or inf")
+        window = np.asarray(self.window)
+        if window.shape != (len(path),) or (len(window) and (window.dtype.kind not in "iu" or window.min() < 0)):
+            raise ValueError(f"robot windows must be {len(path)} non-negative ints, got {window!r}")
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "window", window.astype(np.int64))
+
+    @classmethod
+    def constant_velocity(cls, now: np.ndarray, velocity: np.ndarray, pred_len: int,
+                          window: np.ndarray | None = None) -> "Robots":
+        """Robots without a plan: each keeps its velocity (``[R, 2]`` m/s) from its position now ``[R, 2]``."""
+        now = np.asarray(now, dtype=np.float64).reshape(-1, 2)
+        velocity = np.asarray(velocity, dtype=np.float64).reshape(-1, 2)
+        t = np.arange(pred_len + 1) * STEP
+        path = now[:, None] + velocity[:, None] * t[None, :, None]
+        return cls(path, np.zeros(len(now), np.int64) if window is None else window)
+
+
+@dataclass(frozen=True)
+class Surroundings:
+    """What a batch's people move among besides each other.
+
+    Attributes:
+        obstacles: one `sfm.Obstacles` for every window, a tuple with one (or None) per window (windows of
+            several scenes), or None.
+        robots: robots along their paths (`Robots`), or None.
+    """
+
+    obstacles: sfm.Obstacles | tuple[sfm.Obstacles | None, ...] | None = None
+    robots: Robots | None = None
+
+    def __post_init__(self) -> None:
+        items = self.obstacles if isinstance(self.obstacles, tuple) else (self.obstacles,)
+        for o in items:
+            if o is not None and not isinstance(o, sfm.Obstacles):
+                raise ValueError(f"obstacles must be sfm.Obstacles (or None), got {type(o).__name__}")
+        if self.robots is not None and not isinstance(self.robots, Robots):
+            raise ValueError(f"robots must be learned.model.rollout.Robots, got {type(self.robots).__name__}")
+
+
+def window_surroundings(windows: Windows, source: str = "scene") -> Surroundings:
+    """What each window's people move among in a rollout of benchmark windows: the ``source`` obstacles (the
+    scene map by default, `learned.protocol.scenes`) of the scene its file was filmed in (none for a file
+    without a scene)."""
+    per_file = load_obstacles(obstacle_paths(windows.files, source))
+    return Surroundings(obstacles=tuple(per_file[int(f)] for f in windows.source))
+
+
+def reference_paths(last_pos: np.ndarray, last_step: np.ndarray, goals: np.ndarray, pred_len: int,
+                    substeps: int) -> np.ndarray:
+    """The goal-reaching reference ``[k, P, pred_len * substeps + 1, 2]`` (m, absolute; index 0 = now).
+
+    At the 0.4 s steps it is `learned.model.networks.goal_path_baseline` (x_t = x_0 + v t + (g - x_0 - v L)
+    t (t + 1) / (L (L + 1)), t in steps, v the last observed displacement); within a step it moves at that
+    step's constant velocity.
+    """
+    L = pred_len
+    t = np.arange(L + 1, dtype=np.float64)
+    w = t * (t + 1) / (L * (L + 1))
+    offset = goals - last_pos[None] - last_step[None] * L  # [k, P, 2]
+    coarse = last_pos[None, :, None] + last_step[None, :, None] * t[None, None, :, None] \
+        + offset[:, :, None] * w[None, None, :, None]  # [k, P, L + 1, 2]
+    frac = np.arange(substeps, dtype=np.float64) / substeps
+    fine = coarse[:, :, :-1, None] + (coarse[:, :, 1:, None] - coarse[:, :, :-1, None]) * frac[:, None]
+    fine = fine.reshape(*coarse.shape[:2], L * substeps, 2)
+    return np.concatenate([fine, coarse[:, :, -1:]], axis=2)
+
+
+def roll_out(
+    last_pos: np.ndarray,
+    last_step: np.ndarray,
+    goals: np.ndarray,
+    window_of: np.ndarray,
+    params: RolloutParams,
+    surroundings: Surroundings = Surroundings(),
+    *,
+    pred_len: int = 12,
+) -> np.ndarray:
+    """The k rolled-out futures of every person, ``[k, P, pred_len, 2]`` m (absolute positions).
+
+    Args:
+        last_pos: ``[P, 2]`` m, each person's last observed position.
+        last_step: ``[P, 2]`` m per 0.4 s step, its last observed displacement.
+        goals: ``[k, P, 2]`` m, its goal in each sample (absolute).
+        window_of: ``[P]`` int, its window: people of a window share a world in each sample.
+        params: the dynamics (`RolloutParams`).
+        surroundings: the static obstacles and the robots (each robot in its window, in every sample).
+        pred_len: steps of 0.4 s.
+    """
+    last_pos = np.asarray(last_pos, dtype=np.float64)
+    last_step = np.asarray(last_step, dtype=np.float64)
+    goals = np.asarray(goals, dtype=np.float64)
+    window_of = np.asarray(window_of, dtype=np.int64)
+    if goals.ndim != 3 or goals.shape[1:] != last_pos.shape or last_step.shape != last_pos.shape \
+            or window_of.shape != last_pos.shape[:1]:
+        raise ValueError(f"rollout inputs disagree: last_pos {last_pos.shape}, last_step {last_step.shape}, "
+                         f"goals {goals.shape} (k, P, 2), window_of {window_of.shape}")
+    if not isinstance(surroundings.obstacles, tuple):
+        return _roll_out(last_pos, last_step, goals, window_of, params, surroundings.obstacles,
+                         surroundings.robots, pred_len)
+    # Windows of several scenes: one call per distinct obstacle set, each on its windows (renumbered).
+    out = np.empty((goals.shape[0], len(last_pos), pred_len, 2))
+    per_window = surroundings.obstacles
+    groups: dict[int, list[int]] = {}
+    for w, o in enumerate(per_window):
+        groups.setdefault(id(o), []).append(w)
+    robots = surroundings.robots
+    for windows in groups.values():
+        renumber = np.full(len(per_window), -1, np.int64)
+        renumber[windows] = np.arange(len(windows))
+        people = np.flatnonzero(renumber[window_of] >= 0)
+        sub_robots = None
+        if robots is not None:
+            mine = renumber[robots.window] >= 0
+            sub_robots = Robots(robots.path[mine], renumber[robots.window[mine]])
+        out[:, people] = _roll_out(last_pos[people], last_step[people], goals[:, people],
+                                   renumber[window_of[people]], params, per_window[windows[0]], sub_robots,
+                                   pred_len)
+    return out
+
+
+def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obstacles: sfm.Obstacles | None,
+              robots: Robots | None, pred_len: int) -> np.ndarray:
+    """`roll_out` of windows that share their obstacles."""
+    k, P = goals.shape[:2]
+    S = params.substeps
+    dt = params.dt
+    ref = reference_paths(last_pos, last_step, goals, pred_len, S).reshape(k * P, pred_len * S + 1, 2)
+    v_ref = np.diff(ref, axis=1) / dt  # [kP, LS, 2]: the velocity over each engine step
+    n_windows = int(window_of.max()) + 1 if P else 1
+    worlds = (np.arange(k)[:, None] * n_windows + window_of[None]).reshape(-1)
+    kinds = np.zeros(k * P, np.int64)
+    if robots is not None and params.robots and len(robots.path):
+        R = len(robots.path)
+        robot_path = _robot_substeps(robots.path, pred_len, S)  # [R, LS + 1, 2]
+        worlds = np.concatenate([worlds, (np.arange(k)[:, None] * n_windows + robots.window[None]).reshape(-1)])
+        kinds = np.concatenate([kinds, np.ones(k * R, np.int64)])
+    else:
+        R, robot_path = 0, None
+    engine = params.engine()
+    walls = obstacles if params.obstacles else None
+    x = ref[:, 0].copy()
+    v = np.tile(last_step / STEP, (k, 1))  # [kP, 2] m/s
+    v_before = np.concatenate([v[:, None], v_ref[:, :-1]], axis=1)  # the reference's velocity up to step n
+    out = np.empty((k * P, pred_len, 2))
+    ids = np.arange(k * (P + R), dtype=np.int64)
+    for n in range(pred_len * S):
+        a_ref = (v_ref[:, n] - v_before[:, n]) / dt
+        drive = a_ref + params.k_v * (v_before[:, n] - v) + params.k_p * (ref[:, n] - x)
+        v_des = v + dt * drive  # the engine's goal force (v_des - v) / dt is the drive
+        pos, vel, des = x, v, v_des
+        if R:
+            rv = (robot_path[:, n + 1] - robot_path[:, n]) / dt
+            pos = np.concatenate([x, np.tile(robot_path[:, n], (k, 1))])
+            vel = np.concatenate([v, np.tile(rv, (k, 1))])
+            des = np.concatenate([v_des, np.tile(rv, (k, 1))])
+        speed = np.hypot(des[:, 0], des[:, 1])
+        state = sfm.State(positions=pos, velocities=vel, goals=pos + des, kinds=kinds, desired_speed=speed,
+                          ids=ids, worlds=worlds)
+        state = sfm.step(state, dt, obstacles=walls, params=engine)
+        x = state.positions[:k * P]
+        v = state.velocities[:k * P]
+        if (n + 1) % S == 0:
+            out[:, (n + 1) // S - 1] = x
+    return out.reshape(k, P, pred_len, 2)
+
+
+def _robot_substeps(path: np.ndarray, pred_len: int, substeps: int) -> np.ndarray:
+    """Robot paths ``[R, L + 1, 2]`` at the engine's steps ``[R, pred_len * substeps + 1, 2]`` (linear within a
+    step; a plan shorter than the horizon holds its last position)."""
+    R, T = path.shape[:2]
+    if T < pred_len + 1:
+        path = np.concatenate([path, np.repeat(path[:, -1:], pred_len + 1 - T, axis=1)], axis=1)
+    path = path[:, :pred_len + 1]
+    frac = np.arange(substeps, dtype=np.float64) / substeps
+    fine = path[:, :-1, None] + (path[:, 1:, None] - path[:, :-1, None]) * frac[:, None]
+    return np.concatenate([fine.reshape(R, pred_len * substeps, 2), path[:, -1:]], axis=1)

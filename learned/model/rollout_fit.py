@@ -1,0 +1,156 @@
+"""Fitting the scene rollout's dynamics to people (`learned.model.rollout.RolloutParams`), one split at a time.
+
+The rollout is fitted where its goals are known: every training pedestrian is rolled out toward its own true
+end point (k = 1, all pedestrians of a window together, among the scene map of its file), and the parameters
+minimise the mean displacement error against the true path, plus the collision rate (%c, 0.1 m) weighted by
+`COLLISION_WEIGHT`, plus the share of close approaches (within `CLOSE`, 0.3 m) beyond the true paths' own,
+weighted by `CLOSE_WEIGHT`: the true tracks barely collide and come that close only so often, and a rollout
+that explains the paths by walking through people is not what we want. A coordinate search over
+multiplicative grids, in rounds, from the defaults.
+
+The person <- robot interaction cannot be fitted: no recorded robot. It keeps Ferrer et al.'s range and
+contact distance (SPEC 2.4), and its strength is Ferrer's scaled by the fitted velocity tracking over Ferrer's
+relaxation (``A = 2.66 k_v / 2.3``, `robot_interaction`): a person reacts to a robot as firmly, relative to
+how firmly it holds its own path, as in Ferrer's model. `sensitivity` reports how much each fitted parameter matters (the objective at half and at twice the
+fitted value). No torch here; no test set is read.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Callable, Final, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+import sfm
+from learned.model.rollout import RolloutParams, Surroundings, roll_out, window_surroundings
+from learned.protocol.data import Windows, load_split
+from learned.protocol.metrics import ade_fde, collision_pct
+
+# (name, getter, setter) of each fitted parameter: the tracking gains and the person and obstacle interactions.
+FITTED: Final = ("k_v", "k_p", "person.A", "person.B", "obstacle.A", "obstacle.B")
+FACTORS: Final = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0)
+COLLISION_WEIGHT: Final = 0.5  # m per percentage point of %c
+CLOSE: Final = 0.3  # m: a close approach (a body's width: 2 x 0.15 m)
+CLOSE_WEIGHT: Final = 0.1  # m per percentage point of close approaches beyond the true paths' share
+
+
+def robot_interaction(k_v: float) -> sfm.Interaction:
+    """The person <- robot interaction for velocity tracking ``k_v`` (1/s): SPEC 2.4's row (Ferrer et al. 2013:
+    A = 2.66 m/s², B = 0.79 m, d = 0.4 m, with relaxation k = 2.3 1/s), its strength scaled by ``k_v / 2.3``."""
+    ferrer = sfm.Params()
+    return replace(ferrer.person_from_robot, A=ferrer.person_from_robot.A * k_v / ferrer.k_robot)
+
+
+def get(params: RolloutParams, name: str) -> float:
+    """The value of a fitted parameter (``"k_v"``, ``"person.A"``, ...)."""
+    head, _, tail = name.partition(".")
+    value = getattr(params, head)
+    return float(getattr(value, tail) if tail else value)
+
+
+def set_(params: RolloutParams, name: str, value: float) -> RolloutParams:
+    """``params`` with one fitted parameter changed."""
+    head, _, tail = name.partition(".")
+    if tail:
+        return replace(params, **{head: replace(getattr(params, head), **{tail: value})})
+    return replace(params, **{head: value})
+
+
+@dataclass(frozen=True)
+class FitData:
+    """Windows to fit on, with what the rollout needs of them."""
+
+    windows: Windows
+    surroundings: Surroundings
+    true_close_pct: float
+
+    @classmethod
+    def of(cls, windows: Windows) -> "FitData":
+        return cls(windows, window_surroundings(windows),
+                   collision_pct(windows.pred[None], windows.seq_start_end, threshold=CLOSE))
+
+    def score(self, params: RolloutParams) -> dict[str, float]:
+        """ADE/FDE (m), %c and close approaches (%) of the rollout toward the true goals, and the objective."""
+        w = self.windows
+        obs = w.obs
+        pred = roll_out(obs[:, -1], obs[:, -1] - obs[:, -2], w.pred[None, :, -1], w.window_of, params,
+                        self.surroundings, pred_len=w.pred_len)
+        ade, fde = ade_fde(pred, w.pred, w.seq_start_end, mode="agent")
+        pct = collision_pct(pred, w.seq_start_end)
+        close = collision_pct(pred, w.seq_start_end, threshold=CLOSE)
+        objective = ade + COLLISION_WEIGHT * pct + CLOSE_WEIGHT * max(0.0, close - self.true_close_pct)
+        return {"ade": ade, "fde": fde, "collision_pct": pct, "close_pct": close,
+                "true_close_pct": self.true_close_pct, "objective": objective}
+
+
+def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Windows:
+    """At most ``max_windows`` windows drawn at random (in their order), with their pedestrians."""
+    from learned.protocol.data import select_windows
+
+    if windows.num_windows <= max_windows:
+        return windows
+    keep = np.sort(rng.choice(windows.num_windows, max_windows, replace=False))
+    return select_windows(windows, keep)
+
+
+def fit(data: FitData, start: RolloutParams = RolloutParams(), *, names: Sequence[str] = FITTED,
+        factors: Sequence[float] = FACTORS, rounds: int = 2, progress: bool = True,
+        log: Callable[[str], None] | None = None) -> RolloutParams:
+    """Coordinate search: each parameter in turn takes the best of ``factors`` times its current value."""
+    t0 = time.perf_counter()
+    best = start
+    best_score = data.score(best)
+    first = dict(best_score)
+    trials = 1
+    bar = tqdm(total=rounds * len(names), desc="fit rollout", unit="param", disable=not progress)
+    for _ in range(rounds):
+        for name in names:
+            value = get(best, name)
+            for f in factors:
+                if f == 1.0:
+                    continue
+                trial = set_(best, name, value * f)
+                score = data.score(trial)
+                trials += 1
+                if score["objective"] < best_score["objective"]:
+                    best, best_score = trial, score
+            bar.update(1)
+            bar.set_postfix_str(f"{best_score['ade']:.4f} m, {best_score['collision_pct']:.3f} %c")
+            if log is not None:
+                log(f"{name} = {get(best, name):.4g}: ADE {best_score['ade']:.4f} m, %c "
+                    f"{best_score['collision_pct']:.3f}, within {CLOSE} m {best_score['close_pct']:.2f} % "
+                    f"(true {data.true_close_pct:.2f} %)")
+    bar.close()
+    best = replace(best, robot=robot_interaction(best.k_v))
+    record = {"start": first, "fitted": best_score, "trials": trials, "seconds": time.perf_counter() - t0,
+              "windows": data.windows.num_windows, "pedestrians": data.windows.num_peds,
+              "collision_weight": COLLISION_WEIGHT, "close": CLOSE, "close_weight": CLOSE_WEIGHT, "sensitivity": sensitivity(data, best, names)}
+    return replace(best, fit=record)
+
+
+def sensitivity(data: FitData, params: RolloutParams, names: Sequence[str] = FITTED) -> dict[str, dict]:
+    """The objective's terms with each parameter at half and at twice its value (the others fixed)."""
+    out = {}
+    for name in names:
+        value = get(params, name)
+        out[name] = {"value": value,
+                     **{f"x{f:g}": data.score(set_(params, name, value * f)) for f in (0.5, 2.0)}}
+    return out
+
+
+def fit_split(scene: str, *, data_root=None, max_windows: int = 1500, seed: int = 0, rounds: int = 2,
+              progress: bool = True, log: Callable[[str], None] | None = None) -> RolloutParams:
+    """Fit on ``max_windows`` training windows of the leave-one-out split ``scene``; the record also holds
+    the fitted and the default dynamics scored on (as many) validation windows."""
+    rng = np.random.default_rng(seed)
+    train = FitData.of(subset(load_split(scene, "train", root=data_root), max_windows, rng))
+    fitted = fit(train, names=FITTED, rounds=rounds, progress=progress, log=log)
+    val = FitData.of(subset(load_split(scene, "val", root=data_root), max_windows, rng))
+    record = dict(fitted.fit, scene=scene, seed=seed,
+                  validation={"fitted": val.score(fitted), "default": val.score(RolloutParams())})
+    return replace(fitted, fit=record)
+
+
+__all__ = ["FITTED", "FitData", "fit", "fit_split", "get", "sensitivity", "set_", "sfm"]

@@ -1,0 +1,116 @@
+"""The scene rollout decoder (`learned.model.rollout`): free space is the goal-reaching path, samples and windows are
+independent worlds, obstacles hold, and its parameters round-trip."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from shapely.geometry import box
+
+import sfm
+from learned.model.networks import goal_path_baseline
+from learned.model.rollout import ROLLOUT_FILE, RolloutParams, Robots, Surroundings, roll_out
+
+RNG = np.random.default_rng(0)
+
+
+def _people(P, k, spread=8.0, seed=0):
+    rng = np.random.default_rng(seed)
+    last = rng.uniform(0, spread, (P, 2))
+    step = rng.normal(0, 0.4, (P, 2))
+    goals = last + step * 12 + rng.normal(0, 0.6, (k, P, 2))
+    return last, step, goals
+
+
+def test_alone_in_free_space_the_rollout_is_the_constant_acceleration_path():
+    last, step, goals = _people(1, 6)
+    out = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams())
+    ref, _ = goal_path_baseline(torch.from_numpy(step), torch.from_numpy(goals - last), 12)
+    np.testing.assert_allclose(out - last[None, :, None], ref.numpy(), rtol=0, atol=1e-9)
+
+
+def test_samples_and_windows_are_independent_worlds():
+    # Three windows of 4 people, 5 samples: each (window, sample) rolled out alone gives the same paths.
+    last, step, goals = _people(12, 5, spread=3.0)
+    window_of = np.repeat(np.arange(3), 4)
+    params = RolloutParams()
+    walls = sfm.Obstacles.from_geometries([box(1.0, 1.0, 1.5, 2.0)])
+    joint = roll_out(last, step, goals, window_of, params, Surroundings(walls))
+    for w in range(3):
+        rows = window_of == w
+        for j in range(5):
+            alone = roll_out(last[rows], step[rows], goals[j:j + 1, rows], np.zeros(4, np.int64), params,
+                             Surroundings(walls))
+            np.testing.assert_allclose(joint[j:j + 1, rows], alone, rtol=0, atol=1e-9)
+    # ... and the people of a window do push each other: not the same as everybody alone.
+    moved = [np.abs(joint[:, p:p + 1] - roll_out(last[p:p + 1], step[p:p + 1], goals[:, p:p + 1],
+                                                  np.zeros(1, np.int64), params, Surroundings(walls))).max()
+             for p in range(12)]
+    assert max(moved) > 1e-2
+
+
+def test_per_window_obstacles_equal_separate_calls():
+    last, step, goals = _people(6, 3, spread=3.0, seed=1)
+    window_of = np.array([0, 0, 1, 1, 2, 2])
+    a = sfm.Obstacles.from_geometries([box(1.0, 1.0, 2.0, 2.0)])
+    b = sfm.Obstacles.from_geometries([box(0.0, 2.5, 3.0, 2.7)])
+    params = RolloutParams()
+    joint = roll_out(last, step, goals, window_of, params, Surroundings((a, b, a)))
+    for w, obstacles in enumerate((a, b, a)):
+        rows = window_of == w
+        alone = roll_out(last[rows], step[rows], goals[:, rows], np.zeros(2, np.int64), params,
+                         Surroundings(obstacles))
+        np.testing.assert_allclose(joint[:, rows], alone, rtol=0, atol=1e-9)
+
+
+def test_nobody_crosses_a_wall_and_a_standing_robot_is_passed_at_a_distance():
+    last, step = np.zeros((1, 2)), np.array([[0.48, 0.0]])
+    goals = np.array([5.76, 0.0]) + np.random.default_rng(2).normal(0, 0.3, (20, 1, 2))
+    wall = sfm.Obstacles.from_geometries([box(2.0, -3.0, 2.2, 3.0)])
+    out = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams(), Surroundings(wall))
+    assert out[..., 0].max() < 2.0  # every sample stops before the wall
+    free = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams())
+    assert (free[..., 0].max(axis=(1, 2)) > 2.2).all()  # without it every sample goes through
+    robot = Robots(np.tile([[1.5, 0.0]], (1, 13, 1)), np.zeros(1, np.int64))
+    out = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams(), Surroundings(robots=robot))
+    closest = np.hypot(*(out[:, 0] - [1.5, 0.0]).transpose(2, 0, 1)).min(axis=1)
+    closest_free = np.hypot(*(free[:, 0] - [1.5, 0.0]).transpose(2, 0, 1)).min(axis=1)
+    assert (closest > 0.35).all() and (closest_free < 0.35).sum() >= 15
+    # The ablation without robots walks through it again.
+    off = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams().ablated(robots=False),
+                   Surroundings(robots=robot))
+    np.testing.assert_allclose(off, free, rtol=0, atol=1e-12)
+
+
+def test_a_robot_moves_along_its_plan_and_a_short_plan_holds_its_last_point():
+    # A robot that crosses the person's path ahead pushes later than one that stays aside.
+    last, step = np.zeros((1, 2)), np.array([[0.48, 0.0]])
+    goals = np.array([[[5.76, 0.0]]])
+    aside = Robots(np.tile([[3.0, 3.0]], (1, 13, 1)), np.zeros(1, np.int64))
+    crossing = Robots(np.concatenate([[[[3.0, 3.0]]], np.tile([[[3.0, 0.0]]], (1, 3, 1))], axis=1),
+                      np.zeros(1, np.int64))  # 4 points: the plan ends at (3, 0) and holds it
+    far = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams(), Surroundings(robots=aside))
+    near = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams(), Surroundings(robots=crossing))
+    assert np.hypot(*(near[0, 0] - [3.0, 0.0]).T).min() > 0.35
+    assert np.abs(far[0, 0, :, 1]).max() < 0.05 < np.abs(near[0, 0, :, 1]).max()
+
+
+def test_rollout_params_round_trip_and_bad_values(tmp_path):
+    params = RolloutParams(k_v=3.0, person=sfm.Interaction(A=2.0, B=0.3, d=0.0), fit={"trials": 5})
+    path = params.save(tmp_path)
+    assert path.name == ROLLOUT_FILE
+    back = RolloutParams.load(tmp_path)
+    assert back == params and back.fit == {"trials": 5}
+    with pytest.raises(ValueError, match="dt must divide"):
+        RolloutParams(dt=0.3)
+    with pytest.raises(ValueError, match="k_p"):
+        RolloutParams(k_p=-1.0)
+    (tmp_path / ROLLOUT_FILE).write_text(json.dumps({"k_v": 1.0, "tau": 2.0}))
+    with pytest.raises(ValueError, match="unknown rollout parameters"):
+        RolloutParams.load(tmp_path)
+    with pytest.raises(ValueError, match=r"robot paths must have shape \(R, L \+ 1, 2\)"):
+        Robots(np.zeros((2, 2)), np.zeros(2, np.int64))
+    with pytest.raises(ValueError, match="disagree"):
+        roll_out(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((3, 1, 2)), np.zeros(2, np.int64), RolloutParams())
