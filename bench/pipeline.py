@@ -4,14 +4,15 @@ Usage::
 
     python -m bench.pipeline                          # N = 1 .. 2000, direct, k-means and online, 2 threads
     python -m bench.pipeline --sizes 1 100 --modes direct --reps 20
+    python -m bench.pipeline --decoder generator --out bench/results/pipeline_generator   # the generator instead
 
 For each N: N people walking in the counter-flow room of `sfm/benchmark_room.py` (0.7 people/m², 20 pillars and
 the walls as obstacles) are simulated by the engine for 2 s and then observed for 9 steps of 0.4 s; one
-frame is then ``Predictor.predict`` on those 9 steps with the obstacles (the shipped ZARA1 weights), timed
-end to end. ``direct``: 20 generator samples; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
+frame is then ``Predictor.predict`` on those 9 steps with the obstacles (the shipped ZARA1 weights, with
+their default decoder, the scene rollout; ``--decoder generator`` for the generator), timed end to end. ``direct``: 20 generator samples; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
 configuration runs one untimed frame first (after ``Predictor.warmup``), then ``reps`` timed frames with
 different seeds (fewer when a frame takes long, at least 3). Reported: p50/p95/p99 per frame, the mean
-breakdown (features / network / k-means / other, from the result's timings), and the peak resident memory
+breakdown (features / network / k-means / rollout / other, from the result's timings), and the peak resident memory
 of the process during the configuration (VmHWM, reset before each one through /proc/self/clear_refs).
 ``online``: `OnlinePredictor` fed frame by frame, against the stateless call on the same grids
 (`online_rows`).
@@ -37,6 +38,7 @@ SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads
 TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 300.0, ("kmeans", 20): 50.0,  # p95, issue 14
               ("kmeans", 100): 150.0}
+PARTS = ("features", "network", "kmeans", "rollout", "other")  # the result's timings, in the table's order
 ONLINE_TARGET_RATIO = 0.6  # issue 14: an online frame at N = 100 costs at most 60 % of a stateless one
 
 
@@ -72,6 +74,7 @@ def online_rows(predictor, n: int, reps: int) -> dict:
 
     stream, obstacles = scene_history(n, steps=9 + reps)
     online = OnlinePredictor(predictor, obstacles=obstacles, sampling="direct", seed=0)
+    options = online.options
     times, cpu, parts, plain, plain_parts = [], [], [], [], []
     for m in range(stream.shape[1]):
         frame = {i: stream[i, m] for i in range(n)}
@@ -85,11 +88,11 @@ def online_rows(predictor, n: int, reps: int) -> dict:
         parts.append(res.timings)
         _, _, pos, mask = online.grid()
         a = time.perf_counter()
-        ref = predictor.predict(pos, mask=mask, obstacles=obstacles, sampling="direct", seed=res.seed)
+        ref = predictor.predict(pos, mask=mask, obstacles=obstacles, options=options, seed=res.seed)
         plain.append(time.perf_counter() - a)
         plain_parts.append(ref.timings)
     ms, plain_ms = 1e3 * np.array(times), 1e3 * np.array(plain)
-    mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in ("features", "network", "kmeans", "other")}
+    mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in PARTS}
     return {
         "n": n, "mode": "online", "reps": reps,
         "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
@@ -103,13 +106,16 @@ def online_rows(predictor, n: int, reps: int) -> dict:
     }
 
 
-def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) -> tuple[list[dict], dict]:
+def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str, decoder: str = "rollout"
+        ) -> tuple[list[dict], dict]:
     import numba
     import torch
 
     from learned import Predictor
 
     predictor = Predictor.from_pretrained("zara1", threads=threads, precision=precision)
+    if decoder == "generator":
+        predictor = Predictor(predictor.model, threads=threads, precision=precision)  # without its rollout
     t0 = time.perf_counter()
     predictor.warmup()
     warmup_s = time.perf_counter() - t0
@@ -138,7 +144,7 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
                 cpu.append(time.process_time() - c)
                 parts.append(res.timings)
             ms = 1e3 * np.array(times)
-            mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in ("features", "network", "kmeans", "other")}
+            mean = {k: 1e3 * float(np.mean([p[k] for p in parts])) for k in PARTS}
             rows.append({
                 "n": n, "mode": mode, "reps": count,
                 "p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
@@ -155,6 +161,7 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str) 
     predictor.close()
     meta = {
         "machine": machine(), "threads": threads, "precision": predictor.precision, "warmup_s": warmup_s,
+        "decoder": predictor.path,
         "torch": torch.__version__, "numba": numba.__version__, "numpy": np.__version__,
         "date": time.strftime("%Y-%m-%d"), "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
         "command": "python -m bench.pipeline " + " ".join(sys.argv[1:]),
@@ -170,13 +177,15 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "(other processes on the machine share its cores; a loaded machine shows here).",
         "",
         "One frame = `Predictor.predict` on 9 observed steps of N people (counter-flow room, 20 pillars and the",
-        "walls), shipped ZARA1 weights; direct = 20 samples, kmeans = 1000 CVAE goals clustered into 20.",
-        "Breakdown: mean ms per frame in the engine features, the network, the k-means and the rest. CPU ms: the",
+        f"walls), shipped ZARA1 weights, decoder: {meta.get('decoder', 'generator')}; direct = 20 samples, kmeans =",
+        "1000 CVAE goals clustered into 20. Breakdown: mean ms per frame in the engine features, the network, the",
+        "k-means, the scene rollout (the decoder `rollout`) and the rest. CPU ms: the",
         "median CPU time of a frame over all threads (what the frame costs whatever else runs on the machine; on",
         "free cores the wall time approaches CPU ms / threads where the work is parallel: the network's blocks).",
         "",
-        "| N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | other | peak RSS MB | target p95 |",
-        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
+        "| N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | rollout | other | peak RSS MB "
+        "| target p95 |",
+        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
     ]
     for r in (r for r in rows if r["mode"] != "online"):
         b = r["breakdown_ms"]
@@ -186,7 +195,8 @@ def markdown(rows: list[dict], meta: dict) -> str:
             target = f"< {r['target_p95_ms']:.0f} ms: {'met' if ok else '**missed**'}"
         lines.append(f"| {r['n']:,} | {r['mode']} | {r['p50_ms']:.3g} | {r['p95_ms']:.3g} | {r['p99_ms']:.3g} | "
                      f"{r['cpu_ms']:.3g} | "
-                     f"{b['features']:.3g} | {b['network']:.3g} | {b['kmeans']:.3g} | {b['other']:.2g} | "
+                     f"{b['features']:.3g} | {b['network']:.3g} | {b['kmeans']:.3g} | {b.get('rollout', 0.0):.3g} | "
+                     f"{b['other']:.2g} | "
                      f"{r['peak_mb']:.0f} | {target} |")
     lines += ["", f"Warm-up (`Predictor.warmup`, once per process): {meta['warmup_s']:.1f} s. Frames per row: "
               + ", ".join(sorted({str(r['reps']) for r in rows})) + " (fewer for slow rows, at least 3)."]
@@ -262,9 +272,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--budget", type=float, default=20.0,
                         help="seconds per configuration that set fewer frames for slow ones (default 20)")
     parser.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32", "exact"))
+    parser.add_argument("--decoder", default="rollout", choices=("rollout", "generator"),
+                        help="the predictor's decoder (default: rollout, the shipped weights' default)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="output folder (default bench/results)")
     args = parser.parse_args(argv)
-    rows, meta = run(args.sizes, args.modes, args.threads, args.reps, args.budget, args.precision)
+    rows, meta = run(args.sizes, args.modes, args.threads, args.reps, args.budget, args.precision, args.decoder)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     (args.out / "pipeline.md").write_text(markdown(rows, meta))

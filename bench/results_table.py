@@ -44,24 +44,30 @@ def table(rows: Mapping[str, dict[str, dict]], cell, title: str) -> str:
     return "\n".join(lines)
 
 
-def tables(rows: Mapping[str, dict[str, dict]]) -> str:
-    """Scene mode, agent mode and %c tables (mADE/mFDE in m with 2 decimals, %c with 3)."""
-    err = lambda mode: (lambda r: f"{r[mode]['ade']:.2f}/{r[mode]['fde']:.2f}")  # noqa: E731
-    return "\n\n".join([
+def tables(rows: Mapping[str, dict[str, dict]], decimals: int = 2) -> str:
+    """Scene mode, agent mode and %c tables (mADE/mFDE in m with ``decimals``, %c with 3) and, when every
+    result has it, the crossing table (paths crossing a static obstacle of the scene maps, predicted/true %)."""
+    err = lambda mode: (lambda r: f"{r[mode]['ade']:.{decimals}f}/{r[mode]['fde']:.{decimals}f}")  # noqa: E731
+    parts = [
         table(rows, err("scene_mode"), "mADE/mFDE (m), **scene mode** (best sample per window):"),
         table(rows, err("agent_mode"), "mADE/mFDE (m), **agent mode** (best sample per pedestrian):"),
         table(rows, lambda r: f"{r['collision_pct']:.3f}", "`%c`:"),
-    ]) + "\n"
+    ]
+    if all("crossing_pct" in r for res in rows.values() for r in res.values()):
+        parts.append(table(rows, lambda r: f"{r['crossing_pct']['predicted']:.2f}/{r['crossing_pct']['true']:.2f}",
+                           "Paths crossing a static obstacle of the scene maps (%, every sample / the true paths):"))
+    return "\n\n".join(parts) + "\n"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rows", help="a JSON object: row label -> list of evaluate JSON files")
+    ap.add_argument("--decimals", type=int, default=2, help="decimals of mADE/mFDE (default 2)")
     args = ap.parse_args()
     spec = Path(args.rows)
     rows = {label: merge([spec.parent / f for f in files])
             for label, files in json.loads(spec.read_text(encoding="utf-8")).items()}
-    print(tables(rows), end="")
+    print(tables(rows, args.decimals), end="")
 
 
 if __name__ == "__main__":

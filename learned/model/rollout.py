@@ -10,7 +10,8 @@ last observed state to the goal, `learned.model.networks.goal_path_baseline`) as
 
     dv/dt = a_ref + k_v (v_ref - v) + k_p (x_ref - x) + f_agents + f_obstacles
 
-so that with nothing in the way the rollout *is* that path (exactly, at every 0.4 s step), and a robot, a
+so that with nothing in the way the rollout *is* that path (exactly: the reference is the path the engine's
+integrator takes under the constant acceleration, `reference_paths`), and a robot, a
 wall or another person bends it and slows it down; the tracking pulls the person back toward its path once
 past. The tracking enters the engine as its own goal force ``k (v_des - v)`` (SPEC 2.1) toward a desired
 velocity ``v_des = v + (a_ref + k_v (v_ref - v) + k_p (x_ref - x)) / k`` (k = 1 / dt: v_des is the velocity the
@@ -38,6 +39,10 @@ STEP: Final = 0.4  # s, the benchmark's step (learned.protocol.data.DT)
 # Nobody walks faster than this times the speed its tracking asks for (`sfm.Params.max_speed_factor`): room
 # for a push sideways, and a bound on how far a step can go (the engine's wall lists reach that far).
 MAX_SPEED_FACTOR: Final = 2.0
+# Contact sub-steps: two touching bodies of stiffness k oscillate at sqrt(2 k) = 55 1/s for the crowd preset's
+# k = 1500 s⁻²; semi-implicit Euler is stable below omega h = 2, and 0.02 s gives 1.1 (the preset's 0.01 s is
+# for dense crowds pushing for minutes; a 4.8 s prediction needs half the sub-steps).
+CONTACT_DT: Final = 0.02
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,15 @@ class RolloutParams:
         person: the person <- person interaction (A m/s², B m, d m) of SPEC 2.3.
         robot: the person <- robot interaction.
         obstacle: the person <- obstacle interaction (SPEC 2.2).
-        dt: s, the engine step (a divisor of the 0.4 s benchmark step).
+        radius: m, a person's body radius: bodies closer than the sum of their radii push apart with the
+            crowd preset's contact (SPEC 2.7, stiffness ``body_stiffness``); 0: no bodies.
+        side_preference: rad, the agent forces turned counter-clockwise by this (`sfm.Params.side_preference`:
+            an aligned encounter resolves to the right, as the crowd preset's 10 degrees).
+        robot_radius: m, a robot's body (it pushes people it touches; its own path is its plan).
+        body_stiffness: s⁻², the contact's k g n per unit mass (the crowd preset's 1500), integrated in sub-steps
+            of `CONTACT_DT`.
+        dt: s, the engine step (a divisor of the 0.4 s benchmark step); ``k_v dt`` must stay below 2 (the
+            velocity tracking is explicit), and the fit keeps it at most 1.
         walls_hold: no step moves a person across an obstacle boundary (`sfm.Params.walls_hold`).
         people, robots, obstacles: which forces act (the ablations switch one off).
     """
@@ -60,7 +73,11 @@ class RolloutParams:
     person: sfm.Interaction = sfm.Interaction(A=1.13, B=0.71, d=0.0)
     robot: sfm.Interaction = sfm.Interaction(A=2.66, B=0.79, d=0.4)
     obstacle: sfm.Interaction = sfm.Interaction(A=10.0, B=0.1, d=0.2)
-    dt: float = 0.1
+    radius: float = 0.2
+    side_preference: float = 0.17453292519943295  # rad: the crowd preset's 10 degrees
+    robot_radius: float = 0.3
+    body_stiffness: float = 1500.0
+    dt: float = 0.2
     walls_hold: bool = True
     people: bool = True
     robots: bool = True
@@ -68,13 +85,15 @@ class RolloutParams:
     fit: dict = field(default_factory=dict, compare=False, repr=False)  # how the values were chosen (the fit's record)
 
     def __post_init__(self) -> None:
-        for name in ("k_v", "k_p"):
+        for name in ("k_v", "k_p", "radius", "robot_radius", "body_stiffness"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"rollout {name} must be a finite number >= 0, got {value!r}")
         steps = STEP / self.dt
         if not (self.dt > 0 and abs(steps - round(steps)) < 1e-9):
             raise ValueError(f"rollout dt must divide the {STEP} s step, got {self.dt!r}")
+        if self.k_v * self.dt >= 2.0:
+            raise ValueError(f"rollout k_v dt must be below 2 (explicit velocity tracking), got {self.k_v * self.dt}")
 
     @property
     def substeps(self) -> int:
@@ -83,12 +102,15 @@ class RolloutParams:
 
     def engine(self) -> sfm.Params:
         """The `sfm.Params` of the rollout's steps: the paper's model with these interactions, the goal force's
-        k = 1 / dt (`roll_out`), nobody faster than twice the speed its tracking asks for, and, when asked,
-        walls that hold (checked once per engine step: there are no bodies to sub-step)."""
+        k = 1 / dt (`roll_out`), nobody faster than twice the speed its tracking asks for, bodies (the crowd
+        preset's contact, in its 0.01 s sub-steps) when ``radius > 0``, and, when asked, walls that hold."""
         off = sfm.Interaction(A=0.0, B=1.0, d=0.0)
+        bodies = self.radius > 0.0
         return sfm.Params(
             k_person=1.0 / self.dt, k_robot=1.0 / self.dt, max_speed_factor=MAX_SPEED_FACTOR,
-            walls_hold=self.walls_hold, contact_dt=self.dt,
+            walls_hold=self.walls_hold, body_radius=max(self.radius, 1e-3), side_preference=self.side_preference,
+            body_stiffness=self.body_stiffness if bodies else 0.0,
+            contact_dt=min(self.dt, CONTACT_DT) if bodies else self.dt,
             person_from_person=self.person if self.people else off,
             person_from_robot=self.robot if self.robots else off,
             robot_from_person=off, robot_from_robot=off,
@@ -196,23 +218,25 @@ def window_surroundings(windows: Windows, source: str = "scene") -> Surroundings
 
 
 def reference_paths(last_pos: np.ndarray, last_step: np.ndarray, goals: np.ndarray, pred_len: int,
-                    substeps: int) -> np.ndarray:
-    """The goal-reaching reference ``[k, P, pred_len * substeps + 1, 2]`` (m, absolute; index 0 = now).
+                    substeps: int, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The goal-reaching reference at the engine's steps (index 0 = now, ``pred_len * substeps`` steps of
+    ``STEP / substeps``): positions ``[k, P, n + 1, 2]`` (m, absolute), velocities ``[k, P, n + 1, 2]`` (m/s) and
+    the constant acceleration ``[k, P, 2]`` (m/s²).
 
-    At the 0.4 s steps it is `learned.model.networks.goal_path_baseline` (x_t = x_0 + v t + (g - x_0 - v L)
-    t (t + 1) / (L (L + 1)), t in steps, v the last observed displacement); within a step it moves at that
-    step's constant velocity.
+    The constant-acceleration path from the last observed position and velocity (``last_step / STEP``) that
+    reaches the goal at ``T = pred_len * STEP``, as the engine integrates it (semi-implicit Euler in sub-steps of
+    ``h`` s): ``x(t) = x_0 + v_0 t + a t (t + h) / 2``, ``a = 2 (g - x_0 - v_0 T) / (T (T + h))``. With ``h`` = 0.4 s
+    it is `learned.model.networks.goal_path_baseline` at the 0.4 s steps; with the engine's shorter steps it
+    departs from that by at most ``(0.4 - h) / (4 (T + h))`` of ``|g - x_0 - v_0 T|`` (1.4 % for h = 0.02 s),
+    and both end on the goal.
     """
-    L = pred_len
-    t = np.arange(L + 1, dtype=np.float64)
-    w = t * (t + 1) / (L * (L + 1))
-    offset = goals - last_pos[None] - last_step[None] * L  # [k, P, 2]
-    coarse = last_pos[None, :, None] + last_step[None, :, None] * t[None, None, :, None] \
-        + offset[:, :, None] * w[None, None, :, None]  # [k, P, L + 1, 2]
-    frac = np.arange(substeps, dtype=np.float64) / substeps
-    fine = coarse[:, :, :-1, None] + (coarse[:, :, 1:, None] - coarse[:, :, :-1, None]) * frac[:, None]
-    fine = fine.reshape(*coarse.shape[:2], L * substeps, 2)
-    return np.concatenate([fine, coarse[:, :, -1:]], axis=2)
+    T = pred_len * STEP
+    v0 = last_step / STEP
+    a = 2.0 * (goals - last_pos[None] - v0[None] * T) / (T * (T + h))  # [k, P, 2]
+    t = np.arange(pred_len * substeps + 1, dtype=np.float64) * (STEP / substeps)
+    x = last_pos[None, :, None] + v0[None, :, None] * t[:, None] + a[:, :, None] * (t * (t + h) / 2.0)[:, None]
+    v = v0[None, :, None] + a[:, :, None] * t[:, None]
+    return x, v, a
 
 
 def roll_out(
@@ -274,28 +298,30 @@ def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obst
     k, P = goals.shape[:2]
     S = params.substeps
     dt = params.dt
-    ref = reference_paths(last_pos, last_step, goals, pred_len, S).reshape(k * P, pred_len * S + 1, 2)
-    v_ref = np.diff(ref, axis=1) / dt  # [kP, LS, 2]: the velocity over each engine step
+    engine = params.engine()
+    h = dt / max(1, int(np.ceil(dt / engine.contact_dt - 1e-9))) if engine.contact else dt  # the integrator's
+    x_ref, v_ref, a_ref = (r.reshape(k * P, -1, 2) for r in reference_paths(last_pos, last_step, goals, pred_len,
+                                                                         S, h))
     n_windows = int(window_of.max()) + 1 if P else 1
     worlds = (np.arange(k)[:, None] * n_windows + window_of[None]).reshape(-1)
     kinds = np.zeros(k * P, np.int64)
+    radius = np.full(k * P, max(params.radius, 1e-3))
     if robots is not None and params.robots and len(robots.path):
         R = len(robots.path)
         robot_path = _robot_substeps(robots.path, pred_len, S)  # [R, LS + 1, 2]
         worlds = np.concatenate([worlds, (np.arange(k)[:, None] * n_windows + robots.window[None]).reshape(-1)])
         kinds = np.concatenate([kinds, np.ones(k * R, np.int64)])
+        radius = np.concatenate([radius, np.full(k * R, params.robot_radius if params.radius > 0 else 1e-3)])
     else:
         R, robot_path = 0, None
-    engine = params.engine()
     walls = obstacles if params.obstacles else None
-    x = ref[:, 0].copy()
-    v = np.tile(last_step / STEP, (k, 1))  # [kP, 2] m/s
-    v_before = np.concatenate([v[:, None], v_ref[:, :-1]], axis=1)  # the reference's velocity up to step n
+    x = x_ref[:, 0].copy()
+    v = v_ref[:, 0].copy()
+    a_ref = a_ref.reshape(k * P, 2)
     out = np.empty((k * P, pred_len, 2))
     ids = np.arange(k * (P + R), dtype=np.int64)
     for n in range(pred_len * S):
-        a_ref = (v_ref[:, n] - v_before[:, n]) / dt
-        drive = a_ref + params.k_v * (v_before[:, n] - v) + params.k_p * (ref[:, n] - x)
+        drive = a_ref + params.k_v * (v_ref[:, n] - v) + params.k_p * (x_ref[:, n] - x)
         v_des = v + dt * drive  # the engine's goal force (v_des - v) / dt is the drive
         pos, vel, des = x, v, v_des
         if R:
@@ -305,7 +331,7 @@ def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obst
             des = np.concatenate([v_des, np.tile(rv, (k, 1))])
         speed = np.hypot(des[:, 0], des[:, 1])
         state = sfm.State(positions=pos, velocities=vel, goals=pos + des, kinds=kinds, desired_speed=speed,
-                          ids=ids, worlds=worlds)
+                          ids=ids, radius=radius, worlds=worlds)
         state = sfm.step(state, dt, obstacles=walls, params=engine)
         x = state.positions[:k * P]
         v = state.velocities[:k * P]

@@ -28,9 +28,14 @@ from learned.model.rollout import RolloutParams, Surroundings, roll_out, window_
 from learned.protocol.data import Windows, load_split
 from learned.protocol.metrics import ade_fde, collision_pct
 
-# (name, getter, setter) of each fitted parameter: the tracking gains and the person and obstacle interactions.
+# The fitted parameters: the tracking gains and the person and obstacle interactions. The body radius stays
+# the crowd preset's 0.2 m (`FIXED`): fitted, it shrinks to 0.15 m, because tracked centres of people walking
+# together come closer than two bodies, and strangers meeting head-on then end pressed 0.27 m apart;
+# `sensitivity` reports what it costs.
 FITTED: Final = ("k_v", "k_p", "person.A", "person.B", "obstacle.A", "obstacle.B")
+FIXED: Final = ("radius",)
 FACTORS: Final = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0)
+FINE: Final = (0.85, 0.93, 1.07, 1.15)  # the last round's factors
 COLLISION_WEIGHT: Final = 0.5  # m per percentage point of %c
 CLOSE: Final = 0.3  # m: a close approach (a body's width: 2 x 0.15 m)
 CLOSE_WEIGHT: Final = 0.1  # m per percentage point of close approaches beyond the true paths' share
@@ -65,17 +70,20 @@ class FitData:
     windows: Windows
     surroundings: Surroundings
     true_close_pct: float
+    goals: np.ndarray  # [P, 2] m, where each pedestrian heads: its true end point
 
     @classmethod
-    def of(cls, windows: Windows) -> "FitData":
+    def of(cls, windows: Windows, goals: np.ndarray | None = None) -> "FitData":
+        """The windows, heading for their true end points (or ``goals [P, 2]``)."""
         return cls(windows, window_surroundings(windows),
-                   collision_pct(windows.pred[None], windows.seq_start_end, threshold=CLOSE))
+                   collision_pct(windows.pred[None], windows.seq_start_end, threshold=CLOSE),
+                   windows.pred[:, -1] if goals is None else np.asarray(goals, dtype=np.float64))
 
     def score(self, params: RolloutParams) -> dict[str, float]:
         """ADE/FDE (m), %c and close approaches (%) of the rollout toward the true goals, and the objective."""
         w = self.windows
         obs = w.obs
-        pred = roll_out(obs[:, -1], obs[:, -1] - obs[:, -2], w.pred[None, :, -1], w.window_of, params,
+        pred = roll_out(obs[:, -1], obs[:, -1] - obs[:, -2], self.goals[None], w.window_of, params,
                         self.surroundings, pred_len=w.pred_len)
         ade, fde = ade_fde(pred, w.pred, w.seq_start_end, mode="agent")
         pct = collision_pct(pred, w.seq_start_end)
@@ -98,18 +106,20 @@ def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Wind
 def fit(data: FitData, start: RolloutParams = RolloutParams(), *, names: Sequence[str] = FITTED,
         factors: Sequence[float] = FACTORS, rounds: int = 2, progress: bool = True,
         log: Callable[[str], None] | None = None) -> RolloutParams:
-    """Coordinate search: each parameter in turn takes the best of ``factors`` times its current value."""
+    """Coordinate search: each parameter in turn takes the best of ``factors`` times its current value, in
+    ``rounds`` rounds, then once more over the `FINE` factors; ``k_v`` stays at most ``1 / dt`` (a step
+    never overshoots the tracked velocity)."""
     t0 = time.perf_counter()
     best = start
     best_score = data.score(best)
     first = dict(best_score)
     trials = 1
-    bar = tqdm(total=rounds * len(names), desc="fit rollout", unit="param", disable=not progress)
-    for _ in range(rounds):
+    bar = tqdm(total=(rounds + 1) * len(names), desc="fit rollout", unit="param", disable=not progress)
+    for grid in [factors] * rounds + [FINE]:
         for name in names:
             value = get(best, name)
-            for f in factors:
-                if f == 1.0:
+            for f in grid:
+                if f == 1.0 or (name == "k_v" and value * f * best.dt > 1.0):
                     continue
                 trial = set_(best, name, value * f)
                 score = data.score(trial)
@@ -126,7 +136,8 @@ def fit(data: FitData, start: RolloutParams = RolloutParams(), *, names: Sequenc
     best = replace(best, robot=robot_interaction(best.k_v))
     record = {"start": first, "fitted": best_score, "trials": trials, "seconds": time.perf_counter() - t0,
               "windows": data.windows.num_windows, "pedestrians": data.windows.num_peds,
-              "collision_weight": COLLISION_WEIGHT, "close": CLOSE, "close_weight": CLOSE_WEIGHT, "sensitivity": sensitivity(data, best, names)}
+              "collision_weight": COLLISION_WEIGHT, "close": CLOSE, "close_weight": CLOSE_WEIGHT,
+              "sensitivity": sensitivity(data, best, tuple(names) + tuple(n for n in FIXED if n not in names))}
     return replace(best, fit=record)
 
 

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from learned.apps.ros.convert import GridStamps, stamp_seconds
+from learned.apps.ros.convert import GridStamps, plan_positions, stamp_seconds
 from learned.protocol.data import DT
 
 T0_NS = 1_700_000_000_123_456_789  # an arbitrary nanosecond, far from any float grid
@@ -71,3 +71,24 @@ def test_the_ros_install_steps_agree_everywhere() -> None:
     for where, found in (("docs/ros.md", doc_line), (".ci/run", ci), ("sofgan ros --help", help_line)):
         assert found is not None, f"{where}: no apt-get line"
         assert sorted(found.group(1).split()) == sorted(DEBIAN_PACKAGES), where
+
+
+def _path(points, stamps_s=None) -> SimpleNamespace:
+    stamps = [0.0] * len(points) if stamps_s is None else stamps_s
+    return SimpleNamespace(poses=[
+        SimpleNamespace(header=SimpleNamespace(stamp=_stamp(round(s * 1e9))),
+                        pose=SimpleNamespace(position=SimpleNamespace(x=x, y=y)))
+        for (x, y), s in zip(points, stamps)])
+
+
+def test_a_robot_plan_is_read_at_the_grid_steps() -> None:
+    # Unstamped: 0.4 s apart from the first step on; a short plan holds its last pose.
+    got = plan_positions(_path([(1.0, 0.0), (2.0, 0.0), (3.0, 1.0)]), 100.0, 5)
+    np.testing.assert_array_equal(got, [[1, 0], [2, 0], [3, 1], [3, 1], [3, 1]])
+    # Stamped: a robot at 1 m/s along x from t = 100 s, sampled every 0.8 s: read at now + 0.4 n.
+    stamps = [100.0 + 0.8 * i for i in range(8)]
+    got = plan_positions(_path([(0.8 * i, 0.0) for i in range(8)], stamps), 100.2, 4)
+    np.testing.assert_allclose(got[:, 0], 0.2 + 0.4 * np.arange(1, 5), atol=1e-6)
+    assert plan_positions(_path([]), 0.0, 12) is None
+    with pytest.raises(ValueError, match="increasing"):
+        plan_positions(_path([(0, 0), (1, 0)], [5.0, 4.0]), 0.0, 3)

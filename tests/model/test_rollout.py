@@ -24,11 +24,21 @@ def _people(P, k, spread=8.0, seed=0):
     return last, step, goals
 
 
-def test_alone_in_free_space_the_rollout_is_the_constant_acceleration_path():
+@pytest.mark.parametrize("radius, h", [(0.2, 0.02), (0.0, 0.2)])  # bodies: 0.02 s contact sub-steps
+def test_alone_in_free_space_the_rollout_is_the_constant_acceleration_path(radius, h):
+    # The engine's steps under the tracking alone land on x0 + v0 t + a t (t + h) / 2, the path that reaches
+    # the goal at 4.8 s; and that path stays within its bound of goal-CA's 0.4 s version.
     last, step, goals = _people(1, 6)
-    out = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams())
-    ref, _ = goal_path_baseline(torch.from_numpy(step), torch.from_numpy(goals - last), 12)
-    np.testing.assert_allclose(out - last[None, :, None], ref.numpy(), rtol=0, atol=1e-9)
+    out = roll_out(last, step, goals, np.zeros(1, np.int64), RolloutParams(radius=radius))
+    T, v0 = 4.8, step / 0.4
+    a = 2 * (goals - last - v0 * T) / (T * (T + h))
+    t = 0.4 * np.arange(1, 13)[:, None]
+    exact = last[:, None] + v0[:, None] * t + a[:, :, None] * (t * (t + h) / 2)
+    np.testing.assert_allclose(out, exact, rtol=0, atol=1e-9)
+    ca, _ = goal_path_baseline(torch.from_numpy(step), torch.from_numpy(goals - last), 12)
+    bound = (0.4 - h) / (4 * (T + h)) * np.linalg.norm(goals - last - v0 * T, axis=-1).max()
+    assert np.abs(out - last[None, :, None] - ca.numpy()).max() <= bound + 1e-12
+    np.testing.assert_allclose(out[:, :, -1], goals, rtol=0, atol=1e-9)
 
 
 def test_samples_and_windows_are_independent_worlds():

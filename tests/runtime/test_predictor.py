@@ -2,6 +2,7 @@
 samples reproduced, the two history forms, padding, robots, determinism, and every bad input."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -29,14 +30,16 @@ def zara1():
     return w, split_features("zara1", "test"), load_obstacles(obstacle_paths(w.files, "mask"))[0]
 
 
+# The generator's paths (rollout=None): these tests hold the network's fast path against the model's own code;
+# the scene rollout on top has tests of its own (below, and tests/runtime/test_scene_probes.py).
 @pytest.fixture(scope="module")
 def exact():
-    return Predictor.from_pretrained("zara1", threads=1, precision="exact")
+    return Predictor.from_pretrained("zara1", threads=1, precision="exact", rollout=None)
 
 
 @pytest.fixture(scope="module")
 def fp32():
-    return Predictor.from_pretrained("zara1", threads=1, precision="fp32")
+    return Predictor.from_pretrained("zara1", threads=1, precision="fp32", rollout=None)
 
 
 def _window_history(w, win: int):
@@ -345,3 +348,31 @@ def test_import_learned_stays_light() -> None:
     code = ("import sys, learned, sfm; assert 'torch' not in sys.modules, 'torch'; "
             "from learned import Predictor, OnlinePredictor; assert 'torch' in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_shipped_decoder_is_the_scene_rollout_on_both_paths():
+    # The exact path (learned.model.sampling) and the fast one (learned.runtime.inference) draw the same goals
+    # to float32 rounding and roll them out with the same engine: the samples agree to well under a millimetre.
+    exact_r = Predictor.from_pretrained("zara1", threads=1, precision="exact")
+    fast_r = Predictor.from_pretrained("zara1", threads=1, precision="fp32")
+    assert exact_r.path == fast_r.path == "rollout"
+    walk = np.stack([np.column_stack([0.4 * np.arange(8) - 2.8, np.zeros(8)]),
+                     np.column_stack([3.0 - 0.4 * np.arange(8), np.full(8, 0.6)])])
+    for sampling in ("direct", "kmeans"):
+        a = exact_r.predict(walk, robots=[[1.0, 0.3]], samples=5, sampling=sampling, seed=3, n_candidates=50)
+        b = fast_r.predict(walk, robots=[[1.0, 0.3]], samples=5, sampling=sampling, seed=3, n_candidates=50)
+        assert a.path == b.path == "rollout" and b.timings["rollout"] > 0
+        np.testing.assert_allclose(a.samples, b.samples, rtol=0, atol=5e-4)
+        np.testing.assert_array_equal(a.samples, a.force_samples)  # one path: the rollout
+
+
+def test_robot_plans_are_checked():
+    p = Predictor.from_pretrained("zara1", threads=1)
+    walk = np.column_stack([0.4 * np.arange(8), np.zeros(8)])[None]
+    with pytest.raises(ValueError, match=r"robot_plans must have shape \(1, L, 2\)"):
+        p.predict(walk, robots=[[3.0, 0.0]], robot_plans=np.zeros((2, 12, 2)), samples=2)
+    with pytest.raises(ValueError, match="NaN"):
+        p.predict(walk, robots=[[3.0, 0.0]], robot_plans=np.full((1, 12, 2), np.nan), samples=2)
+    no_cvae = p.model.__class__(**{**dataclasses.asdict(p.model.config), "goal_input": "force", "goal_path": "free"})
+    with pytest.raises(ValueError, match="CVAE"):
+        Predictor(no_cvae, rollout=p.rollout)

@@ -41,6 +41,29 @@ def stamp_seconds(stamp: Any) -> float:
     return float(stamp.secs) + float(stamp.nsecs) / 1e9
 
 
+def plan_positions(msg: Any, now: float, steps: int) -> np.ndarray | None:
+    """A robot plan (``nav_msgs/Path``) as its positions at the next ``steps`` grid steps after ``now`` (s),
+    ``[steps, 2]`` m, or None for an empty path.
+
+    Stamped poses (every stamp set, increasing) are interpolated in time at ``now + 0.4 n`` (before the first
+    stamp: the first pose; after the last: the last pose). Unstamped poses (all zero) are the positions 0.4 s
+    apart from the first step on, and a path shorter than ``steps`` holds its last pose.
+    """
+    xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses], dtype=np.float64).reshape(-1, 2)
+    if not len(xy):
+        return None
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("the robot plan holds NaN or inf")
+    stamps = np.array([stamp_seconds(p.header.stamp) for p in msg.poses])
+    if np.all(stamps == 0.0) or len(xy) == 1:
+        idx = np.minimum(np.arange(steps), len(xy) - 1)
+        return xy[idx]
+    if not np.all(np.diff(stamps) > 0):
+        raise ValueError("the robot plan's stamps must all be set and increasing (or all zero)")
+    t = now + DT * np.arange(1, steps + 1)
+    return np.column_stack([np.interp(t, stamps, xy[:, 0]), np.interp(t, stamps, xy[:, 1])])
+
+
 GRID_NS = round(DT * 1e9)  # the 0.4 s grid step in integer nanoseconds
 
 

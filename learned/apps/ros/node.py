@@ -5,6 +5,10 @@ Subscribes (names relative to the node's namespace, remap as usual):
   any rate go through `learned.OnlinePredictor`.
 * ``map`` (``nav_msgs/OccupancyGrid``, latched, map_server's convention): the static obstacles.
 * ``odom`` (``nav_msgs/Odometry``): the robot's pose, an agent that pushes people in the engine's forces.
+* ``robot_plan`` (``nav_msgs/Path``): where the robot will go; the scene rollout moves the people among the
+  robot along it (`learned.apps.ros.convert.plan_positions`: stamped poses interpolated at the 0.4 s grid
+  times, unstamped ones taken 0.4 s apart). The latest plan applies to every prediction until another one
+  comes (an empty path clears it); without a plan the robot keeps its velocity.
 
 Publishes ``~ready`` (``std_msgs/Bool``, latched): False from the start, True once the weights are loaded,
 the kernels warmed up and the ``people`` subscriber connected to every publisher the master knows of; the
@@ -37,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from learned.apps.ros.convert import GridStamps, future_poses, grid_obstacles, people_frame
+from learned.apps.ros.convert import GridStamps, future_poses, grid_obstacles, people_frame, plan_positions
 
 CONNECT_TIMEOUT = 5.0  # s: how long "ready" waits for the known publishers of `people` to connect
 
@@ -52,7 +56,7 @@ class SofganNode:
 
     def __init__(self, rospy: Any, params: dict[str, Any]) -> None:
         from geometry_msgs.msg import Pose, PoseArray
-        from nav_msgs.msg import OccupancyGrid, Odometry
+        from nav_msgs.msg import OccupancyGrid, Odometry, Path
         from std_msgs.msg import Bool
         from visualization_msgs.msg import Marker, MarkerArray
 
@@ -74,6 +78,7 @@ class SofganNode:
         self.online = OnlinePredictor(predictor, samples=int(params["samples"]), sampling=params["sampling"],
                                       seed=int(params["seed"]), forget_after=float(params["forget_after"]))
         self.robot: tuple[float, float] | None = None
+        self.plan: Any = None  # the latest nav_msgs/Path, or None
         self.last_stamp: float | None = None
         self.stamps = GridStamps()
         self.last_prediction = -np.inf
@@ -86,6 +91,7 @@ class SofganNode:
         self.pub_markers = rospy.Publisher("~markers", MarkerArray, queue_size=10)
         rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=1)
+        rospy.Subscriber("robot_plan", Path, self.on_plan, queue_size=1)
         people = rospy.Subscriber("people", self.People, self.on_people, queue_size=100)
         threading.Thread(target=self.work, name="sofgan-predict", daemon=True).start()
         self.wait_for_peers(people, self.pub_futures, self.pub_people, self.pub_markers)
@@ -128,6 +134,9 @@ class SofganNode:
     def on_odom(self, msg: Any) -> None:
         self.robot = (msg.pose.pose.position.x, msg.pose.pose.position.y)
 
+    def on_plan(self, msg: Any) -> None:
+        self.plan = msg if msg.poses else None
+
     def on_people(self, msg: Any) -> None:
         """Queue the frame for the worker (rospy's callback thread must not wait for the network)."""
         with self.wake:
@@ -160,7 +169,11 @@ class SofganNode:
         rate = float(self.p["rate"])
         predict = predict and not (rate > 0 and t - self.last_prediction < 1.0 / rate)
         try:
-            result, error = self.online.update(t, detections, robot_pose=self.robot, predict=predict), None
+            plan = None
+            if self.plan is not None and self.robot is not None and predict:
+                plan = plan_positions(self.plan, t, self.online.predictor.pred_len)
+            result = self.online.update(t, detections, robot_pose=self.robot, predict=predict, robot_plan=plan)
+            error = None
         except (ValueError, TypeError) as exc:
             result, error = None, exc
         if self.online.last_time == t:  # the predictor took the frame (even if its prediction then failed)

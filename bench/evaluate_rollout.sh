@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Every evaluation behind docs/results.md's scene-rollout tables, one `sofgan evaluate` per row and scene, into
+# docs/experiments/evaluate/v3/<scene>_<row>.json (seed 0, 20 samples, the shipped weights and their fitted
+# rollouts). UNIV (the largest k-means) runs in a lane of its own beside the other four scenes, one thread each.
+# Usage: bench/evaluate_rollout.sh [ROW...]   (default: every row)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=docs/experiments/evaluate/v3
+mkdir -p "$OUT"
+SOFGAN="${SOFGAN:-.venv/bin/sofgan}"
+export OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1
+row() {  # row NAME ARGS...: the row for every scene
+  local name=$1; shift
+  lane() { for s in "$@"; do "$SOFGAN" evaluate --scenes "$s" --threads 1 --no-progress \
+             --json "$OUT/${s}_${name}.json" "${ARGS[@]}" > /dev/null; echo "$s $name"; done; }
+  ARGS=("$@")
+  lane univ & lane eth hotel zara1 zara2 & wait
+}
+rows=("${@:-rollout_kmeans sofgan_kmeans goalca_kmeans cvms rollout_nopeople rollout_noobstacles rollout_nobodies}")
+for r in ${rows[@]}; do
+  case $r in
+    rollout_kmeans)      row $r --model rollout --sampling kmeans ;;
+    sofgan_kmeans)       row $r --model sofgan --sampling kmeans ;;
+    goalca_kmeans)       row $r --model goal-ca --sampling kmeans ;;
+    cvms)                row $r --model cvm-s ;;
+    rollout_nopeople)    row $r --model rollout --sampling kmeans --rollout '{"people": false}' ;;
+    rollout_noobstacles) row $r --model rollout --sampling kmeans --rollout '{"obstacles": false}' ;;
+    rollout_nobodies)    row $r --model rollout --sampling kmeans --rollout '{"radius": 0.0}' ;;
+    rollout_direct)      row $r --model rollout --sampling direct ;;
+    *) echo "unknown row $r" >&2; exit 2 ;;
+  esac
+done
