@@ -139,7 +139,9 @@ def test_evaluate_json_shape_and_counts() -> None:
     assert (eth["num_pedestrians"], eth["num_windows"]) == (364, 253)
     assert (hotel["num_pedestrians"], hotel["num_windows"]) == (1197, 445)
     for r in (eth, hotel, avg):
-        assert set(r) == {"scene_mode", "agent_mode", "collision_pct", "num_pedestrians", "num_windows"}
+        assert set(r) == {"scene_mode", "agent_mode", "collision_pct", "crossing_pct", "num_pedestrians",
+                          "num_windows"}
+        assert r["crossing_pct"] == {"predicted": 0.0, "true": 0.0}  # the true paths, on the scene maps
         assert r["scene_mode"] == {"ade": 0.0, "fde": 0.0} and r["agent_mode"] == {"ade": 0.0, "fde": 0.0}
     assert avg["num_pedestrians"] == 364 + 1197
     json.dumps(out)  # plain Python types only
@@ -207,3 +209,26 @@ def test_cli_evaluate_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert saved["results"]["univ"]["num_pedestrians"] == 24334
     assert cli.main(["evaluate", "--model", "nope", "--scenes", "eth", "--no-progress"]) == 2
     assert "unknown model 'nope'" in capsys.readouterr().err
+
+
+def test_crossing_pct_counts_paths_through_obstacles_not_along_them() -> None:
+    from shapely.geometry import LineString, box
+
+    from learned.protocol.metrics import crossing_pct
+
+    start = np.zeros((3, 2))
+    t = np.linspace(0.5, 6.0, 12)[:, None]
+    paths = np.stack([np.hstack([t, 0 * t]),            # through the box
+                      np.hstack([t, 0 * t + 2.0]),      # along its top edge: no crossing
+                      np.hstack([0 * t, -t])])          # away from it, through the wall below
+    box_ = box(2.0, -1.0, 3.0, 2.0)
+    wall = LineString([(-1.0, -3.0), (1.0, -3.0)])
+    assert crossing_pct(paths, start, [box_]) == pytest.approx(100 / 3)
+    assert crossing_pct(paths, start, [box_, wall]) == pytest.approx(200 / 3)
+    start[1] = (0.0, 2.0)  # the second path now runs on the edge from its start
+    assert crossing_pct(paths[None], start, [box_]) == pytest.approx(100 / 3)
+    closed = LineString(box_.exterior.coords)  # a closed wall outlines a solid (HOTEL's bench)
+    assert crossing_pct(paths, start, [closed]) == pytest.approx(100 / 3)
+    assert crossing_pct(paths, start, []) == 0.0
+    with pytest.raises(ValueError, match="start has shape"):
+        crossing_pct(paths, np.zeros((2, 2)), [box_])
