@@ -108,6 +108,7 @@ def run_replay(
         "people_per_frame": {"max": int(people.max()), "mean": float(people.mean())},
         "samples": samples,
         "sampling": sampling,
+        "decoder": predictor.path,
         "precision": predictor.precision,
         "threads": threads,
         "seed": seed,
@@ -168,7 +169,7 @@ def _print(s: dict, out: Path) -> None:
         f"sofgan demo: {s['scene']} test sequence ({s['file']}, {s['frames']} frames at 2.5 Hz, up to "
         f"{s['people_per_frame']['max']} people per frame, {s['people_per_frame']['mean']:.1f} on average) fed "
         f"frame by frame to OnlinePredictor with the shipped {s['scene']} weights ({s['sampling']} sampling, "
-        f"{s['samples']} samples, {s['precision']}, {s['threads']} threads).",
+        f"{s['samples']} samples, decoder: {s['decoder']}, {s['precision']}, {s['threads']} threads).",
         f"  warm-up {s['warmup_s']:.1f} s (once per process), replay {s['replay_s']:.1f} s.",
         f"  latency per frame: p50 {lat['p50']:.1f} ms, p95 {lat['p95']:.1f} ms, max {lat['max']:.1f} ms; "
         f"{s['deadline_misses']} of {s['frames']} frames over the {s['deadline_ms']:.0f} ms deadline.",

@@ -37,8 +37,13 @@ from learned.protocol.data import Windows
 ROLLOUT_FILE: Final = "rollout.json"
 STEP: Final = 0.4  # s, the benchmark's step (learned.protocol.data.DT)
 # Nobody walks faster than this times the speed its tracking asks for (`sfm.Params.max_speed_factor`): room
-# for a push sideways, and a bound on how far a step can go (the engine's wall lists reach that far).
-MAX_SPEED_FACTOR: Final = 2.0
+# for a push sideways, and a bound on how far a step can go (the engine's contact and wall lists reach that
+# far, so it sets their cost).
+MAX_SPEED_FACTOR: Final = 1.3
+# And the tracking asks for at most this times the reference's own speed plus CATCH_UP: a person held up
+# behind others walks a little faster to regain its path, not at any speed its lag would ask for.
+CATCH_UP_FACTOR: Final = 1.3
+CATCH_UP: Final = 0.5  # m/s
 # Contact sub-steps: two touching bodies of stiffness k oscillate at sqrt(2 k) = 55 1/s for the crowd preset's
 # k = 1500 s⁻²; semi-implicit Euler is stable below omega h = 2, and 0.02 s gives 1.1 (the preset's 0.01 s is
 # for dense crowds pushing for minutes; a 4.8 s prediction needs half the sub-steps).
@@ -323,6 +328,11 @@ def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obst
     for n in range(pred_len * S):
         drive = a_ref + params.k_v * (v_ref[:, n] - v) + params.k_p * (x_ref[:, n] - x)
         v_des = v + dt * drive  # the engine's goal force (v_des - v) / dt is the drive
+        cap = CATCH_UP_FACTOR * np.hypot(v_ref[:, n + 1, 0], v_ref[:, n + 1, 1]) + CATCH_UP
+        speed = np.hypot(v_des[:, 0], v_des[:, 1])
+        over = speed > cap
+        if over.any():  # never in free space: there v_des is the reference's next velocity
+            v_des[over] *= (cap[over] / speed[over])[:, None]
         pos, vel, des = x, v, v_des
         if R:
             rv = (robot_path[:, n + 1] - robot_path[:, n]) / dt

@@ -45,6 +45,10 @@ from learned.runtime.inference import FastGenerator, Precision, resolve_precisio
 
 TrackId = int | str
 PARALLEL_FEATURES = 5000  # agents in a scene from which the engine runs on several threads (see Predictor._threads)
+# Agents of a scene rollout (k samples x (people + robots)) from which it runs on the predictor's threads: its
+# steps are heavier than a feature step's (contact sub-steps); quiet, 2 threads against 1 in the counter-flow
+# room of bench.pipeline: 48 against 56 ms at 400 agents, 199 against 279 ms at 2 000.
+PARALLEL_ROLLOUT = 400
 ObstaclesLike = Any  # sfm.Obstacles, shapely geometries, a ROS map .yaml or a .wkt file, or None
 
 
@@ -362,6 +366,22 @@ class Predictor:
             torch.set_num_threads(torch_before)
             numba.set_num_threads(numba_before)
 
+    @contextmanager
+    def _rollout_threads(self, n_agents: int):
+        """The engine on the predictor's threads for a rollout of `PARALLEL_ROLLOUT` agents or more (inside
+        `_threads`, which restores the setting)."""
+        if self.threads is not None and n_agents >= PARALLEL_ROLLOUT:
+            import numba
+
+            before = numba.get_num_threads()
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            try:
+                yield
+            finally:
+                numba.set_num_threads(before)
+        else:
+            yield
+
     def warmup(self) -> None:
         """Prepare for real time: compile the kernels (seconds, once per machine: Numba caches them), build
         every bfloat16 product shape (`learned.runtime.inference.FastGenerator.warmup`, 1-3 s per process) and run
@@ -506,12 +526,14 @@ class Predictor:
             return np.zeros((opts.k, 0, L, 2)), np.zeros((opts.k, 0, L, 2))
         batch = Batch.from_features(sf.features, sf.last_pos, pred_len=L)
         gen = torch.Generator().manual_seed(seed)
-        if self._fast is None:
-            t2 = perf_counter()
-            s = sample(self.model, WindowSet.from_batch(batch), opts, generator=gen, surroundings=surroundings)
-            timings["network"] = perf_counter() - t2
-            return s.traj, s.ftraj
-        s = sample_fast(self._fast, batch, opts, generator=gen, pool=pool, surroundings=surroundings)
+        robots = 0 if surroundings is None or surroundings.robots is None else len(surroundings.robots.path)
+        with self._rollout_threads(opts.k * (P + robots) if opts.path == "rollout" else 0):
+            if self._fast is None:
+                t2 = perf_counter()
+                s = sample(self.model, WindowSet.from_batch(batch), opts, generator=gen, surroundings=surroundings)
+                timings["network"] = perf_counter() - t2
+                return s.traj, s.ftraj
+            s = sample_fast(self._fast, batch, opts, generator=gen, pool=pool, surroundings=surroundings)
         timings.update(network=s.timings.network, kmeans=s.timings.kmeans, rollout=s.timings.rollout,
                        other=s.timings.other)
         return s.traj, s.ftraj

@@ -22,7 +22,7 @@ def windows():
 def test_a_fit_recovers_the_dynamics_that_made_the_paths(windows):
     # Futures made by a known rollout toward the true end points (which it does not quite reach: people are
     # in the way); a fit toward the same goals, started elsewhere, finds the dynamics again.
-    truth = RolloutParams(k_p=1.2, person=sfm.Interaction(A=2.0, B=0.4, d=0.0), radius=0.0)
+    truth = RolloutParams(k_p=1.2, person=sfm.Interaction(A=2.0, B=0.4, d=0.0))  # bodies: %c = 0 at the truth
     obs = windows.obs
     made = roll_out(obs[:, -1], obs[:, -1] - obs[:, -2], windows.pred[None, :, -1], windows.window_of, truth,
                     window_surroundings(windows))[0]
