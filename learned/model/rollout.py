@@ -5,19 +5,20 @@ each heading for its own sample-j goal (the CVAE goal module's, after its k-mean
 along their plans and the static obstacles in place. The k samples of every window are k independent worlds of
 one engine call (`sfm.State.worlds`), so a split's windows and samples step together.
 
-Each person follows the goal-reaching path the goal module implies (the constant-acceleration path from its
-last observed state to the goal, `learned.model.networks.goal_path_baseline`) as a tracked reference::
+Each person tracks the goal-reaching path the goal module implies: the constant-acceleration path from its
+last observed position and velocity to the goal, as the engine's integrator takes it (`reference_paths`;
+goal-CA, `learned.model.networks.goal_path_baseline`, is the same path at 0.4 s steps)::
 
-    dv/dt = a_ref + k_v (v_ref - v) + k_p (x_ref - x) + f_agents + f_obstacles
+    dv/dt = a_ref + k_v (v_ref - v) + k_p (x_ref - x) + f_people + f_robots + f_obstacles
 
-so that with nothing in the way the rollout *is* that path (exactly: the reference is the path the engine's
-integrator takes under the constant acceleration, `reference_paths`), and a robot, a
-wall or another person bends it and slows it down; the tracking pulls the person back toward its path once
-past. The tracking enters the engine as its own goal force ``k (v_des - v)`` (SPEC 2.1) toward a desired
-velocity ``v_des = v + (a_ref + k_v (v_ref - v) + k_p (x_ref - x)) / k`` (k = 1 / dt: v_des is the velocity the
-tracking alone would reach after the step), so the step is `sfm.step`'s, with its
-collision-predictive agent forces (SPEC 2.3), obstacle forces (SPEC 2.2), kinds (a robot pushes with the
-person <- robot row) and walls that hold. `RolloutParams` holds what the fit chooses (`learned.model.rollout_fit`).
+so that with nothing in the way the rollout *is* that path (to rounding), and a robot, a wall or another
+person bends it and slows it down; the tracking pulls the person back toward its path once past, at no more
+than `CATCH_UP_FACTOR` times the path's speed plus `CATCH_UP`. The tracking enters the engine as its own goal
+force ``k (v_des - v)`` (SPEC 2.1) with ``k = 1 / dt`` and ``v_des = v + dt (a_ref + k_v (v_ref - v) + k_p (x_ref -
+x))`` (the velocity the tracking alone reaches after the step), so a step is `sfm.step`'s: collision-predictive
+agent forces (SPEC 2.3), obstacle forces (SPEC 2.2), kinds (a robot pushes with the person <- robot row),
+bodies with the crowd preset's contact, a side preference and walls that hold (SPEC 2.7). `RolloutParams`
+holds what the fit chooses (`learned.model.rollout_fit`).
 
 No torch here: the predictor's fast path (`learned.runtime.inference`) and the evaluation call the same function.
 """

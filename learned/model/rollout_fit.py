@@ -11,8 +11,8 @@ multiplicative grids, in rounds, from the defaults.
 The person <- robot interaction cannot be fitted: no recorded robot. It keeps Ferrer et al.'s range and
 contact distance (SPEC 2.4), and its strength is Ferrer's scaled by the fitted velocity tracking over Ferrer's
 relaxation (``A = 2.66 k_v / 2.3``, `robot_interaction`): a person reacts to a robot as firmly, relative to
-how firmly it holds its own path, as in Ferrer's model. `sensitivity` reports how much each fitted parameter matters (the objective at half and at twice the
-fitted value). No torch here; no test set is read.
+how firmly it holds its own path, as in Ferrer's model. `sensitivity` reports how much each parameter matters
+(the objective at half and at twice its value). No torch here; no test set is read.
 """
 from __future__ import annotations
 
@@ -164,4 +164,4 @@ def fit_split(scene: str, *, data_root=None, max_windows: int = 1500, seed: int 
     return replace(fitted, fit=record)
 
 
-__all__ = ["FITTED", "FitData", "fit", "fit_split", "get", "sensitivity", "set_", "sfm"]
+__all__ = ["FITTED", "FIXED", "FitData", "fit", "fit_split", "get", "robot_interaction", "sensitivity", "set_"]
