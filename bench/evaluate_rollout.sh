@@ -3,6 +3,9 @@
 # docs/experiments/evaluate/v3/<scene>_<row>.json (seed 0, 20 samples, the shipped weights and their fitted
 # rollouts). UNIV (the largest k-means) runs in a lane of its own beside the other four scenes, one thread each.
 # Usage: bench/evaluate_rollout.sh [ROW...]   (default: every row)
+# The seed rows read the fits archived in docs/experiments/rollout_fits/seedN/<scene>/rollout.json, made with
+# `sofgan train --scene S --stage rollout --seed N --out docs/experiments/rollout_fits/seedN/S`, beside the
+# shipped generators (the goal module), and sample with the same seed N.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=docs/experiments/evaluate/v3
@@ -16,7 +19,8 @@ row() {  # row NAME ARGS...: the row for every scene
   ARGS=("$@")
   lane univ & lane eth hotel zara1 zara2 & wait
 }
-rows=("${@:-rollout_kmeans sofgan_kmeans goalca_kmeans cvms rollout_nopeople rollout_noobstacles rollout_nobodies}")
+rows=("${@:-rollout_kmeans rollout_kmeans_seed1 rollout_kmeans_seed2 sofgan_kmeans goalca_kmeans cvms rollout_nopeople
+  rollout_noobstacles rollout_nobodies}")
 for r in ${rows[@]}; do
   case $r in
     rollout_kmeans)      row $r --model rollout --sampling kmeans ;;
@@ -27,6 +31,13 @@ for r in ${rows[@]}; do
     rollout_noobstacles) row $r --model rollout --sampling kmeans --rollout '{"obstacles": false}' ;;
     rollout_nobodies)    row $r --model rollout --sampling kmeans --rollout '{"radius": 0.0}' ;;
     rollout_direct)      row $r --model rollout --sampling direct ;;
+    rollout_kmeans_seed1|rollout_kmeans_seed2)
+      seed=${r##*seed}; w=$(mktemp -d)
+      for s in eth hotel zara1 zara2 univ; do
+        mkdir -p "$w/$s"; ln -s "$PWD/learned/weights/$s/generator.safetensors" "$w/$s/generator.safetensors"
+        cp "docs/experiments/rollout_fits/seed$seed/$s/rollout.json" "$w/$s/"
+      done
+      row $r --model rollout --sampling kmeans --seed "$seed" --weights "$w" ;;
     *) echo "unknown row $r" >&2; exit 2 ;;
   esac
 done
