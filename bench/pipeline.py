@@ -9,7 +9,8 @@ Usage::
 For each N: N people walking in the counter-flow room of `sfm/benchmark_room.py` (0.7 people/m², 20 pillars and
 the walls as obstacles) are simulated by the engine for 2 s and then observed for 9 steps of 0.4 s; one
 frame is then ``Predictor.predict`` on those 9 steps with the obstacles (the shipped ZARA1 weights, with
-their default decoder, the scene rollout; ``--decoder generator`` for the generator), timed end to end. ``direct``: 20 generator samples; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
+their default decoder, the scene rollout; ``--decoder generator`` for the generator), timed end to end.
+``direct``: 20 prior goals; ``kmeans``: 1000 CVAE goals clustered into 20 (SPEC 6). Each
 configuration runs one untimed frame first (after ``Predictor.warmup``), then ``reps`` timed frames with
 different seeds (fewer when a frame takes long, at least 3). Reported: p50/p95/p99 per frame, the mean
 breakdown (features / network / k-means / rollout / other, from the result's timings), and the peak resident memory

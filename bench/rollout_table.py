@@ -18,9 +18,10 @@ from learned.protocol.data import SCENES
 
 
 def tables(root: Path) -> str:
-    fits = {s: json.loads((root / s / ROLLOUT_FILE).read_text()) for s in SCENES if (root / s / ROLLOUT_FILE).is_file()}
-    lines = ["| split | k_v 1/s | k_p 1/s² | person A / B | obstacle A / B | robot A | radius m | fit s | train ADE m: start → fitted "
-             "| val ADE m: default → fitted | within 0.3 m %: rollout / true |",
+    fits = {s: json.loads((root / s / ROLLOUT_FILE).read_text())
+            for s in SCENES if (root / s / ROLLOUT_FILE).is_file()}
+    lines = ["| split | k_v 1/s | k_p 1/s² | person A / B | obstacle A / B | robot A | radius m | fit s "
+             "| train ADE m: start → fitted | val ADE m: default → fitted | within 0.3 m %: rollout / true |",
              "|---|---:|---:|---|---|---:|---:|---:|---|---|---|"]
     for s, d in fits.items():
         f = d["fit"]

@@ -458,7 +458,8 @@ def near_field(state, params, dt: float) -> NearField:
     # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
     # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.
     window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
-    grid = CellGrid.build(state.positions, window, cell=window, worlds=compact_worlds(state.worlds))  # cells of the window's size
+    # Short range: cells of the window's size.
+    grid = CellGrid.build(state.positions, window, cell=window, worlds=compact_worlds(state.worlds))
     pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(n))
     ahead = np.empty(n)
     start, items = near_scan(pos_s, dir_s, radius_s, *grid.kernel_args(), touch * touch, lane_cutoff, lanes,

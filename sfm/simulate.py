@@ -3,8 +3,9 @@
 A :class:`State` is an immutable snapshot; :func:`step` returns a new one, so a caller can keep, compare or
 branch states freely. Agents carry stable integer ``ids`` so that adding and removing agents between steps
 never confuses who is who. Agents may live in independent worlds (``worlds``: one number per agent; no force
-and no contact across worlds, the same obstacles in all), so that K scenes step in one call. A state may carry routes (`sfm.Routes`, ``state.with_routes``): `step` then moves
-the routed agents' goals along them, and `rollout` is the same loop for routed and unrouted states.
+and no contact across worlds, the same obstacles in all), so that K scenes step in one call. A state may
+carry routes (`sfm.Routes`, ``state.with_routes``): `step` then moves the routed agents' goals along them,
+and `rollout` is the same loop for routed and unrouted states.
 """
 from __future__ import annotations
 

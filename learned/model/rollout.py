@@ -25,6 +25,7 @@ No torch here: the predictor's fast path (`learned.runtime.inference`) and the e
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Final
@@ -106,10 +107,19 @@ class RolloutParams:
         """Engine steps per 0.4 s step."""
         return int(round(STEP / self.dt))
 
+    @property
+    def integrator_step(self) -> float:
+        """s, the step the engine integrates positions with: a contact sub-step with bodies (`sfm.step` splits
+        ``dt`` into ``ceil(dt / contact_dt)`` of them), else ``dt``."""
+        if self.radius <= 0.0:
+            return self.dt
+        return self.dt / max(1, math.ceil(self.dt / min(self.dt, CONTACT_DT) - 1e-9))
+
     def engine(self) -> sfm.Params:
         """The `sfm.Params` of the rollout's steps: the paper's model with these interactions, the goal force's
-        k = 1 / dt (`roll_out`), nobody faster than twice the speed its tracking asks for, bodies (the crowd
-        preset's contact, in its 0.01 s sub-steps) when ``radius > 0``, and, when asked, walls that hold."""
+        k = 1 / dt (`roll_out`), nobody faster than `MAX_SPEED_FACTOR` times the speed its tracking asks for,
+        bodies (the crowd preset's contact, in `CONTACT_DT` sub-steps) when ``radius > 0``, and, when asked,
+        walls that hold."""
         off = sfm.Interaction(A=0.0, B=1.0, d=0.0)
         bodies = self.radius > 0.0
         return sfm.Params(
@@ -305,9 +315,8 @@ def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obst
     S = params.substeps
     dt = params.dt
     engine = params.engine()
-    h = dt / max(1, int(np.ceil(dt / engine.contact_dt - 1e-9))) if engine.contact else dt  # the integrator's
-    x_ref, v_ref, a_ref = (r.reshape(k * P, -1, 2) for r in reference_paths(last_pos, last_step, goals, pred_len,
-                                                                         S, h))
+    reference = reference_paths(last_pos, last_step, goals, pred_len, S, params.integrator_step)
+    x_ref, v_ref, a_ref = (r.reshape(k * P, -1, 2) for r in reference)
     n_windows = int(window_of.max()) + 1 if P else 1
     worlds = (np.arange(k)[:, None] * n_windows + window_of[None]).reshape(-1)
     kinds = np.zeros(k * P, np.int64)

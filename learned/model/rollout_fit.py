@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 import sfm
 from learned.model.rollout import RolloutParams, Surroundings, roll_out, window_surroundings
-from learned.protocol.data import Windows, load_split
+from learned.protocol.data import Windows, load_split, select_windows
 from learned.protocol.metrics import ade_fde, collision_pct
 
 # The fitted parameters: the tracking gains and the person and obstacle interactions. The body radius stays
@@ -95,8 +95,6 @@ class FitData:
 
 def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Windows:
     """At most ``max_windows`` windows drawn at random (in their order), with their pedestrians."""
-    from learned.protocol.data import select_windows
-
     if windows.num_windows <= max_windows:
         return windows
     keep = np.sort(rng.choice(windows.num_windows, max_windows, replace=False))

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, Literal, Sequence
 
 import numpy as np
@@ -434,7 +434,7 @@ def sample_fast(
         surroundings: the scene's obstacles and robots, for the rollout (None: none).
     """
     opts = options
-    if not isinstance(opts, SamplingOptions) or not replace(opts, path="generator").plain \
+    if not isinstance(opts, SamplingOptions) or opts.kmeans_mode is not None or opts.goal_source != "prior" \
             or opts.path == "baseline" or (opts.path == "rollout" and fast.model.cvae is None):
         raise ValueError("sample_fast draws the model's own sampling: pass SamplingOptions without kmeans_mode, "
                          "oracle goals or the baseline path (learned.model.sampling.sample has them); the rollout "
