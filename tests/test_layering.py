@@ -27,12 +27,14 @@ LAYERS = (
     ("learned.features",),
     ("learned.model",),
     ("learned.runtime",),
+    ("learned.envs",),
     ("learned.apps",),
     ("learned.cli", "learned"),
     ("bench",),
 )
 TORCH_FREE = ("sfm", "learned.protocol", "learned.features")  # NumPy (+ sfm) only
-LIBRARY = ("sfm", "learned.protocol", "learned.features", "learned.model", "learned.runtime")  # no env writes
+LIBRARY = ("sfm", "learned.protocol", "learned.features", "learned.model", "learned.runtime",
+           "learned.envs")  # no env writes
 ISSUE_REFERENCE = re.compile(r"\bissues?\s*#?\s*\d+", re.IGNORECASE)
 
 

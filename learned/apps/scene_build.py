@@ -28,7 +28,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
 import sfm
-from learned.protocol.data import SCENES, data_root, read_sgan_txt
+from learned.protocol.data import SCENES
 from learned.protocol.scenes import (
     MAP_SCENES,
     image_size,
@@ -37,6 +37,7 @@ from learned.protocol.scenes import (
     read_map_xml,
     read_walkable,
     scene_dir,
+    scene_tracks,
     write_wkt,
 )
 
@@ -97,26 +98,6 @@ def mask_geometries(scene: str, root: str | Path | None = None, min_area: float 
     polygons = sorted(obstacles.to_geometries(), key=lambda p: -p.area)
     kept = [p for p in polygons if p.area >= min_area]
     return kept, len(polygons) - len(kept)
-
-
-def scene_tracks(scene: str, data: str | Path | None = None) -> list[np.ndarray]:
-    """Every recorded track of ``scene`` ``[T_i, 2]`` (m, frame order): each trajectory file of the data
-    folder whose sequence is filmed there (`learned.protocol.scenes.obstacle_scene`), read once by file name
-    (the same file sits in several leave-one-out splits)."""
-    from learned.protocol.scenes import obstacle_scene
-
-    files: dict[str, Path] = {}
-    for f in sorted(data_root(data).glob("*/*/*.txt")):
-        files.setdefault(f.name, f)
-    tracks = []
-    for f in files.values():
-        if obstacle_scene(f) != scene:
-            continue
-        rows = read_sgan_txt(f)
-        rows = rows[np.lexsort((rows[:, 0], rows[:, 1]))]  # by person, then frame
-        cuts = np.flatnonzero(np.diff(rows[:, 1])) + 1
-        tracks.extend(t[:, 2:4] for t in np.split(rows, cuts))
-    return tracks
 
 
 def image_outline(scene: str, root: str | Path | None = None) -> Polygon:

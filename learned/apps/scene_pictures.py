@@ -12,7 +12,6 @@ from typing import Final, Sequence
 import numpy as np
 from shapely.geometry import Polygon
 
-from learned.apps.scene_build import scene_tracks
 from learned.protocol.data import SCENES, read_sgan_txt, split_files
 from learned.protocol.scenes import (
     MAP_SCENES,
@@ -22,6 +21,7 @@ from learned.protocol.scenes import (
     read_wkt,
     obstacle_file,
     scene_dir,
+    scene_tracks,
 )
 
 DOCS_SCENES: Final = Path(__file__).resolve().parents[2] / "docs" / "scenes"
@@ -47,7 +47,7 @@ def draw_scene(
 
     The scene map (``obstacles_scene.wkt``) is filled red, the mask it was opened from outlined in orange
     (dashed), map.xml obstacles (ETH, HOTEL) drawn in blue; every recorded position of the scene (all its
-    files, every split: `learned.apps.scene_build.scene_tracks`) is a dot (yellow, magenta when inside a
+    files, every split: `learned.protocol.scenes.scene_tracks`) is a dot (yellow, magenta when inside a
     scene-map obstacle); ``n_tracks`` test pedestrians drawn at random with ``rng`` are lines, with a circle at
     their first position.
 

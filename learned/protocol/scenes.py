@@ -27,6 +27,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 import sfm
+from learned.protocol.data import data_root, read_sgan_txt
 
 ObstacleSource = Literal["mask", "map", "scene"]
 OBSTACLE_SOURCES: Final = ("mask", "map", "scene")
@@ -264,3 +265,21 @@ def inside_any(geometries: Sequence, points: np.ndarray) -> np.ndarray:
             geom = Polygon(geom.coords)
         hit |= shapely.intersects_xy(geom, points[:, 0], points[:, 1])
     return hit
+
+
+def scene_tracks(scene: str, data: str | Path | None = None) -> list[np.ndarray]:
+    """Every recorded track of ``scene`` ``[T_i, 2]`` (m, frame order): each trajectory file of the data
+    folder whose sequence is filmed there (`learned.protocol.scenes.obstacle_scene`), read once by file name
+    (the same file sits in several leave-one-out splits)."""
+    files: dict[str, Path] = {}
+    for f in sorted(data_root(data).glob("*/*/*.txt")):
+        files.setdefault(f.name, f)
+    tracks = []
+    for f in files.values():
+        if obstacle_scene(f) != scene:
+            continue
+        rows = read_sgan_txt(f)
+        rows = rows[np.lexsort((rows[:, 0], rows[:, 1]))]  # by person, then frame
+        cuts = np.flatnonzero(np.diff(rows[:, 1])) + 1
+        tracks.extend(t[:, 2:4] for t in np.split(rows, cuts))
+    return tracks

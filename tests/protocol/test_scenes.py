@@ -120,7 +120,7 @@ def test_scene_maps_open_the_mask_only_where_people_walk(scene: str) -> None:
     opened = mask.difference(carved.buffer(0.011))
     # Every opened place lies within the clearance of a recorded track, or within reach of the image border
     # (where people leave the view), but for the specks the carving cuts off (each below MIN_AREA, dropped).
-    tree = shapely.STRtree([shapely.LineString(t) for t in B.scene_tracks(scene) if len(t) > 1])
+    tree = shapely.STRtree([shapely.LineString(t) for t in S.scene_tracks(scene) if len(t) > 1])
     border = B.image_outline(scene).exterior
     rng = np.random.default_rng(0)
     lo_x, lo_y, hi_x, hi_y = opened.bounds
