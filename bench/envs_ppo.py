@@ -1,13 +1,15 @@
 """PPO (stable-baselines3) learning CrowdNav's circle crossing, against the two scripted robots.
 
 Trains ``MultiInputPolicy`` PPO on ``sofgan/CircleCrossing-v0`` (holonomic, box actions, 5 visible humans,
-CrowdNav's reward) and, every ``--eval-every`` steps, runs the deterministic policy on the same
+CrowdNav's reward plus ``--progress`` × the metres of approach to the goal per step: with CrowdNav's sparse
+reward alone, ``--progress 0``, PPO from scratch learns to stand still) and, every ``--eval-every`` steps, runs the deterministic policy on the same
 ``--episodes`` evaluation episodes (seeds 10 000 on) as `learned.envs.policies.social_force` and
 `learned.envs.policies.cautious`; it writes the success, collision and time-out rates, time to goal and
-personal-space intrusions to ``bench/results/envs_ppo/curve.json`` and the learning curve to
-``bench/results/envs_ppo/curve.png``. Checkpoints go beside them: a rerun resumes from the last one.
+personal-space intrusions to ``bench/results/envs_ppo/<tag>.json`` and the learning curve to
+``<tag>.png`` (tag: ``progress_<p>``, or ``sparse`` for 0). The checkpoint goes beside them: a rerun resumes
+from it.
 
-    python -m bench.envs_ppo [--steps 300000] [--eval-every 25000] [--episodes 100]
+    python -m bench.envs_ppo [--steps 200000] [--eval-every 20000] [--episodes 100] [--progress 0.25]
 """
 from __future__ import annotations
 
@@ -53,8 +55,9 @@ def evaluate(policy, episodes: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=300_000)
-    ap.add_argument("--eval-every", type=int, default=25_000)
+    ap.add_argument("--steps", type=int, default=200_000)
+    ap.add_argument("--eval-every", type=int, default=20_000)
+    ap.add_argument("--progress", type=float, default=0.25, help="reward per m of approach to the goal")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--envs", type=int, default=8, help="training environments (SB3 DummyVecEnv)")
     ap.add_argument("--seed", type=int, default=0)
@@ -65,19 +68,21 @@ def main() -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    import learned.envs  # noqa: F401  (registers the ids)
-    from learned.envs import policies
+    from learned.envs import Reward, policies
 
     torch.set_num_threads(1)
     OUT.mkdir(parents=True, exist_ok=True)
-    curve_path = OUT / "curve.json"
+    tag = f"progress_{args.progress:g}" if args.progress else "sparse"
+    curve_path = OUT / f"{tag}.json"
     curve = json.loads(curve_path.read_text()) if curve_path.is_file() else {"ppo": [], "baselines": {}}
+    curve["reward"] = {"crowdnav": True, "progress": args.progress}
     if not curve["baselines"]:
         curve["baselines"] = {"social_force": evaluate(policies.social_force, args.episodes),
                               "cautious": evaluate(policies.cautious, args.episodes)}
-    venv = make_vec_env(lambda: gymnasium.make(ENV_ID), n_envs=args.envs, seed=args.seed)
+    reward = Reward(progress=args.progress)
+    venv = make_vec_env(lambda: gymnasium.make(ENV_ID, reward=reward), n_envs=args.envs, seed=args.seed)
     done_steps = curve["ppo"][-1]["steps"] if curve["ppo"] else 0
-    checkpoint = OUT / "ppo_circle_crossing.zip"
+    checkpoint = OUT / f"{tag}.zip"
     if done_steps and checkpoint.is_file():
         model = PPO.load(checkpoint, env=venv, device="cpu")
     else:
@@ -102,10 +107,10 @@ def main() -> None:
         print(f"{done_steps:>8d} steps: success {row['success']:.2f}, collision {row['collision']:.2f}, "
               f"timeout {row['timeout']:.2f}", flush=True)
     curve_path.write_text(json.dumps(curve, indent=1))
-    _picture(curve)
+    _picture(curve, OUT / f"{tag}.png")
 
 
-def _picture(curve: dict) -> None:
+def _picture(curve: dict, path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -121,11 +126,13 @@ def _picture(curve: dict) -> None:
     ax.set_xlabel("PPO environment steps")
     ax.set_ylabel("rate over the evaluation episodes")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title("CircleCrossing-v0 (5 humans, holonomic): PPO against scripted robots", fontsize=10)
+    shaping = curve["reward"]["progress"]
+    ax.set_title(f"CircleCrossing-v0 (5 humans, holonomic): PPO against scripted robots\n"
+                 f"CrowdNav's reward{f' + {shaping:g} per m of progress' if shaping else ''}", fontsize=10)
     ax.legend(fontsize=7, loc="center right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(OUT / "curve.png", dpi=110)
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":

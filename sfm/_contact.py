@@ -28,6 +28,7 @@ the number of threads.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -381,6 +382,15 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_
     return x0 + t * ddx, y0 + t * ddy, vx, vy
 
 
+@functools.cache
+def _no_obstacles():
+    """One empty `sfm.Obstacles` for every step without obstacles (building one costs more than the step of a
+    few agents)."""
+    from sfm.geometry import Obstacles
+
+    return Obstacles.empty()
+
+
 def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: NearField):
     """`sfm.step`'s crowd path: the state after ``dt`` under the social forces ``social [N, 2]`` (fixed over
     the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked;
@@ -388,14 +398,13 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     from dataclasses import replace
 
     from sfm.forces import _chunks
-    from sfm.geometry import Obstacles
 
     n = len(state)
     n_sub = max(1, int(math.ceil(dt / params.contact_dt - 1e-9)))
     h = dt / n_sub
     max_speed = params.max_speed_factor * state.desired_speed
     radius = np.ascontiguousarray(state.radius, dtype=np.float64)
-    obst = obstacles if obstacles is not None else Obstacles.empty()
+    obst = obstacles if obstacles is not None else _no_obstacles()
     positions = np.ascontiguousarray(state.positions)
     if obst.n_shapes > 0 and n > 0:
         # Segments within reach of the whole step: a contact (r_max) after the farthest walk (v_max dt),

@@ -40,3 +40,16 @@ def test_readme_predictor_example_runs(monkeypatch):
     assert result.ids == (7, 9) and result.samples.shape == (20, 2, 12, 2)
     assert abs(result.times[-1] - 4.8) < 1e-9
     assert abs(latest.time - 0.8) < 1e-9 and latest[7].shape == (20, 12, 2)
+
+
+def test_readme_environment_example_runs():
+    import pytest
+
+    pytest.importorskip("gymnasium")
+    code = _python_blocks()[2]
+    assert len(code.strip().splitlines()) <= 12
+    namespace: dict = {}
+    exec(compile(code, str(README), "exec"), namespace)
+    info = namespace["info"]
+    assert info["success"] + info["collision"] + info["timeout"] == 1 and info["time"] > 0
+    assert namespace["vec"].num_envs == 64 and namespace["obs"]["humans"].shape == (5, 7)

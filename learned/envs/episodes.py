@@ -20,7 +20,8 @@ robot, axes of the world):
 
 **Reward** (`Reward`, CrowdNav's by default): ``success`` on reaching the goal, ``collision`` on touching a
 human, a wall or another robot, ``timeout`` at the time limit, else ``(gap - discomfort) · factor · dt`` while
-the closest gap during the step is below ``discomfort``. A collision or the goal ends the episode
+the closest gap during the step is below ``discomfort`` (plus, if asked, ``progress`` × the step's approach
+to the goal). A collision or the goal ends the episode
 (``terminated``); the time limit truncates it (``truncated``).
 
 **Metrics** (`info`, every step; final at the episode's end): ``success``, ``collision`` (and which:
@@ -49,13 +50,16 @@ LIMIT: Final = 1e3  # m, m/s: the observation boxes' bounds (far beyond any scen
 
 @dataclass(frozen=True)
 class Reward:
-    """CrowdNav's reward (``crowd_sim.py``): its defaults."""
+    """CrowdNav's reward (``crowd_sim.py``): its defaults, plus an optional potential-based progress term
+    (``progress`` × the metres the robot came closer to its goal in the step; Ng, Harada & Russell 1999: it
+    leaves the optimal policy unchanged, and PPO from scratch does not find the goal without it)."""
 
     success: float = 1.0
     collision: float = -0.25
     timeout: float = 0.0
     discomfort: float = DISCOMFORT  # m
     discomfort_factor: float = 0.5
+    progress: float = 0.0  # per m of approach to the goal in the step (0: CrowdNav's sparse reward)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -245,6 +249,7 @@ class Episodes:
         cfg, B, R = self.config, self.n_worlds, self.n_robots
         v, heading = kin.velocities(cfg.kinematics, cfg.actions, actions, self.heading, cfg.robot_speed)
         v = np.where(self.active[..., None], v, 0.0)
+        before = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
         self.heading = np.where(self.active, heading, self.heading)
         happened = self.crowds.step(v)
         self.steps += 1
@@ -258,6 +263,9 @@ class Episodes:
         timed_out = time >= cfg.limit - 1e-9  # [B]
         rw = cfg.reward
         reward = np.where(closest < rw.discomfort, (closest - rw.discomfort) * rw.discomfort_factor * cfg.dt, 0.0)
+        if rw.progress:
+            after = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
+            reward = reward + rw.progress * (before - after)
         reward = np.where(reached, rw.success, np.where(collided, rw.collision, reward))
         still = self.active & ~collided & ~reached
         reward = np.where(still & timed_out[:, None], rw.timeout, reward)
@@ -298,15 +306,14 @@ class Episodes:
         dist = np.where(mine, dist, np.inf)
         M = dist.shape[-1]
         k = min(K, M)
-        near = np.argsort(dist, axis=-1, kind="stable")[..., :k]  # [B, R, k]
-        take = lambda a: np.take_along_axis(np.broadcast_to(a[:, None], (B, R, *a.shape[1:])),  # noqa: E731
-                                            near.reshape(B, R, k, *([1] * (a.ndim - 2))), axis=2)
-        valid = np.take_along_axis(mine, near, axis=2)
-        n_rel = np.take_along_axis(rel, near[..., None], axis=2)
-        n_dist = np.take_along_axis(dist, near, axis=2)
-        n_rad = take(o_rad)
-        table = np.concatenate([n_rel, take(o_vel) - vel[:, :, None], n_rad[..., None],
-                                (n_dist - n_rad - cfg.robot_radius)[..., None], take(o_robot)[..., None]], -1)
+        near = np.argsort(dist, axis=-1, kind="stable")[..., :k]  # [B, R, k] nearest first
+        b = np.arange(B)[:, None, None]
+        valid = mine[b, np.arange(R)[None, :, None], near]
+        n_rel = rel[b, np.arange(R)[None, :, None], near]
+        n_dist = dist[b, np.arange(R)[None, :, None], near]
+        n_rad = o_rad[b, near]
+        table = np.concatenate([n_rel, o_vel[b, near] - vel[:, :, None], n_rad[..., None],
+                                (n_dist - n_rad - cfg.robot_radius)[..., None], o_robot[b, near][..., None]], -1)
         table = np.where(valid[..., None], table, 0.0)
         humans = np.zeros((B, R, K, 7))
         humans[:, :, :k] = table

@@ -154,3 +154,14 @@ def test_the_scan_measures_the_walls():
     scan = obs["scan"][0, 0]  # beams +x, +y, -x, -y
     assert scan[1] == pytest.approx(2.0 - y, abs=1e-5) and scan[3] == pytest.approx(y + 2.0, abs=1e-5)
     assert scan[0] == pytest.approx(5.0) and scan[2] == pytest.approx(5.0)
+
+
+def test_the_progress_term_pays_the_metres_of_approach():
+    from learned.envs import Reward
+
+    env = CrowdNavEnv(humans=0, reward=Reward(progress=0.5))
+    env.reset(seed=0)
+    assert env.step(np.array([0.0, 1.0]))[1] == pytest.approx(0.5 * 0.25)  # 0.25 m closer
+    assert env.step(np.array([1.0, 0.0]))[1] == pytest.approx(0.5 * (7.75 - np.hypot(7.75, 0.25)))
+    with pytest.raises(ValueError, match="Reward.progress"):
+        Reward(progress=float("nan"))
