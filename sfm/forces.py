@@ -11,6 +11,7 @@ import numpy as np
 from sfm import _validate
 from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
+from sfm._threads import kernel_threads
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
 from sfm.neighbors import CellGrid, compact_worlds
@@ -71,6 +72,7 @@ def compute_forces(
     headings: np.ndarray | None = None,
     neighbor_search: NeighborSearch = "grid",
     worlds: np.ndarray | None = None,
+    threads: int | None = None,
 ) -> Forces:
     """Social forces on every agent of a scene.
 
@@ -92,6 +94,8 @@ def compute_forces(
         worlds: ``[N]`` non-negative ints: agents of different worlds do not push each other (independent
             scenes in one call: a predictor's samples, a vectorised environment's episodes), while every world
             feels the same obstacles; the result equals one call per world. None: one world.
+        threads: how many threads the kernels use (at most Numba's pool); None: one below
+            `sfm._threads.PARALLEL_MIN` agents, the caller's Numba thread count from there (as `sfm.step`).
 
     Returns:
         The :class:`Forces`.
@@ -101,6 +105,14 @@ def compute_forces(
     """
     params, positions, velocities, goals, kinds_, speed0, k_ = checked_inputs(
         positions, velocities, goals, obstacles, params, kinds, desired_speed, k)
+    with kernel_threads(len(positions), threads):
+        return _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_, n_bins, bin_frame,
+                       headings, neighbor_search, worlds)
+
+
+def _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_, n_bins, bin_frame, headings,
+            neighbor_search, worlds) -> Forces:
+    """`compute_forces` of checked inputs."""
     n = len(positions)
     headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
     worlds_ = _validate.worlds(worlds, n)

@@ -65,9 +65,10 @@ def wall_obstacles(*segments) -> Obstacles:
 
 # ---------------------------------------------------------------------------------------------- running
 def simulate(state: State, seconds: float, dt: float = DT, obstacles: Obstacles | None = None,
-             params: Params | None = None) -> tuple[State, np.ndarray]:
-    """``seconds`` of `sfm.rollout` at ``dt``: the final state and the positions ``[steps + 1, N, 2]``."""
-    return rollout(state, int(round(seconds / dt)), dt, obstacles=obstacles, params=params)
+             params: Params | None = None, threads: int | None = None) -> tuple[State, np.ndarray]:
+    """``seconds`` of `sfm.rollout` at ``dt`` (``threads`` as `sfm.step`'s): the final state and the positions
+    ``[steps + 1, N, 2]``."""
+    return rollout(state, int(round(seconds / dt)), dt, obstacles=obstacles, params=params, threads=threads)
 
 
 # --------------------------------------------------------------------------------------------- measures

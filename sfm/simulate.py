@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from sfm import _validate
+from sfm._threads import kernel_threads
 from sfm.forces import Forces, checked_inputs, step_forces
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
@@ -196,6 +197,7 @@ def step(
     *,
     obstacles: Obstacles | None = None,
     params: Params | None = None,
+    threads: int | None = None,
 ) -> State:
     """Advance every agent by ``dt`` (default ``params.dt``) under the total social force.
 
@@ -204,7 +206,16 @@ def step(
     bodies, contact and walls that hold are integrated in sub-steps (`sfm._contact`). A routed state's goals
     then move along its routes (`sfm.Routes.advance`; arrived agents may leave the state). Agents of different
     worlds (``state.worlds``) neither push nor touch each other.
+
+    ``threads``: how many threads the step's kernels use (at most Numba's pool); None: one below
+    `sfm._threads.PARALLEL_MIN` agents (as fast alone, and not slowed by a busy core), the caller's Numba
+    thread count from there.
     """
+    with kernel_threads(len(state), threads):
+        return _step(state, dt, obstacles, params)
+
+
+def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: Params | None) -> State:
     params = DEFAULT_PARAMS if params is None else params
     dt = params.dt if dt is None else dt
     if not (dt > 0 and np.isfinite(dt)):
@@ -273,12 +284,13 @@ def rollout(
     obstacles: Obstacles | None = None,
     params: Params | None = None,
     progress: bool = False,
+    threads: int | None = None,
 ) -> tuple[State, np.ndarray]:
     """Run ``steps`` steps and record every position; routed or not, the one stepping loop.
 
     Returns:
         The final state and the trajectories ``[steps + 1, N, 2]`` of the state's N agents, in its order
-        (row 0 is the initial state). An agent that left (a route's ``on_arrival="remove"``) is NaN from
+        (row 0 is the initial state; ``threads`` as `step`'s). An agent that left (a route's ``on_arrival="remove"``) is NaN from
         the step it left on, so ``np.isfinite(traj[:, :, 0]).sum(1)`` counts who is still there.
     """
     if not isinstance(steps, int | np.integer) or steps < 0:
@@ -293,7 +305,7 @@ def rollout(
 
         iterator = tqdm(iterator, desc="rollout", unit="step")
     for t in iterator:
-        state = step(state, dt, obstacles=obstacles, params=params)
+        state = step(state, dt, obstacles=obstacles, params=params, threads=threads)
         if len(state) == len(ids):
             trajectory[t + 1] = state.positions
         else:  # agents left: each remaining one goes to its own column

@@ -90,21 +90,24 @@ def place_apart(draw: Callable[[], tuple[np.ndarray, np.ndarray]], n: int, gap: 
     (0, 1, ...) they were.
     ValueError when ``MAX_TRIES`` draws per agent do not find room (too many agents for the scene)."""
     goal_gap = gap if goal_gap is None else goal_gap
-    starts, goals = list(taken_starts.reshape(-1, 2)), list(taken_goals.reshape(-1, 2))
-    first = len(starts)
-    accepted, count = [], 0
+    taken = len(taken_starts)
+    starts = np.empty((taken + n, 2))
+    goals = np.empty((taken + n, 2))
+    starts[:taken], goals[:taken] = taken_starts.reshape(-1, 2), taken_goals.reshape(-1, 2)
+    accepted, count, m = [], 0, taken
     for _ in range(n):
         for _ in range(MAX_TRIES):
             s, g = draw()
             count += 1
-            if all(math.dist(s, q) >= gap for q in starts) and all(math.dist(g, q) >= goal_gap for q in goals):
-                starts.append(s)
-                goals.append(g)
+            if m == 0 or (np.hypot(*(starts[:m] - s).T).min() >= gap
+                          and np.hypot(*(goals[:m] - g).T).min() >= goal_gap):
+                starts[m], goals[m] = s, g
+                m += 1
                 accepted.append(count - 1)
                 break
         else:
             raise ValueError(f"{n} {what} do not fit this scenario {gap:g} m apart; ask for fewer")
-    return np.array(starts[first:]).reshape(n, 2), np.array(goals[first:]).reshape(n, 2), accepted
+    return starts[taken:], goals[taken:], accepted
 
 
 # ------------------------------------------------------------------------------------------ CrowdNav

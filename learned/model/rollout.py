@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Final
 
+import numba
 import numpy as np
 
 import sfm
@@ -352,7 +353,8 @@ def _roll_out(last_pos, last_step, goals, window_of, params: RolloutParams, obst
         speed = np.hypot(des[:, 0], des[:, 1])
         state = sfm.State(positions=pos, velocities=vel, goals=pos + des, kinds=kinds, desired_speed=speed,
                           ids=ids, radius=radius, worlds=worlds)
-        state = sfm.step(state, dt, obstacles=walls, params=engine)
+        # The caller's Numba threads (the Predictor's for a large rollout), not the engine's small-scene default.
+        state = sfm.step(state, dt, obstacles=walls, params=engine, threads=numba.get_num_threads())
         x = state.positions[:k * P]
         v = state.velocities[:k * P]
         if (n + 1) % S == 0:

@@ -21,6 +21,7 @@ Where the time goes and what the bf16 path costs in accuracy: docs/predictor.md.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -371,17 +372,37 @@ def _blocks(P: int, per_block: int, workers: int) -> list[tuple[int, int]]:
 
 
 def _map(pool: ThreadPoolExecutor | None, fn, items: Sequence) -> list:
-    """``[fn(x) for x in items]``, on the pool's threads when there is more than one item. A worker runs
-    torch single-threaded: the parallelism is across blocks, and an OpenMP team per worker would
+    """``[fn(x) for x in items]``, on this thread and the pool's when there is more than one item.
+
+    The calling thread works too, and every thread takes the next item nobody has taken yet, so nothing
+    waits for a worker the OS has not scheduled: on a core shared with another busy process a pool worker
+    can sit descheduled for a whole time slice, and a plain ``pool.map`` would wait that long for its share
+    (a 20-person frame went from 47 to 204 ms p95 beside one busy process). A helper that has not started
+    when the work is done is cancelled; only an item already in a worker's hands is waited for. Every thread
+    runs torch single-threaded: the parallelism is across items, and an OpenMP team per thread would
     oversubscribe the cores."""
     if pool is None or len(items) < 2:
         return [fn(x) for x in items]
+    results: list = [None] * len(items)
+    claim = itertools.count()  # next() on a count is atomic under the GIL: each item is taken once
 
-    def single_threaded(x):
-        torch.set_num_threads(1)  # this worker thread only (OpenMP and MKL thread counts are per thread)
-        return fn(x)
+    def drain() -> None:
+        torch.set_num_threads(1)  # this thread only (OpenMP and MKL thread counts are per thread)
+        for i in iter(claim.__next__, None):
+            if i >= len(items):
+                return
+            results[i] = fn(items[i])
 
-    return list(pool.map(single_threaded, items))
+    helpers = [pool.submit(drain) for _ in range(min(pool._max_workers, len(items)) - 1)]
+    before = torch.get_num_threads()
+    try:
+        drain()
+    finally:
+        torch.set_num_threads(before)
+        for helper in helpers:
+            if not helper.cancel():  # started: it holds an item (or is about to find none left)
+                helper.result()
+    return results
 
 
 def shares_latents(model: Generator) -> bool:

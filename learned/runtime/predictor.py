@@ -47,8 +47,10 @@ TrackId = int | str
 PARALLEL_FEATURES = 5000  # agents in a scene from which the engine runs on several threads (see Predictor._threads)
 # Agents of a scene rollout (k samples x (people + robots)) from which it runs on the predictor's threads: its
 # steps are heavier than a feature step's (contact sub-steps); quiet, 2 threads against 1 in the counter-flow
-# room of bench.pipeline: 48 against 56 ms at 400 agents, 199 against 279 ms at 2 000.
-PARALLEL_ROLLOUT = 400
+# room of bench.pipeline: 48 against 56 ms at 400 agents, 199 against 279 ms at 2 000. Below 1 000 one
+# thread: beside a busy process each of a rollout's ~200 parallel steps can wait a time slice for its second
+# thread (bench/shared_cpu.py), which costs far more than the quiet machine's 8 ms at 400 agents.
+PARALLEL_ROLLOUT = 1000
 ObstaclesLike = Any  # sfm.Obstacles, shapely geometries, a ROS map .yaml or a .wkt file, or None
 
 

@@ -1,0 +1,50 @@
+"""``threads=`` of the engine: results do not depend on it, the caller's Numba setting is restored, small
+scenes run on the calling thread by default, bad counts are refused."""
+import numba
+import numpy as np
+import pytest
+
+import sfm
+from sfm import _threads
+from sfm.benchmark_room import counterflow_scene
+
+
+def _room(n):
+    sc = counterflow_scene(n, obstacles=True, seed=0)
+    obstacles = sfm.Obstacles.from_geometries([*sc.pillars, *sc.walls], merge=True)
+    params = sfm.Params.crowd()
+    return sfm.State.create(np.array(sc.positions), np.array(sc.goals), desired_speed=sc.desired_speed,
+                            params=params), obstacles, params
+
+
+@pytest.mark.parametrize("n", [20, 1500])
+def test_the_thread_count_changes_nothing_in_the_results(n):
+    state, obstacles, params = _room(n)
+    runs = [sfm.rollout(state, 5, 0.05, obstacles=obstacles, params=params, threads=t)[1] for t in (1, 2, None)]
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+    f = [sfm.compute_forces(state.positions, state.velocities, state.goals, obstacles=obstacles, threads=t).total
+         for t in (1, 2)]
+    assert np.array_equal(f[0], f[1])
+
+
+def test_the_callers_numba_setting_is_restored_even_on_error():
+    before = numba.get_num_threads()
+    state, obstacles, params = _room(20)
+    sfm.step(state, obstacles=obstacles, params=params, threads=1)
+    assert numba.get_num_threads() == before
+    with pytest.raises(ValueError):
+        sfm.step(state, float("nan"), obstacles=obstacles, params=params, threads=1)
+    assert numba.get_num_threads() == before
+
+
+def test_small_scenes_run_on_the_calling_thread_by_default():
+    assert _threads.resolve(_threads.PARALLEL_MIN - 1, None) == 1
+    assert _threads.resolve(_threads.PARALLEL_MIN, None) == numba.get_num_threads()
+    assert _threads.resolve(10, 99) == numba.config.NUMBA_NUM_THREADS  # capped at the pool
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
+def test_bad_thread_counts_are_refused(bad):
+    state, obstacles, params = _room(5)
+    with pytest.raises(ValueError, match="threads must be a positive int"):
+        sfm.step(state, params=params, threads=bad)
