@@ -12,6 +12,7 @@ It reports the median and p95 of each row per load, and their ratio to the quiet
 ``bench/results/shared_cpu.json`` and a picture, ``bench/results/shared_cpu.png``.
 
     python -m bench.shared_cpu [--threads 2] [--reps 30] [--quick]
+    python -m bench.shared_cpu --table bench/results/shared_cpu.json [--before bench/results/shared_cpu_before.json]
 """
 from __future__ import annotations
 
@@ -138,13 +139,39 @@ def _picture(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def markdown(result: dict, before: dict | None = None) -> str:
+    """The result as a table: each row's quiet median / p95, its p95 beside one busy process and its median
+    beside two (with their ratios to quiet: the issue's criteria), and the same ratios of ``before``."""
+    head = "| call | quiet median / p95 ms | 1 busy: p95 ms (ratio) | 2 busy: median ms (ratio) |"
+    rule = "|---|---:|---:|---:|"
+    if before is not None:
+        head += " before: 1 busy p95 ratio / 2 busy median ratio |"
+        rule += "---:|"
+    lines = [head, rule]
+    for name, quiet in result["loads"]["0"].items():
+        one, two = result["loads"]["1"][name], result["loads"]["2"][name]
+        line = (f"| {name} | {quiet['median_ms']:.3g} / {quiet['p95_ms']:.3g} | {one['p95_ms']:.3g} "
+                f"({one['p95_ratio']:.2f}) | {two['median_ms']:.3g} ({two['median_ratio']:.2f}) |")
+        if before is not None and name in before["loads"]["1"]:
+            b1, b2 = before["loads"]["1"][name], before["loads"]["2"][name]
+            line += f" {b1['p95_ratio']:.2f} / {b2['median_ratio']:.2f} |"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2, help="the predictor's threads (the engine: Numba's default)")
     ap.add_argument("--reps", type=int, default=30)
     ap.add_argument("--quick", action="store_true", help="N <= 200 and 10 reps (a smoke run)")
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--table", metavar="JSON", help="only print the table of a saved result")
+    ap.add_argument("--before", metavar="JSON", help="with --table: a saved result to compare the ratios with")
     args = ap.parse_args(argv)
+    if args.table:
+        before = json.loads(Path(args.before).read_text()) if args.before else None
+        print(markdown(json.loads(Path(args.table).read_text()), before), end="")
+        return 0
     engine_sizes = ENGINE_SIZES[:3] if args.quick else ENGINE_SIZES
     predictor_sizes = PREDICTOR_SIZES[:2] if args.quick else PREDICTOR_SIZES
     result = run(args.threads, 10 if args.quick else args.reps, engine_sizes, predictor_sizes)
@@ -152,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "shared_cpu.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     _picture(result, out / "shared_cpu.png")
+    (out / "shared_cpu.md").write_text(f"{result['machine']}; {result['threads']} threads; {result['reps']} "
+                                       f"calls a row\n\n" + markdown(result), encoding="utf-8")
     print(f"{out / 'shared_cpu.json'}, {out / 'shared_cpu.png'}")
     return 0
 
