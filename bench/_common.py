@@ -47,3 +47,19 @@ def save_log_log(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, **ti
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def crowd_room(n: int):
+    """The engine benchmark's room (`sfm.benchmark_room.counterflow_scene`, pillars and walls) with ``n``
+    people under the crowd preset: ``(state, obstacles, params)``."""
+    import numpy as np
+
+    import sfm
+    from sfm.benchmark_room import counterflow_scene
+
+    params = sfm.Params.crowd()
+    sc = counterflow_scene(n, obstacles=True, seed=0)
+    obstacles = sfm.Obstacles.from_geometries([*sc.pillars, *sc.walls])
+    state = sfm.State.create(np.array(sc.positions), np.array(sc.goals), desired_speed=sc.desired_speed,
+                             params=params)
+    return state, obstacles, params

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from bench._common import RESULTS, machine
+from bench._common import RESULTS, crowd_room, machine
 
 SIZES = (20, 200, 500, 1000, 2000, 5000, 10_000)
 
@@ -25,15 +25,10 @@ def main() -> None:
 
     import sfm
     from sfm._threads import PARALLEL_MIN
-    from sfm.benchmark_room import counterflow_scene
 
-    params = sfm.Params.crowd()
     rows = {}
     for n in SIZES:
-        sc = counterflow_scene(n, obstacles=True, seed=0)
-        obstacles = sfm.Obstacles.from_geometries([*sc.pillars, *sc.walls])
-        state = sfm.State.create(np.array(sc.positions), np.array(sc.goals), desired_speed=sc.desired_speed,
-                                 params=params)
+        state, obstacles, params = crowd_room(n)
         calls = {
             "step": lambda t: sfm.step(state, obstacles=obstacles, params=params, threads=t),
             "compute_forces": lambda t: sfm.compute_forces(state.positions, state.velocities, state.goals,

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench._common import RESULTS, machine
+from bench._common import RESULTS, crowd_room, machine
 
 ENGINE_SIZES = (3, 20, 200, 2_000, 10_000)
 PREDICTOR_SIZES = (5, 20, 100)
@@ -45,15 +45,10 @@ def _stats(seconds: list[float]) -> dict:
 
 def _engine_rows(sizes, reps: int) -> dict:
     import sfm
-    from sfm.benchmark_room import counterflow_scene
 
-    params = sfm.Params.crowd()
     rows = {}
     for n in sizes:
-        sc = counterflow_scene(n, obstacles=True, seed=0)
-        obstacles = sfm.Obstacles.from_geometries([*sc.pillars, *sc.walls])
-        state = sfm.State.create(np.array(sc.positions), np.array(sc.goals), desired_speed=sc.desired_speed,
-                                 params=params)
+        state, obstacles, params = crowd_room(n)
         for _ in range(3):  # warm-up: kernels loaded, caches filled
             sfm.step(state, obstacles=obstacles, params=params)
             sfm.compute_forces(state.positions, state.velocities, state.goals, obstacles=obstacles, params=params)

@@ -58,10 +58,12 @@ class Crowds:
         dt: s, the step.
         visible: whether the humans see (and touch) the robots.
         robot_radius: m.
+        threads: the engine's threads per step (`sfm.step`'s).
     """
 
     def __init__(self, scenario: Scenario, worlds: int, robots: int = 1, *, humans: int | None = None,
-                 dt: float = 0.25, visible: bool = True, robot_radius: float = ROBOT_RADIUS) -> None:
+                 dt: float = 0.25, visible: bool = True, robot_radius: float = ROBOT_RADIUS,
+                 threads: int | None = None) -> None:
         self.scenario = scenario
         self.n_worlds = int(worlds)
         self.n_robots = int(robots)
@@ -69,6 +71,7 @@ class Crowds:
         self.dt = float(dt)
         self.visible = bool(visible)
         self.robot_radius = float(robot_radius)
+        self.threads = threads
         self.params = sfm.Params.crowd()
         self.obstacles = sfm.Obstacles.from_geometries(scenario.walls, merge=True) if scenario.walls else None
         self._walls = shapely.union_all(scenario.walls) if scenario.walls else None
@@ -148,7 +151,7 @@ class Crowds:
                 state = sfm.State(positions=start_h, velocities=self.human_vel, goals=self.human_goal,
                                   kinds=self._kinds[:H], desired_speed=self.human_speed, ids=self._ids[:H],
                                   radius=self.human_radius, worlds=self.human_world)
-            state = sfm.step(state, self.dt, obstacles=self.obstacles, params=self.params)
+            state = sfm.step(state, self.dt, obstacles=self.obstacles, params=self.params, threads=self.threads)
             self.human_pos = state.positions[:H]
             self.human_vel = state.velocities[:H]
         self.robot_pos = moved_r

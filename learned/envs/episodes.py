@@ -89,6 +89,8 @@ class EnvConfig:
         predictor: the shipped weights the predictions use (None: the ETH/UCY scene's own, else ``"zara1"``).
         robot_radius, robot_speed: m and m/s (CrowdNav's 0.3 and 1).
         reward: the reward's terms.
+        threads: the engine's threads per step (`sfm.step`'s ``threads``; None: one thread below 500 agents,
+            Numba's count from there). One environment process per core wants 1.
     """
 
     scenario: str = "circle_crossing"
@@ -106,6 +108,7 @@ class EnvConfig:
     robot_radius: float = ROBOT_RADIUS
     robot_speed: float = ROBOT_SPEED
     reward: Reward = field(default_factory=Reward)
+    threads: int | None = None
 
     def __post_init__(self) -> None:
         scenario(self.scenario)  # raises on an unknown name
@@ -125,6 +128,9 @@ class EnvConfig:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if self.time_limit is not None and not (math.isfinite(self.time_limit) and self.time_limit > 0):
             raise ValueError(f"time_limit must be a positive number of seconds or None, got {self.time_limit!r}")
+        if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
+                                         or self.threads < 1):
+            raise ValueError(f"threads must be a positive int or None, got {self.threads!r}")
         if not isinstance(self.reward, Reward):
             raise ValueError(f"reward must be a learned.envs.Reward, got {type(self.reward).__name__}")
 
@@ -178,7 +184,7 @@ class Episodes:
     def __init__(self, config: EnvConfig, worlds: int = 1, robots: int = 1) -> None:
         self.config = config
         self.crowds = Crowds(scenario(config.scenario), worlds, robots, humans=config.n_humans, dt=config.dt,
-                             visible=config.visible, robot_radius=config.robot_radius)
+                             visible=config.visible, robot_radius=config.robot_radius, threads=config.threads)
         self.n_worlds, self.n_robots = int(worlds), int(robots)
         self.K = config.k_observed(robots)
         self.observation_space, self.action_space = spaces(config, robots)

@@ -49,3 +49,16 @@ def test_vector_render_gives_one_frame_per_environment():
     vec.reset(seed=0)
     frames = vec.render()
     assert len(frames) == 2 and frames[0].shape == frames[1].shape and frames[0].dtype == np.uint8
+
+
+def test_the_engine_thread_count_changes_nothing():
+    runs = []
+    for threads in (1, 2):
+        vec = CrowdNavVectorEnv(60, humans=10, threads=threads)  # 660 agents: parallel by default
+        obs, _ = vec.reset(seed=4)
+        for _ in range(10):
+            obs, *_ = vec.step(np.full((60, 2), 0.5, np.float32))
+        runs.append(obs["humans"])
+    assert np.array_equal(runs[0], runs[1])
+    with pytest.raises(ValueError, match="threads"):
+        CrowdNavVectorEnv(2, threads=0)
