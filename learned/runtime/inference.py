@@ -377,7 +377,7 @@ def _map(pool: ThreadPoolExecutor | None, fn, items: Sequence) -> list:
     The calling thread works too, and every thread takes the next item nobody has taken yet, so nothing
     waits for a worker the OS has not scheduled: on a core shared with another busy process a pool worker
     can sit descheduled for a whole time slice, and a plain ``pool.map`` would wait that long for its share
-    (a 20-person frame went from 47 to 204 ms p95 beside one busy process). A helper that has not started
+    (bench/shared_cpu.py). A helper that has not started
     when the work is done is cancelled; only an item already in a worker's hands is waited for. Every thread
     runs torch single-threaded: the parallelism is across items, and an OpenMP team per thread would
     oversubscribe the cores."""
