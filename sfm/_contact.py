@@ -176,8 +176,8 @@ def contact_substeps(
                 py = x[p, 1] + vy * h
                 if hold and near_wall:
                     px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
-                                           shape_of_chain, shape_bbox, wall_start[p], wall_start[p + 1],
-                                           wall_chain, wall_segment)
+                                           shape_of_chain, shape_bbox, shape_solid, wall_start[p],
+                                           wall_start[p + 1], wall_chain, wall_segment)
                 x_new[p, 0] = px
                 x_new[p, 1] = py
                 v_new[p, 0] = vx
@@ -332,10 +332,14 @@ def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_
 
 
 @njit(cache=True)
-def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, w0, w1,
-          wall_chain, wall_segment):
+def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
+          w0, w1, wall_chain, wall_segment):
     """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses none of the agent's listed boundary
-    segments (`wall_lists`), and the velocity without its component into the first segment crossed."""
+    segments (`wall_lists`) into an obstacle, and the velocity without its component into the first segment
+    crossed. A move out of a solid shape is let through: an agent inside one (a tracker's error, a spawn in
+    the wrong place) leaves it under the obstacle force instead of staying in for good. Polygons are
+    oriented (exterior counter-clockwise, holes clockwise: `sfm.Obstacles.from_geometries`), so the solid
+    lies to the left of every segment of a solid shape's rings."""
     mx0 = min(x0, x1)
     mx1 = max(x0, x1)
     my0 = min(y0, y1)
@@ -359,6 +363,8 @@ def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_
         side1 = ex * (y1 - ay) - ey * (x1 - ax)
         if side0 == 0.0 or (side0 > 0.0) == (side1 > 0.0) and side1 != 0.0:
             continue  # starts on the line, or ends strictly on the side it started
+        if shape_solid[s] and side0 > 0.0:
+            continue  # from the solid side out: leaving an obstacle is never blocked
         # Where the move meets the segment's line, and whether that point is on the segment.
         t = side0 / (side0 - side1)
         cx = x0 + t * ddx

@@ -225,3 +225,21 @@ def obstacle_forces(
             for b in range(m_bins):
                 out_bins[p, b, 0] = acc[b, 0]
                 out_bins[p, b, 1] = acc[b, 1]
+
+
+@njit(cache=True)
+def inside_solid(points, vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox):
+    """``[N]`` bool: the points ``[N, 2]`` strictly inside a solid shape (even-odd rule over its rings)."""
+    out = np.zeros(points.shape[0], np.bool_)
+    for i in range(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        for s in range(shape_solid.shape[0]):
+            if not shape_solid[s]:
+                continue
+            if px < shape_bbox[s, 0] or px > shape_bbox[s, 2] or py < shape_bbox[s, 1] or py > shape_bbox[s, 3]:
+                continue
+            if _inside(px, py, vertices, chain_start, chain_closed, shape_start[s], shape_start[s + 1]):
+                out[i] = True
+                break
+    return out

@@ -190,6 +190,41 @@ class Obstacles:
     def __repr__(self) -> str:
         return f"Obstacles(shapes={self.n_shapes}, segments={self.n_segments})"
 
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """``[N]`` bool: which of the points ``[N, 2]`` (m) lie inside a solid shape (a polygon; walls hold
+        nobody). Agents there are a tracker's error or a misplaced spawn: `State.create` with ``obstacles=``
+        reports them, and `sfm.step` with walls that hold lets them out (docs/engine.md)."""
+        from sfm._obstacles import inside_solid
+
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        if not self.n_shapes or not len(pts):
+            return np.zeros(len(pts), bool)
+        return inside_solid(pts, *self.kernel_args())
+
+    def nearest_free(self, points: np.ndarray, clearance: float) -> np.ndarray:
+        """``[N, 2]``: each point moved out of the solid shape it is in, to ``clearance`` m beyond the nearest
+        point of that shape's boundary (points outside stay). A point that lands in another obstacle moves
+        again; ValueError when one is still inside after three moves."""
+        pts = np.array(points, dtype=np.float64).reshape(-1, 2)
+        solid = [g for g in self.geometries if isinstance(g, Polygon)]
+        if not solid:
+            return pts
+        union = shapely.union_all(solid)
+        boundary = union.boundary
+        for _ in range(3):
+            inside = self.contains(pts)
+            if not inside.any():
+                return pts
+            lines = shapely.shortest_line(shapely.points(pts[inside]), boundary)
+            near = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]  # the boundary end of each line
+            out = near - pts[inside]
+            length = np.maximum(np.hypot(out[:, 0], out[:, 1]), 1e-12)
+            pts[inside] = near + out / length[:, None] * clearance
+        if self.contains(pts).any():
+            rows = np.flatnonzero(self.contains(pts)).tolist()
+            raise ValueError(f"agents {rows} are inside an obstacle and no free point was found near them")
+        return pts
+
     def kernel_args(self) -> tuple:
         """``(vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox)``, the layout of the
         module docstring as `sfm._obstacles.obstacle_forces` takes it."""

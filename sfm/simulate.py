@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final, Literal
 
 import numpy as np
 from numba import njit
@@ -74,12 +74,22 @@ class State:
         time: float = 0.0,
         radius: float | np.ndarray | None = None,
         worlds: np.ndarray | None = None,
+        obstacles: Obstacles | None = None,
+        inside: Inside = "error",
     ) -> "State":
         """A validated state; velocities default to zero, desired speed to ``params.desired_speed``, radii
-        to ``params.body_radius``; ``worlds`` ``[N]`` non-negative ints (None: one world)."""
+        to ``params.body_radius``; ``worlds`` ``[N]`` non-negative ints (None: one world).
+
+        With ``obstacles``, agents whose centre lies inside a solid obstacle (`sfm.Obstacles.contains`) are
+        handled as ``inside`` says: ``"error"`` (ValueError naming them), ``"move"`` (each moved to its radius
+        plus 1 cm beyond the nearest point of the obstacle's boundary, `sfm.Obstacles.nearest_free`) or
+        ``"keep"`` (left where they are: `step`'s obstacle force pushes them out, and walls that hold let
+        them leave)."""
         params = DEFAULT_PARAMS if params is None else params
         pos = _validate.points("positions", positions)
         n = len(pos)
+        if obstacles is not None:
+            pos = _placed(pos, obstacles, inside, _validate.per_agent("radius", radius, n, params.body_radius))
         vel = np.zeros((n, 2)) if velocities is None else _validate.points("velocities", velocities, n)
         return cls(
             positions=pos,
@@ -171,6 +181,30 @@ class State:
         if routes is None:
             return replace(self, routes=None)
         return routes.advance(self)
+
+
+Inside = Literal["error", "move", "keep"]
+_INSIDE: Final = ("error", "move", "keep")
+
+
+def _placed(positions: np.ndarray, obstacles: Obstacles, inside: str, radius: np.ndarray) -> np.ndarray:
+    """`State.create`'s positions after its ``inside`` rule."""
+    if inside not in _INSIDE:
+        raise ValueError(f"inside must be one of {_INSIDE}, got {inside!r}")
+    if not isinstance(obstacles, Obstacles):
+        raise ValueError(f"obstacles must be an sfm.Obstacles, got {type(obstacles).__name__}")
+    hit = obstacles.contains(positions)
+    if not hit.any() or inside == "keep":
+        return positions
+    rows = np.flatnonzero(hit)
+    if inside == "error":
+        shown = ", ".join(str(r) for r in rows[:10]) + (" ..." if len(rows) > 10 else "")
+        raise ValueError(f"{len(rows)} agent(s) inside an obstacle (rows {shown}); pass inside='move' to move "
+                         "them out or inside='keep' to let the steps push them out")
+    out = positions.copy()
+    for r in rows:  # one at a time: each with its own clearance
+        out[r] = obstacles.nearest_free(positions[r:r + 1], float(radius[r]) + 0.01)[0]
+    return out
 
 
 def integrate(state: State, forces: Forces, dt: float, params: Params | None = None) -> State:
