@@ -160,7 +160,7 @@ class Crowds:
         closest = self._closest(start_h, start_r)
         to_goal = np.hypot(*(self.robot_pos - self.robot_goal).transpose(2, 0, 1))
         return Step(closest=closest, hit_human=closest < 0.0, hit_wall=self._hit_wall(start_r),
-                    hit_robot=self._hit_robot(), reached=to_goal < self.robot_radius)
+                    hit_robot=self._hit_robot(start_r), reached=to_goal < self.robot_radius)
 
     def _closest(self, start_h: np.ndarray, start_r: np.ndarray) -> np.ndarray:
         """``[B, R]`` smallest gap to a human over the step's straight motions (inf without humans)."""
@@ -185,13 +185,18 @@ class Crowds:
             hit |= shapely.contains_xy(self._solid, *self.robot_pos.reshape(-1, 2).T)
         return hit.reshape(self.n_worlds, self.n_robots)
 
-    def _hit_robot(self) -> np.ndarray:
-        """``[B, R]`` whether a robot ends the step closer than two radii to another of its world."""
-        if self.n_robots < 2:
-            return np.zeros((self.n_worlds, self.n_robots), bool)
-        d = np.hypot(*(self.robot_pos[:, :, None] - self.robot_pos[:, None]).transpose(3, 0, 1, 2))
-        d[:, np.arange(self.n_robots), np.arange(self.n_robots)] = np.inf
-        return d.min(-1) < 2 * self.robot_radius
+    def _hit_robot(self, start_r: np.ndarray) -> np.ndarray:
+        """``[B, R]`` whether a robot came closer than two radii to another of its world during the step (the
+        closest point of their straight motions, as for the humans)."""
+        R = self.n_robots
+        if R < 2:
+            return np.zeros((self.n_worlds, R), bool)
+        p0 = start_r[:, None] - start_r[:, :, None]  # [B, R, R, 2]: robot j relative to robot i
+        d = (self.robot_pos[:, None] - self.robot_pos[:, :, None]) - p0
+        t = np.clip(-(p0 * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
+        dist = np.hypot(*(p0 + t[..., None] * d).transpose(3, 0, 1, 2))
+        dist[:, np.arange(R), np.arange(R)] = np.inf
+        return dist.min(-1) < 2 * self.robot_radius
 
     # -------------------------------------------------------------------------------------- reading
     def wall_distance(self) -> np.ndarray:

@@ -32,7 +32,7 @@ class CrowdNavEnv(gymnasium.Env):
         self.episodes = Episodes(self.config, 1, 1)
         self.observation_space = self.episodes.observation_space
         self.action_space = self.episodes.action_space
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.dt)}
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / self.config.dt))}
         self._needs_reset = True
         self._window = None
         self._last_obs: dict | None = None

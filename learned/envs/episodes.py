@@ -16,13 +16,16 @@ robot, axes of the world):
   axis, at most ``scan_range``.
 * ``predictions`` ``[K, S, 12, 2]`` (``predictions = S > 0``): S SoFGAN samples of each of the K rows' next
   12 positions (0.4 s apart), relative to the robot's position now; zeros for robots, empty rows and people
-  not yet predicted (fewer than two observations). Made by `learned.OnlinePredictor` fed every step.
+  not yet predicted (fewer than two observations). Made by `learned.OnlinePredictor` fed every step and
+  seeded by the episode's generator: the latest prediction, made at the last 0.4 s grid time (up to 0.35 s
+  before now with dt 0.25 s), so its first point is 0.05-0.4 s ahead.
 
 **Reward** (`Reward`, CrowdNav's by default): ``success`` on reaching the goal, ``collision`` on touching a
 human, a wall or another robot, ``timeout`` at the time limit, else ``(gap - discomfort) · factor · dt`` while
 the closest gap during the step is below ``discomfort`` (plus, if asked, ``progress`` × the step's approach
-to the goal). A collision or the goal ends the episode
-(``terminated``); the time limit truncates it (``truncated``).
+to the goal). A collision or the goal ends the episode (``terminated``); the time limit truncates it
+(``truncated``) after the step that reaches it, and a goal or a collision on that step counts as such
+(CrowdNav checks the time-out first, against ``time_limit - 1`` s).
 
 **Metrics** (`info`, every step; final at the episode's end): ``success``, ``collision`` (and which:
 ``collision_human``, ``collision_wall``, ``collision_robot``), ``timeout``, ``is_success`` (for
@@ -50,9 +53,11 @@ LIMIT: Final = 1e3  # m, m/s: the observation boxes' bounds (far beyond any scen
 
 @dataclass(frozen=True)
 class Reward:
-    """CrowdNav's reward (``crowd_sim.py``): its defaults, plus an optional potential-based progress term
-    (``progress`` × the metres the robot came closer to its goal in the step; Ng, Harada & Russell 1999: it
-    leaves the optimal policy unchanged, and PPO from scratch does not find the goal without it)."""
+    """CrowdNav's reward (``crowd_sim.py``): its defaults, plus an optional progress term, ``progress`` × the
+    metres the robot came closer to its goal in the step, on every step: the difference of a potential (the
+    distance to the goal; Ng, Harada & Russell 1999) with γ = 1, so it leaves the optimal policy of an
+    undiscounted return unchanged and nearly so at PPO's γ = 0.99. PPO from scratch does not find the goal
+    without it."""
 
     success: float = 1.0
     collision: float = -0.25
@@ -82,7 +87,8 @@ class EnvConfig:
         visible: whether the humans see the robot (CrowdNav's invisible robot: False).
         dt: s, the step (CrowdNav's 0.25).
         time_limit: s (None: the scenario's; CrowdNav's 25 s for its two).
-        observed: K, the others observed (None: the scenario's humans, at most 10; plus the other robots).
+        observed: K, the others observed (None: the scenario's humans, at most 10, plus the other robots; a
+            number: K rows in all, humans and other robots by distance).
         scan_beams: beams of the wall scan (None: 36 in scenes with walls, 0 without); 0: no scan.
         scan_range: m.
         predictions: S SoFGAN samples per observed person in the observation; 0: none (no torch needed).
@@ -120,14 +126,15 @@ class EnvConfig:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 0):
                 raise ValueError(f"{name} must be a non-negative int or None, got {v!r}")
-        if not isinstance(self.predictions, int | np.integer) or self.predictions < 0:
+        if isinstance(self.predictions, bool) or not isinstance(self.predictions, int | np.integer) \
+                or self.predictions < 0:
             raise ValueError(f"predictions must be a non-negative int, got {self.predictions!r}")
-        for name in ("dt", "scan_range", "robot_radius", "robot_speed"):
+        for name in ("dt", "scan_range", "robot_radius", "robot_speed", "time_limit"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            if name == "time_limit" and v is None:
+                continue
+            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if self.time_limit is not None and not (math.isfinite(self.time_limit) and self.time_limit > 0):
-            raise ValueError(f"time_limit must be a positive number of seconds or None, got {self.time_limit!r}")
         if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
                                          or self.threads < 1):
             raise ValueError(f"threads must be a positive int or None, got {self.threads!r}")
@@ -204,8 +211,9 @@ class Episodes:
             self._beam = np.stack([np.cos(a), np.sin(a)], 1)
             self._segments = _wall_segments(self.crowds.scenario.walls)
         self._online: list | None = None
+        self._predictor = None
         if config.predictions:
-            self._online = [self._make_online() for _ in range(B)]
+            self._online = [None] * B
 
     # ------------------------------------------------------------------------------------------ reset
     def reset(self, which: np.ndarray, rngs: list[np.random.Generator]) -> None:
@@ -223,8 +231,8 @@ class Episodes:
         self.outcome[which] = 0
         self.hit[which] = False
         if self._online is not None:
-            for w in which:
-                self._online[w].reset()
+            for w, rng in zip(which, rngs):  # a fresh stream per episode, seeded by its generator
+                self._online[w] = self._make_online(int(rng.integers(2**63)))
                 self._feed(w)
 
     # ------------------------------------------------------------------------------------------- step
@@ -242,10 +250,12 @@ class Episodes:
             if a.size and (a.min() < 0 or a.max() >= n):
                 raise ValueError(f"discrete actions must be in [0, {n}), got {a.min()}..{a.max()}")
             return a.astype(np.int64)
-        a = np.asarray(actions, dtype=np.float64) if not isinstance(actions, np.ndarray) else actions
+        a = np.asarray(actions)
         if a.shape != (*shape, 2):
-            raise ValueError(f"box actions must have shape {(*shape, 2)}, got {np.shape(actions)}")
-        if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
+            raise ValueError(f"box actions must have shape {(*shape, 2)}, got {a.shape}")
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)) or a.dtype == bool:
+            raise ValueError(f"box actions must be real numbers, got dtype {a.dtype}")
+        if not np.all(np.isfinite(a)):
             raise ValueError("actions hold NaN or inf")
         return np.clip(a.astype(np.float64), -1.0, 1.0)
 
@@ -269,12 +279,12 @@ class Episodes:
         timed_out = time >= cfg.limit - 1e-9  # [B]
         rw = cfg.reward
         reward = np.where(closest < rw.discomfort, (closest - rw.discomfort) * rw.discomfort_factor * cfg.dt, 0.0)
-        if rw.progress:
-            after = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
-            reward = reward + rw.progress * (before - after)
         reward = np.where(reached, rw.success, np.where(collided, rw.collision, reward))
         still = self.active & ~collided & ~reached
         reward = np.where(still & timed_out[:, None], rw.timeout, reward)
+        if rw.progress:  # on every step, the last one included
+            after = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
+            reward = reward + rw.progress * (before - after)
         reward = np.where(self.active, reward, 0.0)
         self.hit |= np.stack([happened.hit_human, happened.hit_wall, happened.hit_robot], -1) & collided[..., None]
         self.outcome[reached] = 1
@@ -353,17 +363,18 @@ class Episodes:
         }
 
     # ------------------------------------------------------------------------------------ predictions
-    def _make_online(self):
+    def _make_online(self, seed: int):
         import sfm
         from learned.runtime.online import OnlinePredictor
         from learned.runtime.predictor import Predictor
 
         cfg = self.config
-        name = cfg.predictor or (cfg.scenario if cfg.scenario in ETH_UCY else "zara1")
-        predictor = Predictor.from_pretrained(name, threads=1)
+        if self._predictor is None:
+            name = cfg.predictor or (cfg.scenario if cfg.scenario in ETH_UCY else "zara1")
+            self._predictor = Predictor.from_pretrained(name, threads=1)
         walls = self.crowds.obstacles
-        return OnlinePredictor(predictor, obstacles=walls if walls is not None else sfm.Obstacles.empty(),
-                               samples=cfg.predictions, seed=0)
+        return OnlinePredictor(self._predictor, obstacles=walls if walls is not None else sfm.Obstacles.empty(),
+                               samples=cfg.predictions, seed=seed)
 
     def _feed(self, w: int) -> None:
         """World ``w``'s humans and robots of now to its predictor."""

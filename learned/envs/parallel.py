@@ -3,7 +3,8 @@
 Agents ``robot_0 .. robot_{R-1}`` share one world of `learned.envs.episodes` (observations, rewards and
 metrics as in the single-robot environment; each robot's ``humans`` table holds the other robots too, marked
 in its last column). A robot that arrives or collides leaves ``agents`` and stands where it stopped; the
-episode ends for everyone at the time limit or when no robot is left.
+episode ends for everyone at the time limit or when no robot is left. A live robot that gets no action in a
+step stands still in it.
 """
 from __future__ import annotations
 

@@ -5,8 +5,8 @@
   up to ``v_pref`` (index ``1 + 5 · direction + speed``).
 * ``"unicycle"``: the action is a speed and a turn; the robot turns first, then moves along its new heading
   (CrowdNav's ``ActionRot``). Box actions: ``a[0] ∈ [-1, 1]`` → speed ``(a[0] + 1) / 2 · v_pref``, ``a[1]`` →
-  turn ``a[1] · π/3`` in the step (CrowdNav's rotation constraint); discrete: stop, then 16 turns evenly in
-  ``[-π/3, π/3]`` × the 5 speeds.
+  turn ``a[1] · π/4`` in the step; discrete: stop, then 16 turns evenly in ``[-π/4, π/4]`` × the 5 speeds
+  (CrowdNav's ``CADRL.build_action_space`` for a non-holonomic robot).
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ KINEMATICS: Final = ("holonomic", "unicycle")
 ACTION_KINDS: Final = ("box", "discrete")
 SPEEDS: Final = 5
 DIRECTIONS: Final = 16
-MAX_TURN: Final = math.pi / 3  # rad per step, CrowdNav's rotation constraint
+MAX_TURN: Final = math.pi / 4  # rad per step, CrowdNav's non-holonomic rotations (cadrl.py)
 
 
 def speed_samples(v_pref: float) -> np.ndarray:

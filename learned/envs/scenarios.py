@@ -115,11 +115,14 @@ CROWDNAV_RADIUS: Final = 0.3  # m, humans and robot
 CROWDNAV_SPEED: Final = 1.0  # m/s
 
 
-def _circle_robots(robots: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _circle_robots(robots: int, radius: float, gap: float) -> tuple[np.ndarray, np.ndarray]:
     """Robot i on the circle at angle -90° + 180° i / R, heading for the opposite point (robot 0: CrowdNav's
-    (0, -r) to (0, r))."""
+    (0, -r) to (0, r)); ValueError when R robots on half the circle would be closer than ``gap``."""
     angle = -math.pi / 2 + math.pi * np.arange(robots) / max(robots, 1)
     start = radius * np.stack([np.cos(angle), np.sin(angle)], 1)
+    if robots > 1 and 2 * radius * math.sin(math.pi / (2 * robots)) < gap:
+        fit = int(math.pi / (2 * math.asin(min(1.0, gap / (2 * radius)))))
+        raise ValueError(f"{robots} robots do not fit the circle {gap:g} m apart; at most {fit}")
     return start, -start
 
 
@@ -127,7 +130,8 @@ def circle_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
                     radius: float = 4.0) -> Layout:
     """CrowdNav's circle crossing: each human at a random angle on the circle, moved by up to ±0.5 m (half
     the preferred speed) in x and y, heading for the point opposite its start."""
-    robot_start, robot_goal = _circle_robots(robots, radius)
+    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
+    robot_start, robot_goal = _circle_robots(robots, radius, gap)
 
     def draw():
         angle = rng.uniform(0.0, 2 * math.pi)
@@ -135,7 +139,6 @@ def circle_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
         start = radius * np.array([math.cos(angle), math.sin(angle)]) + noise
         return start, -start
 
-    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
     start, goal, _ = place_apart(draw, humans, gap, robot_start, robot_goal, "humans")
     return _crowdnav_layout(start, goal, robot_start, robot_goal)
 
@@ -144,7 +147,8 @@ def square_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
                     width: float = 10.0) -> Layout:
     """CrowdNav's square crossing: each human starts at a random point of one half (left or right) of a
     ``width`` square and walks to a random point of the other half."""
-    robot_start, robot_goal = _circle_robots(robots, 4.0)
+    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
+    robot_start, robot_goal = _circle_robots(robots, 4.0, gap)
 
     def draw():
         sign = 1.0 if rng.random() > 0.5 else -1.0
@@ -152,7 +156,6 @@ def square_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
         goal = np.array([rng.random() * width * 0.5 * sign, (rng.random() - 0.5) * width])
         return start, goal
 
-    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
     start, goal, _ = place_apart(draw, humans, gap, robot_start, robot_goal, "humans")
     return _crowdnav_layout(start, goal, robot_start, robot_goal)
 
@@ -258,15 +261,16 @@ def _room_walls():
 
 
 # ----------------------------------------------------------------------------------------- ETH/UCY
+ROBOT_MARGIN: Final = 0.05  # m: a robot's recorded walk keeps its radius plus this from the map
 RECORDED_SPEEDS: Final = (0.5, 1.8)  # m/s: a recorded person's mean speed, clipped to this range
 MIN_TRACK: Final = 2.0  # m: shorter recorded walks (people standing) are not drawn
 
 
 @functools.lru_cache(maxsize=8)
-def recorded_walks(scene: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The recorded people of ``scene`` an episode can use: ``(start [W, 2], end [W, 2], speed [W])`` (the median
-    speed, clipped to `RECORDED_SPEEDS`) of
-    every track of the scene that walks at least `MIN_TRACK` m and whose straight line from start to end keeps
+def recorded_walks(scene: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The recorded people of ``scene`` an episode can use: ``(start [W, 2], end [W, 2], speed [W], clearance
+    [W])`` (the median speed, clipped to `RECORDED_SPEEDS`; the line's distance to the map, m) of every track
+    of the scene that walks at least `MIN_TRACK` m and whose straight line from start to end keeps
     `CROWD_RADIUS` from the scene map."""
     from learned.protocol.data import DT
     from learned.protocol.scenes import read_wkt, obstacle_file, scene_tracks
@@ -278,8 +282,9 @@ def recorded_walks(scene: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # The median step: robust to the frames a track misses (a gap is one long step).
     speed = np.array([np.median(np.hypot(*np.diff(t, axis=0).T)) for t in tracks]) / DT
     lines = shapely.linestrings(np.stack([start, end], 1))
-    keep = (np.hypot(*(end - start).T) >= MIN_TRACK) & (shapely.distance(lines, walls) >= CROWD_RADIUS)
-    return start[keep], end[keep], np.clip(speed[keep], *RECORDED_SPEEDS)
+    clearance = shapely.distance(lines, walls)
+    keep = (np.hypot(*(end - start).T) >= MIN_TRACK) & (clearance >= CROWD_RADIUS)
+    return start[keep], end[keep], np.clip(speed[keep], *RECORDED_SPEEDS), clearance[keep]
 
 
 def recorded(scene: str) -> Placer:
@@ -287,23 +292,26 @@ def recorded(scene: str) -> Placer:
     replacement. A robot starts where its recorded person entered; a human starts at a random point of the
     first half of its person's line from entry to exit (recorded people enter through a few doorways, so
     starting everybody at once on the entries would stack them there). Humans' goals need only be a body
-    apart."""
+    apart. A robot takes only walks whose line keeps its radius plus `ROBOT_MARGIN` from the map."""
     def place(rng, humans, robots, robot_radius) -> Layout:
-        start, end, speed = recorded_walks(scene)
+        start, end, speed, clearance = recorded_walks(scene)
         order = iter(rng.permutation(len(start)))
         drawn: list[int] = []
+        far: float = 0.0  # the clearance a drawn walk needs
 
         def draw(along: float):
-            i = next(order, None)
-            if i is None:
-                raise ValueError(f"{scene} has {len(start)} usable recorded walks; {humans + robots} agents "
-                                 "do not fit them")
-            drawn.append(i)
-            return start[i] + rng.uniform(0.0, along) * (end[i] - start[i]), end[i]
+            for i in order:
+                if clearance[i] >= far:
+                    drawn.append(i)
+                    return start[i] + rng.uniform(0.0, along) * (end[i] - start[i]), end[i]
+            raise ValueError(f"{scene} has {len(start)} usable recorded walks; {humans + robots} agents "
+                             "do not fit them")
 
         gap = 2 * max(CROWD_RADIUS, robot_radius) + DISCOMFORT
+        far = robot_radius + ROBOT_MARGIN  # a robot's walk keeps its own body off the map
         robot_start, robot_goal, _ = place_apart(lambda: draw(0.0), robots, gap, np.empty((0, 2)),
                                                  np.empty((0, 2)), "robots")
+        far = 0.0
         drawn.clear()
         h_start, h_goal, accepted = place_apart(lambda: draw(0.5), humans, gap, robot_start, robot_goal, "humans",
                                                 goal_gap=2 * CROWD_RADIUS + 0.05)
@@ -320,7 +328,7 @@ def _scene_walls(scene: str) -> tuple:
 
 
 def _scene_bounds(scene: str) -> tuple[float, float, float, float]:
-    start, end, _ = recorded_walks(scene)
+    start, end, _, _ = recorded_walks(scene)
     both = np.concatenate([start, end])
     lo, hi = both.min(0) - 1.0, both.max(0) + 1.0
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))

@@ -4,7 +4,8 @@
 The B episodes are independent worlds of one `sfm.step` (`learned.envs.crowd`), so a batch costs about one
 large step instead of B small ones. It behaves as Gymnasium's ``SyncVectorEnv`` of B `CrowdNavEnv`
 (tests/envs/test_vector.py compares them step by step): ``reset(seed=s)`` seeds environment i with ``s + i``
-(or takes a list of seeds), autoreset is Gymnasium's default ``next-step`` mode (the step after an episode
+(or takes a list of seeds), ``options={"reset_mask": mask}`` resets only the environments ``mask`` [B] selects
+(as Gymnasium's own vector envs), autoreset is Gymnasium's default ``next-step`` mode (the step after an episode
 ended resets that environment, ignores its action and returns reward 0), and ``info`` holds each metric as
 an array ``[B]`` with its ``_name`` mask.
 """
@@ -46,7 +47,7 @@ class CrowdNavVectorEnv(VectorEnv):
         self.single_action_space = self.episodes.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.dt)}
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / self.config.dt))}
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._autoreset = np.zeros(self.num_envs, bool)
         self._started = False
@@ -61,11 +62,20 @@ class CrowdNavVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"reset got {len(seeds)} seeds for {self.num_envs} environments")
-        for i, s in enumerate(seeds):
-            if s is not None or not self._started:
-                self._rngs[i] = seeding.np_random(s)[0]
-        self.episodes.reset(np.arange(self.num_envs), self._rngs)
-        self._autoreset[:] = False
+        mask = np.ones(self.num_envs, bool)
+        if options and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"])
+            if mask.shape != (self.num_envs,) or mask.dtype != bool:
+                raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), got "
+                                 f"{mask.dtype} {mask.shape}")
+            if not self._started and not mask.all():
+                raise gymnasium.error.ResetNeeded("the first reset must reset every environment")
+        which = np.flatnonzero(mask)
+        for i in which:
+            if seeds[i] is not None or not self._started:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        self.episodes.reset(which, [self._rngs[i] for i in which])
+        self._autoreset[which] = False
         self._started = True
         return self._observation(), self._infos()
 

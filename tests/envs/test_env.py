@@ -111,7 +111,7 @@ def test_crowdnavs_discrete_actions():
     env.reset(seed=0)
     heading = env.unwrapped.episodes.heading[0, 0]
     env.step(80)  # fastest speed, the largest left turn
-    assert env.unwrapped.episodes.heading[0, 0] == pytest.approx(heading + math.pi / 3)
+    assert env.unwrapped.episodes.heading[0, 0] == pytest.approx(heading + math.pi / 4)
 
 
 @pytest.mark.parametrize("action, error", [
@@ -165,3 +165,14 @@ def test_the_progress_term_pays_the_metres_of_approach():
     assert env.step(np.array([1.0, 0.0]))[1] == pytest.approx(0.5 * (7.75 - np.hypot(7.75, 0.25)))
     with pytest.raises(ValueError, match="Reward.progress"):
         Reward(progress=float("nan"))
+
+
+def test_bool_numbers_and_non_numeric_actions_are_refused():
+    with pytest.raises(ValueError, match="time_limit must be a positive number"):
+        CrowdNavEnv(time_limit=True)
+    with pytest.raises(ValueError, match="predictions"):
+        CrowdNavEnv(predictions=True)
+    env = CrowdNavEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="real numbers"):
+        env.step(np.array([True, False]))

@@ -28,3 +28,17 @@ def test_robots_see_each_other_and_leave_when_they_are_done():
     assert env.agents == ["robot_1"] and rewards["robot_0"] == 1.0 and infos["robot_0"]["success"]
     with pytest.raises(ValueError, match="not in the episode"):
         env.step({"robot_0": np.zeros(2)})
+
+
+def test_robots_passing_through_each_other_within_a_step_collide():
+    env = CrowdNavParallelEnv(robots=2, humans=0)
+    env.reset(seed=0)
+    c = env.episodes.crowds
+    c.robot_pos[0] = [[-0.125, 0.0], [0.125, 0.55]]  # 0.604 m apart before and after the step, 0.55 m midway
+    _, _, terms, _, infos = env.step({"robot_0": np.array([1.0, 0.0]), "robot_1": np.array([-1.0, 0.0])})
+    assert terms["robot_0"] and infos["robot_0"]["collision_robot"] and infos["robot_1"]["collision_robot"]
+
+
+def test_too_many_robots_for_the_circle_is_a_clear_error():
+    with pytest.raises(ValueError, match="robots do not fit the circle"):
+        CrowdNavParallelEnv(robots=22, humans=0).reset(seed=0)

@@ -20,4 +20,16 @@ def test_predictions_follow_the_people_the_robot_observes():
     first = pred[:, :, 0]
     person = obs["humans"][:, None, :2]
     assert np.all(np.hypot(*(first - person).transpose(2, 0, 1)) < 1.0)
-    assert np.all(np.hypot(*(pred[:, :, -1] - person).transpose(2, 0, 1)) > 1.0)  # they walk at 1 m/s
+    moved = np.hypot(*(pred[:, :, -1] - person).transpose(2, 0, 1))  # [people, samples] m in 4.8 s
+    assert np.all(np.median(moved, axis=1) > 1.0)  # they walk at 1 m/s; a sample may stop early
+
+
+def test_predictions_are_seeded_by_the_episode():
+    def last(seed):
+        env = CrowdNavEnv(humans=2, predictions=2)
+        env.reset(seed=seed)
+        for _ in range(4):
+            obs, *_ = env.step(np.zeros(2, np.float32))
+        return obs["predictions"]
+
+    assert np.array_equal(last(1), last(1)) and not np.array_equal(last(1), last(2))

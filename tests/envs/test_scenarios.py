@@ -42,7 +42,7 @@ def test_circle_crossing_is_crowdnavs():
 
 
 def test_recorded_walks_keep_clear_of_the_scene_map():
-    start, end, speed = S.recorded_walks("zara1")
+    start, end, speed, clearance = S.recorded_walks("zara1")
     walls = shapely.union_all(S.scenario("zara1").walls)
     lines = shapely.linestrings(np.stack([start, end], 1))
     assert len(start) > 100 and shapely.distance(lines, walls).min() >= S.CROWD_RADIUS
@@ -54,3 +54,13 @@ def test_too_many_humans_and_unknown_names_are_clear_errors():
         S.scenario("circle_crossing").place(np.random.default_rng(0), 200, 1, 0.3)
     with pytest.raises(ValueError, match="unknown scenario 'mall'.*circle_crossing"):
         S.scenario("mall")
+
+
+@pytest.mark.parametrize("scene", S.ETH_UCY)
+def test_recorded_robots_start_clear_of_the_map(scene):
+    sc = S.scenario(scene)
+    walls = shapely.union_all(sc.walls)
+    for seed in range(40):
+        L = sc.place(np.random.default_rng(seed), sc.humans, 1, 0.3)
+        line = shapely.linestrings(np.stack([L.robot_start, L.robot_goal], 1))
+        assert shapely.distance(walls, line).min() >= 0.3 + S.ROBOT_MARGIN - 1e-9

@@ -62,3 +62,19 @@ def test_the_engine_thread_count_changes_nothing():
     assert np.array_equal(runs[0], runs[1])
     with pytest.raises(ValueError, match="threads"):
         CrowdNavVectorEnv(2, threads=0)
+
+
+def test_reset_mask_resets_only_the_chosen_environments():
+    vec = CrowdNavVectorEnv(3)
+    vec.reset(seed=0)
+    for _ in range(3):
+        vec.step(np.zeros((3, 2), np.float32))
+    before = vec.episodes.crowds.human_pos.copy()
+    vec.reset(options={"reset_mask": np.array([True, False, False])})
+    assert vec.episodes.steps.tolist() == [0, 3, 3]
+    c = vec.episodes.crowds
+    for w in (1, 2):  # the others keep their humans where they were
+        rows = c.padded[w][c.present[w]]
+        assert np.array_equal(c.human_pos[rows], before[5 * w:5 * w + 5])
+    with pytest.raises(ValueError, match="reset_mask"):
+        vec.reset(options={"reset_mask": np.array([1, 0, 0])})
