@@ -70,7 +70,7 @@ def latency(counts, sizes, reps: int, threads: int) -> list[dict]:
     from learned import Predictor
 
     predictor = Predictor.from_pretrained("zara1", threads=threads)
-    predictor.warmup()
+    predictor.warmup(large_scenes=True)  # the large rows run the parallel kernels: compile them untimed
     rows = []
     for n in sizes:
         history, obstacles = scene_history(n)

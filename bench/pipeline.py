@@ -118,7 +118,7 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str, 
     if decoder == "generator":
         predictor = Predictor(predictor.model, threads=threads, precision=precision)  # without its rollout
     t0 = time.perf_counter()
-    predictor.warmup()
+    predictor.warmup(large_scenes=True)  # the large rows run the parallel kernels: compile them untimed
     warmup_s = time.perf_counter() - t0
     rows = []
     for n in sizes:

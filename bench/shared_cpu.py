@@ -86,7 +86,7 @@ def run(threads: int, reps: int, engine_sizes, predictor_sizes) -> dict:
     from learned import Predictor
 
     predictor = Predictor.from_pretrained("zara1", threads=threads)
-    predictor.warmup()
+    predictor.warmup(large_scenes=True)  # the large rows run the parallel kernels: compile them untimed
     _engine_rows(engine_sizes[:1], 2)  # compile or load every engine kernel before the first timed row
     by_load = {}
     for load in LOADS:

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from sfm._obstacles import _inside, _n_segments, _param, _segment
+from sfm._threads import serial
 from sfm.neighbors import row_range
 
 _COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the left), never NaN
@@ -419,16 +420,17 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
         r_max = float(radius.max())
         v_max = float(max_speed.max())
         reach = _WALL_REACH_STEP * math.ceil((r_max + v_max * dt + 1e-6) / _WALL_REACH_STEP)
-        walls = wall_lists(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(), _chunks(n))
+        walls = serial(wall_lists)(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(),
+                                   _chunks(n))
     else:
         walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))
     out_pos = np.empty((n, 2))
     out_vel = np.empty((n, 2))
     if n:
-        contact_substeps(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
-                         np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
-                         *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
-                         params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
+        serial(contact_substeps)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social),
+                                 radius, np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
+                                 *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
+                                 params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 
@@ -475,10 +477,11 @@ def near_field(state, params, dt: float) -> NearField:
     window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
     # Short range: cells of the window's size.
     grid = CellGrid.build(state.positions, window, cell=window, worlds=compact_worlds(state.worlds))
-    pos_s, dir_s, radius_s = _lane_inputs(state.positions, state.goals, state.radius, grid.order, _chunks(n))
+    pos_s, dir_s, radius_s = serial(_lane_inputs)(state.positions, state.goals, state.radius, grid.order,
+                                                  _chunks(n))
     ahead = np.empty(n)
-    start, items = near_scan(pos_s, dir_s, radius_s, *grid.kernel_args(), touch * touch, lane_cutoff, lanes,
-                             _chunks(n), ahead)
+    start, items = serial(near_scan)(pos_s, dir_s, radius_s, *grid.kernel_args(), touch * touch, lane_cutoff,
+                                     lanes, _chunks(n), ahead)
     cap = np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time if lanes else None
     return NearField(cap, start, items)
 

@@ -13,6 +13,7 @@ changes, and a caller's own `numba.set_num_threads` stays the ceiling of the def
 from __future__ import annotations
 
 import contextlib
+import types
 from typing import Final, Iterator
 
 import numba
@@ -46,3 +47,31 @@ def kernel_threads(n_agents: int, threads: int | None) -> Iterator[int]:
         yield want
     finally:
         numba.set_num_threads(before)
+
+
+_TWINS: dict = {}
+
+
+def serial(kernel):
+    """The kernel to call now: ``kernel`` itself when this thread's Numba count is above one, else its serial
+    twin, the same source compiled without ``parallel`` (its ``prange`` loops run as plain loops, the results
+    are the same bit for bit).
+
+    Why a twin: a ``parallel=True`` kernel compiles 2-3x slower than the same code without it (agent_forces
+    5.4 against 1.9 s here), and on one thread it still runs as a parallel region. Small scenes, the default
+    below `PARALLEL_MIN`, compile and run only the twins, so a first run after installation compiles less.
+    The twin has its own name (``<name>_serial``), hence its own on-disk cache files: Numba's cache index
+    keys do not hold the ``parallel`` flag, and two dispatchers of one function would share entries.
+    """
+    if numba.get_num_threads() > 1:
+        return kernel
+    twin = _TWINS.get(kernel)
+    if twin is None:
+        f = kernel.py_func
+        g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
+        g.__qualname__ = f.__qualname__ + "_serial"
+        g.__module__ = f.__module__
+        g.__doc__ = f.__doc__
+        options = {k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")}
+        twin = _TWINS[kernel] = numba.njit(cache=True, **options)(g)
+    return twin

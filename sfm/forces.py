@@ -11,7 +11,7 @@ import numpy as np
 from sfm import _validate
 from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
-from sfm._threads import kernel_threads
+from sfm._threads import kernel_threads, serial
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
 from sfm.neighbors import CellGrid, compact_worlds
@@ -199,7 +199,7 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
         grid = CellGrid.all_pairs(n, worlds)
     order = grid.order
     kinds_s = np.ascontiguousarray(kinds[order])
-    agent_forces(
+    serial(agent_forces)(
         positions[order, 0],  # fancy indexing: fresh contiguous arrays
         positions[order, 1],
         velocities[order, 0],
@@ -233,7 +233,7 @@ def _obstacle_terms(positions: np.ndarray, obstacles: Obstacles | None, params: 
     if obstacles is None or not obstacles.n_shapes or not n:
         return obstacle, obstacle_bins
     o = params.obstacle
-    obstacle_forces(
+    serial(obstacle_forces)(
         positions,
         *obstacles.kernel_args(),
         *obstacles.grid(params.obstacle_cutoff).kernel_args(),

@@ -26,6 +26,10 @@ from learned.protocol.metrics import ade_fde, collision_pct
 DEADLINE_S = 0.1  # one frame period of real-time prediction on the paper's robot (SPEC 7)
 
 
+WARM_CACHED_S = 6.0  # s: a warm-up longer than this compiled kernels (a cached one takes 1-3 s)
+WARM_FIRST = "compiling the kernels: once after installation, then cached"
+
+
 def run_replay(
     out_dir: str | Path = "demo_output",
     *,
@@ -69,7 +73,7 @@ def run_replay(
     kw = dict(threads=threads, precision=precision, obstacles=obstacles)
     predictor = Predictor.from_checkpoint(weights, **kw) if weights is not None else Predictor.from_pretrained(scene, **kw)
     t0 = time.perf_counter()
-    predictor.warmup()
+    predictor.warmup(samplings=(sampling,))  # what this replay runs, nothing else
     warmup_s = time.perf_counter() - t0
 
     # The frames at which a test window's observation ends (its 8th frame): their predictions are scored.
@@ -170,7 +174,8 @@ def _print(s: dict, out: Path) -> None:
         f"{s['people_per_frame']['max']} people per frame, {s['people_per_frame']['mean']:.1f} on average) fed "
         f"frame by frame to OnlinePredictor with the shipped {s['scene']} weights ({s['sampling']} sampling, "
         f"{s['samples']} samples, decoder: {s['decoder']}, {s['precision']}, {s['threads']} threads).",
-        f"  warm-up {s['warmup_s']:.1f} s (once per process), replay {s['replay_s']:.1f} s.",
+        f"  warm-up {s['warmup_s']:.1f} s ({WARM_FIRST if s['warmup_s'] > WARM_CACHED_S else 'once per process'}), "
+        f"replay {s['replay_s']:.1f} s.",
         f"  latency per frame: p50 {lat['p50']:.1f} ms, p95 {lat['p95']:.1f} ms, max {lat['max']:.1f} ms; "
         f"{s['deadline_misses']} of {s['frames']} frames over the {s['deadline_ms']:.0f} ms deadline.",
     ]

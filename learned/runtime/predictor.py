@@ -384,10 +384,19 @@ class Predictor:
         else:
             yield
 
-    def warmup(self) -> None:
+    def warmup(self, *, large_scenes: bool = False, samplings: tuple[str, ...] = ("direct", "kmeans")) -> None:
         """Prepare for real time: compile the kernels (seconds, once per machine: Numba caches them), build
         every bfloat16 product shape (`learned.runtime.inference.FastGenerator.warmup`, 1-3 s per process) and run
-        one small prediction of each sampling method, so that no later frame pays for any of it."""
+        one small prediction of each sampling method, so that no later frame pays for any of it.
+
+        The engine runs scenes below its thresholds on one thread, with kernels compiled without
+        ``parallel`` (`sfm._threads.serial`; they compile 2-3x faster). A frame whose rollout has
+        `PARALLEL_ROLLOUT` agents or more (50 people with 20 samples) runs the parallel kernels, which compile
+        on their first use, once per machine; ``large_scenes=True`` compiles them here too (with more than
+        one thread). ``samplings``: the sampling methods to prepare (the k-means kernels take about 10 s to
+        compile the first time; a caller that only samples directly passes ``("direct",)``)."""
+        if not samplings or any(s not in ("direct", "kmeans") for s in samplings):
+            raise ValueError(f"samplings must name 'direct' and/or 'kmeans', got {samplings!r}")
         if self._fast is not None:
             with self._threads(0):
                 self._fast.warmup()
@@ -399,9 +408,13 @@ class Predictor:
         start = np.column_stack([np.arange(60) // 6 * 1.0, lanes * 1.2])
         walk = start[:, None] + np.arange(8)[None, :, None] * np.array([0.5, 0.02])
         obstacles = self.obstacles if self.obstacles is not None else as_obstacles([box(3.0, -3.0, 4.0, -2.0)])
-        for sampling in ("direct", "kmeans"):
+        for sampling in samplings:
             self.predict(walk, samples=2, sampling=sampling, seed=0, n_candidates=20, robots=[[4.0, 3.0]],
                          obstacles=obstacles)
+        if large_scenes and self.threads is not None and self.threads > 1:
+            many = np.tile(walk, (PARALLEL_ROLLOUT // 60 + 1, 1, 1)) + np.repeat(
+                np.arange(PARALLEL_ROLLOUT // 60 + 1), 60)[:, None, None] * np.array([0.0, 10.0])
+            self.predict(many, samples=2, sampling="direct", seed=0, robots=[[4.0, 3.0]], obstacles=obstacles)
 
     # -- prediction
     def predict(

@@ -48,3 +48,19 @@ def test_bad_thread_counts_are_refused(bad):
     state, obstacles, params = _room(5)
     with pytest.raises(ValueError, match="threads must be a positive int"):
         sfm.step(state, params=params, threads=bad)
+
+
+def test_one_thread_calls_the_serial_twin_and_more_call_the_parallel_kernel():
+    from sfm._agents import agent_forces
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        twin = _threads.serial(agent_forces)
+        assert twin is not agent_forces and twin.py_func.__qualname__ == "agent_forces_serial"
+        assert not twin.targetoptions.get("parallel") and agent_forces.targetoptions.get("parallel")
+        if numba.config.NUMBA_NUM_THREADS > 1:
+            numba.set_num_threads(2)
+            assert _threads.serial(agent_forces) is agent_forces
+    finally:
+        numba.set_num_threads(before)

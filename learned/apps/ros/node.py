@@ -74,7 +74,7 @@ class SofganNode:
         weights = str(params["weights"])
         predictor = (Predictor.from_checkpoint(weights, threads=int(params["threads"])) if weights.endswith(".safetensors")
                      else Predictor.from_pretrained(weights, threads=int(params["threads"])))
-        predictor.warmup()  # kernels and bf16 shapes now, not on the first frames
+        predictor.warmup(large_scenes=True)  # kernels and bf16 shapes now, not on the first frames
         self.online = OnlinePredictor(predictor, samples=int(params["samples"]), sampling=params["sampling"],
                                       seed=int(params["seed"]), forget_after=float(params["forget_after"]))
         self.robot: tuple[float, float] | None = None
