@@ -160,7 +160,7 @@ def agent_forces(
             vy = vy_s[i]
             kp = kind_s[i]
             c = cell_of[i]
-            m = 0
+            m = np.int64(0)  # not a literal 0: Numba would compile every helper m reaches twice
             for dy in range(-reach, reach + 1):
                 start, end = row_range(cell_start, c, nx, ny, row_reach[dy + reach], dy)
                 for j_ in range(start, end):
@@ -206,7 +206,7 @@ def agent_forces(
                     tx += fxb[k]
                     ty += fyb[k]
             else:
-                m = 0
+                m = np.int64(0)
             out_total[p, 0] = tx
             out_total[p, 1] = ty
             if m_bins == 1 and not heading_frame:
