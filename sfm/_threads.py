@@ -5,8 +5,8 @@ Each step runs several parallel regions, and every one of them waits for its slo
 shared with another busy process that worker is descheduled for a scheduler slice, so a step of a few
 agents that takes 0.3 ms alone takes 1.5-4 ms beside one busy process (bench/shared_cpu.py). Below
 `PARALLEL_MIN` agents one thread is nearly as fast as two on a quiet machine (a step at most 8 % slower at
-N = 200, `compute_forces` 27 %; bench/results/engine_threads.md), so by default the engine runs those calls on the calling thread only, and
-only larger scenes in parallel. The count is Numba's per-thread setting
+N = 200, `compute_forces` 27 %; bench/results/engine_threads.md), so by default the engine runs those calls
+on the calling thread only, and only larger scenes in parallel. The count is Numba's per-thread setting
 (`numba.set_num_threads`), set for the length of the call and restored after it: nothing process-wide
 changes, and a caller's own `numba.set_num_threads` stays the ceiling of the default.
 """
@@ -20,7 +20,8 @@ import numba
 
 # Agents from which a call uses the caller's threads by default. Quiet, on this project's 2-vCPU machine, two
 # threads take 0.99 / 0.93 / 0.79 / 0.79 of one thread's step at N = 20 / 200 / 500 / 1000; beside one busy
-# process they took 6-10x their quiet p95 (bench/results/engine_threads.md, shared_cpu.json; docs/engine.md "Threads").
+# process they took 6-10x their quiet p95 (bench/results/engine_threads.md, shared_cpu.json; docs/engine.md
+# "Threads").
 PARALLEL_MIN: Final = 500
 
 

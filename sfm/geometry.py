@@ -201,28 +201,27 @@ class Obstacles:
             return np.zeros(len(pts), bool)
         return inside_solid(pts, *self.kernel_args())
 
-    def nearest_free(self, points: np.ndarray, clearance: float) -> np.ndarray:
-        """``[N, 2]``: each point moved out of the solid shape it is in, to ``clearance`` m beyond the nearest
-        point of that shape's boundary (points outside stay). A point that lands in another obstacle moves
-        again; ValueError when one is still inside after three moves."""
+    def nearest_free(self, points: np.ndarray, clearance: float | np.ndarray) -> np.ndarray:
+        """``[N, 2]``: each point moved out of the solid shape it is in, to ``clearance`` m (scalar or ``[N]``)
+        beyond the nearest point of that shape's boundary (points outside stay). A point that lands in another
+        obstacle moves again; ValueError when one is still inside after three moves."""
         pts = np.array(points, dtype=np.float64).reshape(-1, 2)
+        clearance = np.broadcast_to(np.asarray(clearance, dtype=np.float64), len(pts))
         solid = [g for g in self.geometries if isinstance(g, Polygon)]
-        if not solid:
-            return pts
-        union = shapely.union_all(solid)
-        boundary = union.boundary
+        boundary = shapely.union_all(solid).boundary if solid else None
+        inside = self.contains(pts)
         for _ in range(3):
-            inside = self.contains(pts)
             if not inside.any():
                 return pts
             lines = shapely.shortest_line(shapely.points(pts[inside]), boundary)
             near = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 1]  # the boundary end of each line
             out = near - pts[inside]
             length = np.maximum(np.hypot(out[:, 0], out[:, 1]), 1e-12)
-            pts[inside] = near + out / length[:, None] * clearance
-        if self.contains(pts).any():
-            rows = np.flatnonzero(self.contains(pts)).tolist()
-            raise ValueError(f"agents {rows} are inside an obstacle and no free point was found near them")
+            pts[inside] = near + out / length[:, None] * clearance[inside][:, None]
+            inside = self.contains(pts)
+        if inside.any():
+            raise ValueError(f"agents {np.flatnonzero(inside).tolist()} are inside an obstacle and no free point "
+                             "was found near them")
         return pts
 
     def kernel_args(self) -> tuple:

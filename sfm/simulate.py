@@ -201,10 +201,7 @@ def _placed(positions: np.ndarray, obstacles: Obstacles, inside: str, radius: np
         shown = ", ".join(str(r) for r in rows[:10]) + (" ..." if len(rows) > 10 else "")
         raise ValueError(f"{len(rows)} agent(s) inside an obstacle (rows {shown}); pass inside='move' to move "
                          "them out or inside='keep' to let the steps push them out")
-    out = positions.copy()
-    for r in rows:  # one at a time: each with its own clearance
-        out[r] = obstacles.nearest_free(positions[r:r + 1], float(radius[r]) + 0.01)[0]
-    return out
+    return obstacles.nearest_free(positions, radius + 0.01)
 
 
 def integrate(state: State, forces: Forces, dt: float, params: Params | None = None) -> State:

@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from learned.envs.episodes import EnvConfig, Episodes, plain_value as _plain
+from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, plain_value as _plain
 from learned.envs.render import draw
 
 
@@ -24,11 +24,8 @@ class CrowdNavEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
     def __init__(self, render_mode: str | None = None, **config: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got "
-                             f"{render_mode!r}")
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = EnvConfig(**config)
-        self.render_mode = render_mode
         self.episodes = Episodes(self.config, 1, 1)
         self.observation_space = self.episodes.observation_space
         self.action_space = self.episodes.action_space

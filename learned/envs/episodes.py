@@ -160,6 +160,20 @@ class EnvConfig:
         return base + (robots - 1 if self.observed is None else 0)
 
 
+def positive_count(name: str, value) -> int:
+    """``value`` as an int when it is a positive integer (not a bool); ValueError naming ``name`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def check_render_mode(mode: str | None, modes: list[str]) -> str | None:
+    """``mode`` when it is None or one of an environment's ``modes``; ValueError otherwise."""
+    if mode is not None and mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {modes}, got {mode!r}")
+    return mode
+
+
 def spaces(config: EnvConfig, robots: int = 1) -> tuple:
     """The ``(observation_space, action_space)`` of one robot (Gymnasium spaces)."""
     from gymnasium import spaces as S

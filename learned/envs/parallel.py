@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from learned.envs.episodes import EnvConfig, Episodes, plain_value as _plain
+from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, plain_value as _plain, positive_count
 from learned.envs.render import draw
 
 
@@ -33,14 +33,11 @@ class CrowdNavParallelEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, robots: int = 2, render_mode: str | None = None, **config: Any) -> None:
-        if not isinstance(robots, int | np.integer) or isinstance(robots, bool) or robots < 1:
-            raise ValueError(f"robots must be a positive int, got {robots!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        robots = positive_count("robots", robots)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = EnvConfig(**config)
-        self.render_mode = render_mode
-        self.episodes = Episodes(self.config, 1, int(robots))
-        self.possible_agents = [f"robot_{i}" for i in range(int(robots))]
+        self.episodes = Episodes(self.config, 1, robots)
+        self.possible_agents = [f"robot_{i}" for i in range(robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._rng = seeding.np_random(None)[0]

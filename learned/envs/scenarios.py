@@ -58,6 +58,11 @@ class Layout:
     robot_goal: np.ndarray
 
 
+def spacing(radius: float, robot_radius: float) -> float:
+    """m: how far apart placements keep everybody: two of the larger bodies plus the discomfort distance."""
+    return 2 * max(radius, robot_radius) + DISCOMFORT
+
+
 Placer = Callable[[np.random.Generator, int, int, float], Layout]  # (rng, humans, robots, robot radius)
 
 
@@ -130,7 +135,7 @@ def circle_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
                     radius: float = 4.0) -> Layout:
     """CrowdNav's circle crossing: each human at a random angle on the circle, moved by up to ±0.5 m (half
     the preferred speed) in x and y, heading for the point opposite its start."""
-    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
+    gap = spacing(CROWDNAV_RADIUS, robot_radius)
     robot_start, robot_goal = _circle_robots(robots, radius, gap)
 
     def draw():
@@ -147,7 +152,7 @@ def square_crossing(rng: np.random.Generator, humans: int, robots: int, robot_ra
                     width: float = 10.0) -> Layout:
     """CrowdNav's square crossing: each human starts at a random point of one half (left or right) of a
     ``width`` square and walks to a random point of the other half."""
-    gap = 2 * max(CROWDNAV_RADIUS, robot_radius) + DISCOMFORT
+    gap = spacing(CROWDNAV_RADIUS, robot_radius)
     robot_start, robot_goal = _circle_robots(robots, 4.0, gap)
 
     def draw():
@@ -177,10 +182,10 @@ def _uniform_box(rng, x0, x1, y0, y1):
 def _crowd_layout(rng, humans, robots, robot_radius, human_draw, robot_draw) -> Layout:
     """Robots first (drawn ``robot_draw``), then humans (``human_draw``), all kept apart; crowd bodies (whose
     goals need only be a body apart: in a crowd people may end side by side)."""
-    gap_r = 2 * max(CROWD_RADIUS, robot_radius) + DISCOMFORT
+    gap_r = spacing(CROWD_RADIUS, robot_radius)
     robot_start, robot_goal, _ = place_apart(robot_draw, robots, gap_r, np.empty((0, 2)), np.empty((0, 2)),
                                              "robots")
-    start, goal, _ = place_apart(human_draw, humans, gap_r if robots else 2 * CROWD_RADIUS + DISCOMFORT,
+    start, goal, _ = place_apart(human_draw, humans, gap_r if robots else spacing(CROWD_RADIUS, 0.0),
                                  robot_start, robot_goal, "humans", goal_gap=2 * CROWD_RADIUS + 0.05)
     return Layout(start, goal, np.full(humans, CROWD_SPEED), np.full(humans, CROWD_RADIUS), robot_start,
                   robot_goal)
@@ -297,9 +302,9 @@ def recorded(scene: str) -> Placer:
         start, end, speed, clearance = recorded_walks(scene)
         order = iter(rng.permutation(len(start)))
         drawn: list[int] = []
-        far: float = 0.0  # the clearance a drawn walk needs
 
-        def draw(along: float):
+        def draw(along: float, far: float = 0.0):
+            """The next walk keeping ``far`` m from the map: its start moved up to ``along`` of its way."""
             for i in order:
                 if clearance[i] >= far:
                     drawn.append(i)
@@ -307,11 +312,10 @@ def recorded(scene: str) -> Placer:
             raise ValueError(f"{scene} has {len(start)} usable recorded walks; {humans + robots} agents "
                              "do not fit them")
 
-        gap = 2 * max(CROWD_RADIUS, robot_radius) + DISCOMFORT
-        far = robot_radius + ROBOT_MARGIN  # a robot's walk keeps its own body off the map
-        robot_start, robot_goal, _ = place_apart(lambda: draw(0.0), robots, gap, np.empty((0, 2)),
-                                                 np.empty((0, 2)), "robots")
-        far = 0.0
+        gap = spacing(CROWD_RADIUS, robot_radius)
+        # A robot's walk keeps its own body off the map.
+        robot_start, robot_goal, _ = place_apart(lambda: draw(0.0, robot_radius + ROBOT_MARGIN), robots, gap,
+                                                 np.empty((0, 2)), np.empty((0, 2)), "robots")
         drawn.clear()
         h_start, h_goal, accepted = place_apart(lambda: draw(0.5), humans, gap, robot_start, robot_goal, "humans",
                                                 goal_gap=2 * CROWD_RADIUS + 0.05)

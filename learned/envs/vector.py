@@ -19,7 +19,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from learned.envs.episodes import EnvConfig, Episodes
+from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, positive_count
 from learned.envs.render import draw
 
 
@@ -35,13 +35,9 @@ class CrowdNavVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **config: Any) -> None:
-        if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.num_envs = positive_count("num_envs", num_envs)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = EnvConfig(**config)
-        self.num_envs = int(num_envs)
-        self.render_mode = render_mode
         self.episodes = Episodes(self.config, self.num_envs, 1)
         self.single_observation_space = self.episodes.observation_space
         self.single_action_space = self.episodes.action_space

@@ -393,7 +393,7 @@ def _map(pool: ThreadPoolExecutor | None, fn, items: Sequence) -> list:
                 return
             results[i] = fn(items[i])
 
-    helpers = [pool.submit(drain) for _ in range(min(pool._max_workers, len(items)) - 1)]
+    helpers = [pool.submit(drain) for _ in range(min(_workers(pool), len(items)) - 1)]
     before = torch.get_num_threads()
     try:
         drain()
