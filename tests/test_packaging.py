@@ -103,3 +103,23 @@ def test_the_wheel_runs_the_demo(installed: tuple[Path, Path]) -> None:
     assert (work / "demo" / "zara1_predictions.png").stat().st_size > 10_000  # drawn on the shipped reference.png
     assert summary["frames"] == 30 and summary["file"] == "crowds_zara01.txt"  # the installed ZARA1 test data
     assert summary["people_per_frame"]["max"] >= 1
+
+
+def test_the_wheel_registers_and_runs_the_environments(installed: tuple[Path, Path]) -> None:
+    """An ETH/UCY environment from the wheel alone: its scene map and recorded tracks are package data."""
+    pytest.importorskip("gymnasium")
+    py, work = installed
+    script = textwrap.dedent("""
+        import json, gymnasium, numpy as np
+        env = gymnasium.make("learned.envs:sofgan/Zara1-v0")
+        obs, info = env.reset(seed=0)
+        obs, reward, term, trunc, info = env.step(np.zeros(2, np.float32))
+        import learned.envs
+        print(json.dumps({"envs": learned.envs.__file__, "humans": int(obs["humans_mask"].sum()),
+                          "scan": int(obs["scan"].shape[0]), "time": info["time"]}))
+    """)
+    out = subprocess.run([str(py), "-c", script], cwd=work, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    info = json.loads(out.stdout.strip().splitlines()[-1])
+    assert info["envs"].startswith(str(py.parents[1])), info  # not the checkout
+    assert info["humans"] == 10 and info["scan"] == 36 and info["time"] == 0.25
