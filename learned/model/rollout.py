@@ -47,9 +47,10 @@ MAX_SPEED_FACTOR: Final = 1.3
 # behind others walks a little faster to regain its path, not at any speed its lag would ask for.
 CATCH_UP_FACTOR: Final = 1.3
 CATCH_UP: Final = 0.5  # m/s
-# Contact sub-steps: two touching bodies of stiffness k oscillate at sqrt(2 k) = 55 1/s for the crowd preset's
-# k = 1500 s⁻²; semi-implicit Euler is stable below omega h = 2, and 0.02 s gives 1.1 (the preset's 0.01 s is
-# for dense crowds pushing for minutes; a 4.8 s prediction needs half the sub-steps).
+# Contact sub-steps (the default of `RolloutParams.contact_dt`): two touching bodies of stiffness k oscillate at
+# sqrt(2 k) = 55 1/s for the crowd preset's k = 1500 s⁻²; semi-implicit Euler is stable below omega h = 2, and
+# 0.02 s gives 1.1 (the preset's 0.01 s is for dense crowds pushing for minutes; a 4.8 s prediction needs half
+# the sub-steps).
 CONTACT_DT: Final = 0.02
 
 
@@ -69,7 +70,9 @@ class RolloutParams:
             an aligned encounter resolves to the right, as the crowd preset's 10 degrees).
         robot_radius: m, a robot's body (it pushes people it touches; its own path is its plan).
         body_stiffness: s⁻², the contact's k g n per unit mass (the crowd preset's 1500), integrated in sub-steps
-            of `CONTACT_DT`.
+            of ``contact_dt``.
+        contact_dt: s, the longest contact sub-step; ``sqrt(2 body_stiffness) contact_dt`` must stay below 2
+            (semi-implicit Euler's stability bound for two touching bodies).
         dt: s, the engine step (a divisor of the 0.4 s benchmark step); ``k_v dt`` must stay below 2 (the
             velocity tracking is explicit), and the fit keeps it at most 1.
         walls_hold: no step moves a person across an obstacle boundary (`sfm.Params.walls_hold`).
@@ -85,6 +88,7 @@ class RolloutParams:
     side_preference: float = 0.17453292519943295  # rad: the crowd preset's 10 degrees
     robot_radius: float = 0.3
     body_stiffness: float = 1500.0
+    contact_dt: float = CONTACT_DT
     dt: float = 0.2
     walls_hold: bool = True
     people: bool = True
@@ -93,7 +97,7 @@ class RolloutParams:
     fit: dict = field(default_factory=dict, compare=False, repr=False)  # how the values were chosen (the fit's record)
 
     def __post_init__(self) -> None:
-        for name in ("k_v", "k_p", "radius", "robot_radius", "body_stiffness"):
+        for name in ("k_v", "k_p", "radius", "robot_radius", "body_stiffness", "contact_dt"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"rollout {name} must be a finite number >= 0, got {value!r}")
@@ -102,6 +106,10 @@ class RolloutParams:
             raise ValueError(f"rollout dt must divide the {STEP} s step, got {self.dt!r}")
         if self.k_v * self.dt >= 2.0:
             raise ValueError(f"rollout k_v dt must be below 2 (explicit velocity tracking), got {self.k_v * self.dt}")
+        omega_h = math.sqrt(2.0 * self.body_stiffness) * min(self.dt, self.contact_dt)
+        if self.radius > 0.0 and not (self.contact_dt > 0 and omega_h < 2.0):
+            raise ValueError(f"rollout contact sub-steps unstable: sqrt(2 body_stiffness) contact_dt = {omega_h:.2f} "
+                             "must be below 2 (and contact_dt > 0)")
 
     @property
     def substeps(self) -> int:
@@ -114,12 +122,12 @@ class RolloutParams:
         ``dt`` into ``ceil(dt / contact_dt)`` of them), else ``dt``."""
         if self.radius <= 0.0:
             return self.dt
-        return self.dt / max(1, math.ceil(self.dt / min(self.dt, CONTACT_DT) - 1e-9))
+        return self.dt / max(1, math.ceil(self.dt / min(self.dt, self.contact_dt) - 1e-9))
 
     def engine(self) -> sfm.Params:
         """The `sfm.Params` of the rollout's steps: the paper's model with these interactions, the goal force's
         k = 1 / dt (`roll_out`), nobody faster than `MAX_SPEED_FACTOR` times the speed its tracking asks for,
-        bodies (the crowd preset's contact, in `CONTACT_DT` sub-steps) when ``radius > 0``, and, when asked,
+        bodies (the crowd preset's contact, in ``contact_dt`` sub-steps) when ``radius > 0``, and, when asked,
         walls that hold."""
         off = sfm.Interaction(A=0.0, B=1.0, d=0.0)
         bodies = self.radius > 0.0
@@ -127,7 +135,7 @@ class RolloutParams:
             k_person=1.0 / self.dt, k_robot=1.0 / self.dt, max_speed_factor=MAX_SPEED_FACTOR,
             walls_hold=self.walls_hold, body_radius=max(self.radius, 1e-3), side_preference=self.side_preference,
             body_stiffness=self.body_stiffness if bodies else 0.0,
-            contact_dt=min(self.dt, CONTACT_DT) if bodies else self.dt,
+            contact_dt=min(self.dt, self.contact_dt) if bodies else self.dt,
             person_from_person=self.person if self.people else off,
             person_from_robot=self.robot if self.robots else off,
             robot_from_person=off, robot_from_robot=off,

@@ -39,6 +39,11 @@ FINE: Final = (0.85, 0.93, 1.07, 1.15)  # the last round's factors
 COLLISION_WEIGHT: Final = 0.5  # m per percentage point of %c
 CLOSE: Final = 0.3  # m: a close approach (a body's width: 2 x 0.15 m)
 CLOSE_WEIGHT: Final = 0.1  # m per percentage point of close approaches beyond the true paths' share
+# The bodies' (stiffness s⁻², longest contact sub-step s) tried on validation after the fit, stiffest first; each
+# keeps sqrt(2 k) h near 1.1-1.3 (stable below 2). Softer bodies need fewer sub-steps: (500, 0.04) runs half of
+# the default's (1500, 0.02), and the contact sub-steps are most of a rollout's time.
+CONTACT_CHOICES: Final = ((1500.0, 0.02), (1000.0, 0.03), (500.0, 0.04))
+CONTACT_TIE: Final = 1e-3  # m of objective within which the cheaper bodies win
 
 
 def robot_interaction(k_v: float) -> sfm.Interaction:
@@ -91,6 +96,21 @@ class FitData:
         objective = ade + COLLISION_WEIGHT * pct + CLOSE_WEIGHT * max(0.0, close - self.true_close_pct)
         return {"ade": ade, "fde": fde, "collision_pct": pct, "close_pct": close,
                 "true_close_pct": self.true_close_pct, "objective": objective}
+
+
+def choose_contact(data: FitData, params: RolloutParams,
+                   choices: Sequence[tuple[float, float]] = CONTACT_CHOICES) -> tuple[RolloutParams, list[dict]]:
+    """The bodies of ``choices`` (stiffness, sub-step) that score best on ``data`` (validation windows), the
+    one with fewer sub-steps where the objectives are within `CONTACT_TIE`; and every choice's score."""
+    scores = []
+    for k, h in choices:
+        trial = replace(params, body_stiffness=k, contact_dt=h)
+        scores.append({"body_stiffness": k, "contact_dt": h, "substeps": round(trial.dt / trial.integrator_step),
+                       **data.score(trial)})
+    best_objective = min(s["objective"] for s in scores)
+    best = min((s for s in scores if s["objective"] <= best_objective + CONTACT_TIE),
+               key=lambda s: (s["substeps"], s["objective"]))
+    return replace(params, body_stiffness=best["body_stiffness"], contact_dt=best["contact_dt"]), scores
 
 
 def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Windows:
@@ -151,15 +171,23 @@ def sensitivity(data: FitData, params: RolloutParams, names: Sequence[str] = FIT
 
 def fit_split(scene: str, *, data_root=None, max_windows: int = 1500, seed: int = 0, rounds: int = 2,
               progress: bool = True, log: Callable[[str], None] | None = None) -> RolloutParams:
-    """Fit on ``max_windows`` training windows of the leave-one-out split ``scene``; the record also holds
-    the fitted and the default dynamics scored on (as many) validation windows."""
+    """Fit on ``max_windows`` training windows of the leave-one-out split ``scene``, then choose the bodies
+    (`choose_contact`) on (as many) validation windows; the record also holds the fitted and the default
+    dynamics scored there."""
+    train, val = fit_data(scene, data_root=data_root, max_windows=max_windows, seed=seed)
+    fitted = fit(train, names=FITTED, rounds=rounds, progress=progress, log=log)
+    chosen, contact = choose_contact(val, fitted)
+    record = dict(fitted.fit, scene=scene, seed=seed, contact=contact,
+                  validation={"fitted": val.score(chosen), "default": val.score(RolloutParams())})
+    return replace(chosen, fit=record)
+
+
+def fit_data(scene: str, *, data_root=None, max_windows: int = 1500, seed: int = 0) -> tuple[FitData, FitData]:
+    """The training and the validation windows `fit_split` draws for ``scene`` and ``seed``."""
     rng = np.random.default_rng(seed)
     train = FitData.of(subset(load_split(scene, "train", root=data_root), max_windows, rng))
-    fitted = fit(train, names=FITTED, rounds=rounds, progress=progress, log=log)
     val = FitData.of(subset(load_split(scene, "val", root=data_root), max_windows, rng))
-    record = dict(fitted.fit, scene=scene, seed=seed,
-                  validation={"fitted": val.score(fitted), "default": val.score(RolloutParams())})
-    return replace(fitted, fit=record)
+    return train, val
 
 
-__all__ = ["FITTED", "FIXED", "FitData", "fit", "fit_split", "get", "robot_interaction", "sensitivity", "set_"]
+__all__ = ["CONTACT_CHOICES", "FITTED", "FIXED", "FitData", "choose_contact", "fit", "fit_data", "fit_split", "get", "robot_interaction", "sensitivity", "set_"]
