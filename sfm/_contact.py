@@ -13,11 +13,12 @@ that hold.
   ``Params.contact_dt`` (0.01 s: ω h ≈ 0.55). The social forces of the step stay fixed over its sub-steps.
   Friction is limited so that one sub-step removes at most half of a pair's tangential relative velocity.
   Unlimited, κ g h reaches 3 at 0.1 m of overlap, and the rubbing would overshoot and oscillate.
-* **Neighbours**: one list per step of the pairs closer than ``2 r_max + 2 v_max dt``. No pair outside it
-  can touch before the step ends, so the sub-steps only read the list. `near_field` builds it in the same
-  scan of one `sfm.neighbors.CellGrid` that finds the headway lanes (the speed-headway rule of the preset).
-  Walls likewise: one list per step of each agent's boundary segments within ``r_max + v_max dt`` (rounded up)
-  (`wall_lists`); far from walls it is empty, and a sub-step there does no wall work at all.
+* **Neighbours**: one list per step of the pairs closer than ``r_p + r_q + (v_p + v_q) dt``, v each agent's
+  top speed. No pair outside it can touch before the step ends, so the sub-steps only read the list.
+  `near_field` builds it in the same scan of one `sfm.neighbors.CellGrid` that finds the headway lanes (the
+  speed-headway rule of the preset). Walls likewise: one list per step of each agent's boundary segments
+  within ``r_p + v_p dt`` by box (`wall_lists`); far from walls it is empty, and a sub-step there does no
+  wall work at all.
 * **Walls that hold**: each sub-step's displacement is tested against every boundary segment near the
   agent. If it would cross one, the agent stops just before the first crossing (1 µm along the path, on
   the side it came from), and its velocity loses its component into the segment. No centre ever ends a
@@ -46,17 +47,18 @@ _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple 
 
 
 @njit(cache=True, parallel=True)
-def near_scan(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2, lane_cutoff,
+def near_scan(pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach, lane_cutoff,
               lanes, n_chunks, ahead):
     """One scan of each agent's neighbourhood for both short-range rules of a crowd step (positions, unit
-    directions to the goals and radii sorted by the grid's cells).
+    directions to the goals, radii and contact reaches sorted by the grid's cells).
 
-    Returns the CSR contact lists ``(start [N + 1], items)``: the agents closer than √touch2 to each agent
-    (original rows, sorted so that sums over neighbours run in a fixed order). With ``lanes``, writes to
+    Returns the CSR contact lists ``(start [N + 1], items)``: for each agent i the agents j closer than
+    ``touch_s[i] + touch_s[j]`` (original rows, sorted so that sums over neighbours run in a fixed order). With
+    ``lanes``, writes to
     ``ahead`` (original order) the distance along the walking direction to the nearest agent in the lane
     the body sweeps ahead: ahead, closer along it than ``lane_cutoff`` and laterally closer than the sum of
     the two radii (``inf`` when none), leaving out an agent that has this one ahead in its own lane (two
-    people facing each other). The grid must hold every agent within √touch2 and within
+    people facing each other). The grid must hold every agent within ``2 max(touch_s)`` and within
     ``hypot(lane_cutoff, 2 r_max)`` (the lane's corners)."""
     n = pos_s.shape[0]
     counts = np.zeros(n + 1, np.int64)
@@ -64,7 +66,7 @@ def near_scan(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach,
     nothing = np.empty(0, np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            c, best = _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2,
+            c, best = _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
                             lane_cutoff, lanes, nothing, 0, False)
             counts[order[i] + 1] = c
             ahead[order[i]] = best
@@ -75,7 +77,7 @@ def near_scan(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach,
             p = order[i]
             if start[p + 1] == start[p]:
                 continue  # nobody in touch: most agents of a sparse crowd, so no second scan for them
-            _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2,
+            _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
                   lane_cutoff, False, items, start[p], True)
             if start[p + 1] - start[p] > 1:
                 items[start[p]:start[p + 1]].sort()
@@ -83,7 +85,7 @@ def near_scan(pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach,
 
 
 @njit(cache=True, inline="always")
-def _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, row_reach, touch2, lane_cutoff,
+def _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach, lane_cutoff,
           lanes, items, w, write):
     """Sorted agent i's contacts (their count; with ``write`` their original rows written to ``items`` from
     ``w`` on) and, with ``lanes``, its distance to the nearest agent in its lane ahead (see `near_scan`)."""
@@ -98,7 +100,8 @@ def _near(i, pos_s, dir_s, radius_s, order, cell_of, cell_start, nx, ny, reach, 
                 continue
             rx = pos_s[j, 0] - pos_s[i, 0]
             ry = pos_s[j, 1] - pos_s[i, 1]
-            if rx * rx + ry * ry < touch2:
+            touch = touch_s[i] + touch_s[j]
+            if rx * rx + ry * ry < touch * touch:
                 if write:
                     items[w + c] = order[j]
                 c += 1
@@ -222,18 +225,18 @@ def _touch(nx_, ny_, g, dvx, dvy, k_body, kappa, h):
 @njit(cache=True, parallel=True)
 def wall_lists(pos, reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell, grid_nx, grid_ny, grid_start,
                grid_items, n_chunks):
-    """CSR lists ``(start [N + 1], chain, segment)`` of the boundary segments whose box, widened by ``reach``,
-    holds each agent, in shape, chain and segment order (the order the sub-steps sum contacts in), from the
-    segment grid (`sfm.Obstacles.segment_grid`, cut-off ``reach``). With ``reach`` at least the largest
-    radius plus the farthest an agent can walk in the step, no other segment can touch an agent or be
-    crossed by it before the step ends, so the sub-steps scan only these (most agents: none)."""
+    """CSR lists ``(start [N + 1], chain, segment)`` of the boundary segments whose box, widened by the agent's
+    ``reach [N]``, holds each agent, in shape, chain and segment order (the order the sub-steps sum contacts
+    in), from the segment grid (`sfm.Obstacles.segment_grid`, a cut-off of at least ``max(reach)``). With each
+    reach at least the agent's radius plus the farthest it can walk in the step, no other segment can touch it
+    or be crossed by it before the step ends, so the sub-steps scan only these (most agents: none)."""
     n = pos.shape[0]
     counts = np.zeros(n + 1, np.int64)
     per_chunk = (n + n_chunks - 1) // n_chunks
     nothing = np.empty(0, np.int64)
     for chunk in prange(n_chunks):
         for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-            counts[p + 1] = _near_segments(pos[p, 0], pos[p, 1], reach, seg_chain, seg_index, seg_box, grid_origin,
+            counts[p + 1] = _near_segments(pos[p, 0], pos[p, 1], reach[p], seg_chain, seg_index, seg_box, grid_origin,
                                            grid_cell, grid_nx, grid_ny, grid_start, grid_items, nothing, nothing, 0,
                                            False)
     start = np.cumsum(counts)
@@ -242,7 +245,7 @@ def wall_lists(pos, reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell
     for chunk in prange(n_chunks):
         for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             if start[p + 1] > start[p]:
-                _near_segments(pos[p, 0], pos[p, 1], reach, seg_chain, seg_index, seg_box, grid_origin, grid_cell,
+                _near_segments(pos[p, 0], pos[p, 1], reach[p], seg_chain, seg_index, seg_box, grid_origin, grid_cell,
                                grid_nx, grid_ny, grid_start, grid_items, chains, segments, start[p], True)
     return start, chains, segments
 
@@ -420,7 +423,8 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
         r_max = float(radius.max())
         v_max = float(max_speed.max())
         reach = _WALL_REACH_STEP * math.ceil((r_max + v_max * dt + 1e-6) / _WALL_REACH_STEP)
-        walls = serial(wall_lists)(positions, reach, *obst.segments, *obst.segment_grid(reach).kernel_args(),
+        each = np.minimum(radius + max_speed * dt + 1e-6, reach)  # every agent's own: the slow need fewer
+        walls = serial(wall_lists)(positions, each, *obst.segments, *obst.segment_grid(reach).kernel_args(),
                                    _chunks(n))
     else:
         walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))
@@ -471,6 +475,11 @@ def near_field(state, params, dt: float) -> NearField:
     r_max = float(state.radius.max())
     v_max = params.max_speed_factor * float(state.desired_speed.max())
     touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if bodies else 0.0
+    # Each agent's own reach: its radius plus the farthest it can walk in the step (the sub-steps cap its speed
+    # at max_speed_factor times its desired speed), so a pair is listed only if it can touch before the step
+    # ends: the lists of a crowd with a few fast walkers are those of its own speeds, not of the fastest one's.
+    touch_each = (state.radius + params.max_speed_factor * state.desired_speed * dt + 0.5e-6) if bodies \
+        else np.zeros(n)
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
     # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
     # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.
@@ -480,7 +489,8 @@ def near_field(state, params, dt: float) -> NearField:
     pos_s, dir_s, radius_s = serial(_lane_inputs)(state.positions, state.goals, state.radius, grid.order,
                                                   _chunks(n))
     ahead = np.empty(n)
-    start, items = serial(near_scan)(pos_s, dir_s, radius_s, *grid.kernel_args(), touch * touch, lane_cutoff,
+    touch_s = np.ascontiguousarray(touch_each[grid.order], dtype=np.float64)
+    start, items = serial(near_scan)(pos_s, dir_s, radius_s, touch_s, *grid.kernel_args(), lane_cutoff,
                                      lanes, _chunks(n), ahead)
     cap = np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time if lanes else None
     return NearField(cap, start, items)

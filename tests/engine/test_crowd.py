@@ -214,12 +214,13 @@ def test_the_wall_lists_hold_exactly_the_segments_in_reach() -> None:
         ends = obstacles.vertices[[a0 + s, a0 + (s + 1) % nv]]
         np.testing.assert_array_equal(b, [*ends.min(axis=0), *ends.max(axis=0)])
     pos = rng.uniform(-1, 11, (400, 2))
-    reach = 0.35
+    reach = rng.uniform(0.1, 0.35, len(pos))  # each agent's own, within the grid's cut-off
     start, got_chain, got_index = wall_lists(pos, reach, chain, index, box,
-                                             *obstacles.segment_grid(reach).kernel_args(), _chunks(len(pos)))
+                                             *obstacles.segment_grid(0.35).kernel_args(), _chunks(len(pos)))
     for p in range(len(pos)):
-        near = ((box[:, 0] - reach <= pos[p, 0]) & (pos[p, 0] <= box[:, 2] + reach)
-                & (box[:, 1] - reach <= pos[p, 1]) & (pos[p, 1] <= box[:, 3] + reach))
+        r = reach[p]
+        near = ((box[:, 0] - r <= pos[p, 0]) & (pos[p, 0] <= box[:, 2] + r)
+                & (box[:, 1] - r <= pos[p, 1]) & (pos[p, 1] <= box[:, 3] + r))
         want = np.flatnonzero(near)
         np.testing.assert_array_equal(got_chain[start[p]:start[p + 1]], chain[want])
         np.testing.assert_array_equal(got_index[start[p]:start[p + 1]], index[want])
@@ -244,7 +245,8 @@ def test_headway_caps_and_contact_lists_equal_a_brute_force_over_all_pairs() -> 
     The lane rule: q counts for p when it is ahead along p's direction to its goal (0 < along < cut-off),
     laterally closer than r_p + r_q, and p is not ahead in q's own lane (two people facing each other). The
     lane's corners (along near the cut-off, lateral near r_p + r_q) lie beyond the cut-off circle: a grid of
-    the cut-off alone missed some of them. Contact pairs: closer than 2 r_max + 2 v_max dt."""
+    the cut-off alone missed some of them. Contact pairs: closer than r_p + r_q + (v_p + v_q) dt, v each
+    agent's top speed (the sub-steps cap it), so that no pair that can touch within the step is left out."""
     from sfm._contact import near_field
 
     rng = np.random.default_rng(7)
@@ -275,9 +277,12 @@ def test_headway_caps_and_contact_lists_equal_a_brute_force_over_all_pairs() -> 
     np.testing.assert_array_equal(np.isinf(near.speed_cap), np.isinf(want))
     np.testing.assert_allclose(near.speed_cap, want, rtol=0, atol=1e-12)  # the same products, summed otherwise
 
-    touch = 2 * radius.max() + 2 * v_max * dt + 1e-6
+    reach = radius + CROWD.max_speed_factor * state.desired_speed * dt
+    touch = reach[:, None] + reach[None, :] + 1e-6
     d2 = np.sum(r**2, axis=2)
     start, items = near.contact_start, near.contact_items
     for p in range(n):
-        want_p = np.flatnonzero(d2[p] < touch**2)
+        want_p = np.flatnonzero(d2[p] < touch[p] ** 2)
         np.testing.assert_array_equal(items[start[p]:start[p + 1]], want_p[want_p != p])
+    global_touch = 2 * radius.max() + 2 * v_max * dt  # the one radius for all of before: longer lists
+    assert start[-1] < 0.8 * (np.sum(d2 < global_touch**2) - n)
