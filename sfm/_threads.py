@@ -13,6 +13,7 @@ changes, and a caller's own `numba.set_num_threads` stays the ceiling of the def
 from __future__ import annotations
 
 import contextlib
+import threading
 import types
 from typing import Final, Iterator
 
@@ -35,19 +36,35 @@ def resolve(n_agents: int, threads: int | None) -> int:
     return min(threads, numba.config.NUMBA_NUM_THREADS)
 
 
+# The count `kernel_threads` set for this thread, while it is set: `current` reads it in ~0.1 µs, where
+# numba.get_num_threads() takes ~10 µs, and a small step asks a dozen times (a rollout of 24 steps: 3 ms).
+_CALL = threading.local()
+
+
+def current() -> int:
+    """This thread's Numba thread count: the one `kernel_threads` set for the call under way, else Numba's."""
+    n = getattr(_CALL, "threads", 0)
+    return n if n else numba.get_num_threads()
+
+
 @contextlib.contextmanager
 def kernel_threads(n_agents: int, threads: int | None) -> Iterator[int]:
     """Run the block's kernels on `resolve`'s count of threads (this thread's Numba setting, restored)."""
     want = resolve(n_agents, threads)
     before = numba.get_num_threads()
-    if want == before:
-        yield want
-        return
-    numba.set_num_threads(want)
+    outer = getattr(_CALL, "threads", 0)
+    _CALL.threads = want
     try:
-        yield want
+        if want == before:
+            yield want
+            return
+        numba.set_num_threads(want)
+        try:
+            yield want
+        finally:
+            numba.set_num_threads(before)
     finally:
-        numba.set_num_threads(before)
+        _CALL.threads = outer
 
 
 _TWINS: dict = {}
@@ -64,7 +81,7 @@ def serial(kernel):
     The twin has its own name (``<name>_serial``), hence its own on-disk cache files: Numba's cache index
     keys do not hold the ``parallel`` flag, and two dispatchers of one function would share entries.
     """
-    if numba.get_num_threads() > 1:
+    if current() > 1:
         return kernel
     twin = _TWINS.get(kernel)
     if twin is None:

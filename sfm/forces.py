@@ -11,7 +11,7 @@ import numpy as np
 from sfm import _validate
 from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
-from sfm._threads import kernel_threads, serial
+from sfm._threads import current, kernel_threads, serial
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
 from sfm.neighbors import CellGrid, compact_worlds
@@ -252,7 +252,7 @@ def _obstacle_terms(positions: np.ndarray, obstacles: Obstacles | None, params: 
 
 def _chunks(n: int) -> int:
     """How many slices the kernels' ``prange`` splits N agents into: a few per thread, for load balance."""
-    return max(1, min(n, 8 * numba.get_num_threads()))
+    return max(1, min(n, 8 * current()))
 
 
 def goal_force(
