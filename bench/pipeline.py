@@ -37,8 +37,12 @@ from sfm.benchmark_room import counterflow_scene
 
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
 DT_OBS = 0.4  # s, the dataset step the predictor reads
-TARGETS_MS = {("direct", 100): 100.0, ("direct", 2_000): 300.0, ("kmeans", 20): 50.0,  # p95, issue 14
-              ("kmeans", 100): 150.0}
+# p95 targets by the precision a row ran in: bfloat16 products (AMX / AVX512-BF16) those of issues 14 and 22,
+# float32 (every other CPU) those of issue 23.
+TARGETS_MS = {
+    "bf16": {("direct", 100): 100.0, ("direct", 2_000): 300.0, ("kmeans", 20): 50.0, ("kmeans", 100): 150.0},
+    "fp32": {("direct", 100): 50.0, ("direct", 2_000): 600.0, ("kmeans", 20): 50.0, ("kmeans", 100): 100.0},
+}
 PARTS = ("features", "network", "kmeans", "rollout", "other")  # the result's timings, in the table's order
 ONLINE_TARGET_RATIO = 0.6  # issue 14: an online frame at N = 100 costs at most 60 % of a stateless one
 
@@ -107,14 +111,41 @@ def online_rows(predictor, n: int, reps: int) -> dict:
     }
 
 
-def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str, decoder: str = "rollout"
-        ) -> tuple[list[dict], dict]:
+def run(sizes, modes, threads: int, reps: int, budget_s: float, precisions: tuple[str, ...] = ("auto", "fp32"),
+        decoder: str = "rollout", goal_decoder: str = "distilled") -> tuple[list[dict], dict]:
+    """Every row of every precision (the precisions that resolve to the same one run once, labelled with
+    both names: ``"auto = fp32"`` on a CPU without bfloat16 units)."""
     import numba
     import torch
 
+    from learned.runtime.inference import resolve_precision
+
+    names: dict[str, list[str]] = {}
+    for p in precisions:
+        names.setdefault(resolve_precision(p), []).append(p)
+    rows, warmups = [], {}
+    for resolved, asked in names.items():
+        label = " = ".join(dict.fromkeys([*asked, resolved]))
+        part, warmups[label] = _precision_rows(sizes, modes, threads, reps, budget_s, resolved, decoder,
+                                               goal_decoder)
+        rows += [{**r, "precision": label, "resolved": resolved,
+                  "target_p95_ms": TARGETS_MS.get(resolved, {}).get((r["mode"], r["n"]))} for r in part]
+    meta = {
+        "machine": machine(), "threads": threads, "precision": ", ".join(warmups), "warmup_s": warmups,
+        "decoder": decoder, "goal_decoder": goal_decoder,
+        "torch": torch.__version__, "numba": numba.__version__, "numpy": np.__version__,
+        "date": time.strftime("%Y-%m-%d"), "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "command": "python -m bench.pipeline " + " ".join(sys.argv[1:]),
+    }
+    return rows, meta
+
+
+def _precision_rows(sizes, modes, threads: int, reps: int, budget_s: float, precision: str, decoder: str,
+                    goal_decoder: str) -> tuple[list[dict], float]:
+    """The rows of one precision, and its warm-up seconds."""
     from learned import Predictor
 
-    predictor = Predictor.from_pretrained("zara1", threads=threads, precision=precision)
+    predictor = Predictor.from_pretrained("zara1", threads=threads, precision=precision, goal_decoder=goal_decoder)
     if decoder == "generator":
         predictor = Predictor(predictor.model, threads=threads, precision=precision)  # without its rollout
     t0 = time.perf_counter()
@@ -152,41 +183,37 @@ def run(sizes, modes, threads: int, reps: int, budget_s: float, precision: str, 
                 "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
                 "cpu_ms": 1e3 * float(np.median(cpu)),
                 "breakdown_ms": mean, "peak_mb": peak_rss_mb(), "peak_reset": resettable,
-                "target_p95_ms": TARGETS_MS.get((mode, n)),
             })
             r = rows[-1]
-            print(f"N = {n:>5} {mode:<6} p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  CPU {r['cpu_ms']:8.1f} ms "
+            print(f"{precision} N = {n:>5} {mode:<6} p50 {r['p50_ms']:8.1f} ms  p95 {r['p95_ms']:8.1f} ms  CPU {r['cpu_ms']:8.1f} ms "
                   f"({count} frames; "
                   + ", ".join(f"{k} {v:.1f}" for k, v in mean.items()) + f"; peak {r['peak_mb']:.0f} MB)",
                   flush=True)
     predictor.close()
-    meta = {
-        "machine": machine(), "threads": threads, "precision": predictor.precision, "warmup_s": warmup_s,
-        "decoder": predictor.path,
-        "torch": torch.__version__, "numba": numba.__version__, "numpy": np.__version__,
-        "date": time.strftime("%Y-%m-%d"), "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
-        "command": "python -m bench.pipeline " + " ".join(sys.argv[1:]),
-    }
-    return rows, meta
+    return rows, warmup_s
 
 
 def markdown(rows: list[dict], meta: dict) -> str:
     lines = [
-        f"Machine: {meta['machine']}; {meta['threads']} threads, {meta['precision']}; torch {meta['torch']}, "
+        f"Machine: {meta['machine']}; {meta['threads']} threads; precisions {meta['precision']}; "
+        f"torch {meta['torch']}, "
         f"Numba {meta['numba']}, NumPy {meta['numpy']}; {meta['date']}. Command: `{meta['command'].strip()}`.",
         f"Load average when it finished: {', '.join(f'{x:.1f}' for x in meta['load_average'] or [])} "
         "(other processes on the machine share its cores; a loaded machine shows here).",
         "",
         "One frame = `Predictor.predict` on 9 observed steps of N people (counter-flow room, 20 pillars and the",
-        f"walls), shipped ZARA1 weights, decoder: {meta.get('decoder', 'generator')}; direct = 20 samples, kmeans =",
+        f"walls), shipped ZARA1 weights, decoder: {meta.get('decoder', 'generator')}, CVAE goal decoder: "
+        f"{meta.get('goal_decoder', 'full')}; direct = 20 samples, kmeans =",
         "1000 CVAE goals clustered into 20. Breakdown: mean ms per frame in the engine features, the network, the",
         "k-means, the scene rollout (the decoder `rollout`) and the rest. CPU ms: the",
         "median CPU time of a frame over all threads (what the frame costs whatever else runs on the machine; on",
         "free cores the wall time approaches CPU ms / threads where the work is parallel: the network's blocks).",
         "",
-        "| N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | rollout | other | peak RSS MB "
-        "| target p95 |",
-        "|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
+        "Targets (p95): float32 rows those of issue 23, bfloat16 rows those of issues 14 and 22.",
+        "",
+        "| precision | N | sampling | p50 ms | p95 ms | p99 ms | CPU ms | features | network | k-means | rollout | other "
+        "| peak RSS MB | target p95 |",
+        "|:---|---:|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|",
     ]
     for r in (r for r in rows if r["mode"] != "online"):
         b = r["breakdown_ms"]
@@ -194,12 +221,14 @@ def markdown(rows: list[dict], meta: dict) -> str:
         if r["target_p95_ms"]:
             ok = r["p95_ms"] < r["target_p95_ms"]
             target = f"< {r['target_p95_ms']:.0f} ms: {'met' if ok else '**missed**'}"
-        lines.append(f"| {r['n']:,} | {r['mode']} | {r['p50_ms']:.3g} | {r['p95_ms']:.3g} | {r['p99_ms']:.3g} | "
+        lines.append(f"| {r.get('precision', meta['precision'])} | {r['n']:,} | {r['mode']} | {r['p50_ms']:.3g} | {r['p95_ms']:.3g} | {r['p99_ms']:.3g} | "
                      f"{r['cpu_ms']:.3g} | "
                      f"{b['features']:.3g} | {b['network']:.3g} | {b['kmeans']:.3g} | {b.get('rollout', 0.0):.3g} | "
                      f"{b['other']:.2g} | "
                      f"{r['peak_mb']:.0f} | {target} |")
-    lines += ["", f"Warm-up (`Predictor.warmup`, once per process): {meta['warmup_s']:.1f} s. Frames per row: "
+    warm = meta["warmup_s"] if isinstance(meta["warmup_s"], dict) else {meta["precision"]: meta["warmup_s"]}
+    lines += ["", "Warm-up (`Predictor.warmup`, once per process): "
+              + ", ".join(f"{p} {w:.1f} s" for p, w in warm.items()) + ". Frames per row: "
               + ", ".join(sorted({str(r['reps']) for r in rows})) + " (fewer for slow rows, at least 3)."]
     online = [r for r in rows if r["mode"] == "online"]
     if online:
@@ -223,20 +252,22 @@ def markdown(rows: list[dict], meta: dict) -> str:
 
 
 def readme_table(rows: list[dict]) -> str:
-    """The README's condensed table: per N, both samplings' p50 / p95 and CPU ms, the online frame, peak RSS."""
-    by = {(r["n"], r["mode"]): r for r in rows}
-    lines = ["| N | 20 direct: p50 / p95 ms | CPU ms | 1000→20 k-means: p50 / p95 ms | CPU ms "
+    """The README's condensed table: per precision and N, both samplings' p50 / p95 and CPU ms, the online
+    frame, peak RSS."""
+    by = {(r.get("precision"), r["n"], r["mode"]): r for r in rows}
+    lines = ["| precision | N | 20 direct: p50 / p95 ms | CPU ms | 1000→20 k-means: p50 / p95 ms | CPU ms "
              "| online, direct: p50 / p95 ms | peak RSS MB |",
-             "|---:|---:|---:|---:|---:|---:|---:|"]
-    for n in sorted({r["n"] for r in rows}):
-        cells = []
-        for mode in ("direct", "kmeans"):
-            r = by.get((n, mode))
-            cells += [f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}", f"{r['cpu_ms']:.3g}"] if r else ["—", "—"]
-        r = by.get((n, "online"))
-        cells.append(f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}" if r else "—")
-        peak = max(r["peak_mb"] for r in rows if r["n"] == n)
-        lines.append(f"| {n:,} | " + " | ".join(cells) + f" | {peak:.0f} |")
+             "|:---|---:|---:|---:|---:|---:|---:|---:|"]
+    for precision in dict.fromkeys(r.get("precision") for r in rows):
+        for n in sorted({r["n"] for r in rows if r.get("precision") == precision}):
+            cells = []
+            for mode in ("direct", "kmeans"):
+                r = by.get((precision, n, mode))
+                cells += [f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}", f"{r['cpu_ms']:.3g}"] if r else ["—", "—"]
+            r = by.get((precision, n, "online"))
+            cells.append(f"{r['p50_ms']:.3g} / {r['p95_ms']:.3g}" if r else "—")
+            peak = max(r["peak_mb"] for r in rows if r["n"] == n and r.get("precision") == precision)
+            lines.append(f"| {precision} | {n:,} | " + " | ".join(cells) + f" | {peak:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -247,16 +278,18 @@ def plot(rows: list[dict], meta: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 5))
-    for mode, colour in (("direct", "tab:blue"), ("kmeans", "tab:red")):
-        pts = [r for r in rows if r["mode"] == mode]
-        if not pts:
-            continue
-        n = [r["n"] for r in pts]
-        label = "20 direct samples" if mode == "direct" else "1000 -> 20 k-means"
-        ax.plot(n, [r["p50_ms"] for r in pts], "o-", color=colour, label=f"{label}, p50")
-        ax.plot(n, [r["p95_ms"] for r in pts], "s--", color=colour, alpha=0.7, label=f"{label}, p95")
-    for (mode, n), ms in TARGETS_MS.items():
-        ax.plot([n], [ms], "k*", ms=11, label="issue 14 targets (p95)" if (mode, n) == ("direct", 100) else None)
+    precisions = list(dict.fromkeys(r.get("precision") for r in rows))
+    for shade, precision in zip((1.0, 0.45), precisions):
+        for mode, colour in (("direct", "tab:blue"), ("kmeans", "tab:red")):
+            pts = [r for r in rows if r["mode"] == mode and r.get("precision") == precision]
+            if not pts:
+                continue
+            n = [r["n"] for r in pts]
+            label = ("20 direct samples" if mode == "direct" else "1000 -> 20 k-means") + f" ({precision})"
+            ax.plot(n, [r["p50_ms"] for r in pts], "o-", color=colour, alpha=shade, label=f"{label}, p50")
+            ax.plot(n, [r["p95_ms"] for r in pts], "s--", color=colour, alpha=0.7 * shade, label=f"{label}, p95")
+    for (mode, n), ms in TARGETS_MS["fp32"].items():
+        ax.plot([n], [ms], "k*", ms=11, label="float32 targets (p95)" if (mode, n) == ("direct", 100) else None)
     ax.axhline(300, color="0.6", lw=0.8, ls=":")
     ax.axhline(100, color="0.6", lw=0.8, ls=":")
     save_log_log(fig, ax, path, "people N", "ms per frame",
@@ -272,12 +305,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reps", type=int, default=30, help="timed frames per configuration at most (default 30)")
     parser.add_argument("--budget", type=float, default=20.0,
                         help="seconds per configuration that set fewer frames for slow ones (default 20)")
-    parser.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32", "exact"))
+    parser.add_argument("--precisions", nargs="+", default=["auto", "fp32"],
+                        choices=("auto", "bf16", "fp32", "exact"),
+                        help="precisions to run, one after the other in this process (default: auto fp32; "
+                             "those that resolve to the same one run once)")
+    parser.add_argument("--goal-decoder", default="distilled", choices=("distilled", "full"),
+                        help="the CVAE goal decoder (default: distilled, the shipped weights' default)")
     parser.add_argument("--decoder", default="rollout", choices=("rollout", "generator"),
                         help="the predictor's decoder (default: rollout, the shipped weights' default)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="output folder (default bench/results)")
     args = parser.parse_args(argv)
-    rows, meta = run(args.sizes, args.modes, args.threads, args.reps, args.budget, args.precision, args.decoder)
+    rows, meta = run(args.sizes, args.modes, args.threads, args.reps, args.budget, tuple(args.precisions),
+                     args.decoder, args.goal_decoder)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     (args.out / "pipeline.md").write_text(markdown(rows, meta))

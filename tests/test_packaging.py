@@ -35,6 +35,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         assert f"learned/protocol/assets/scenes/{scene}/obstacles_mask.wkt" in names
         assert f"learned/protocol/assets/scenes/{scene}/obstacles_scene.wkt" in names  # the rollout's maps
         assert f"learned/weights/{scene}/rollout.json" in names  # the fitted rollout: the default decoder
+        assert f"learned/weights/{scene}/goal_decoder.safetensors" in names  # θ_d′, the default goal decoder
     assert sum(n.startswith("learned/protocol/assets/eth_ucy/") for n in names) == 74
     assert "learned/protocol/assets/README.md" in names  # the data's provenance and credits travel with it
     assert {"learned/apps/ros/msg/People.msg", "learned/apps/ros/msg/Person.msg"} <= set(names)  # sofgan ros
@@ -65,14 +66,15 @@ def test_the_wheel_predicts_from_its_shipped_weights(installed: tuple[Path, Path
         history = {7: [[0.0, 0.0], [0.5, 0.0], [1.0, 0.1]], 9: [[6.0, 0.4], [5.5, 0.4]]}
         r = predictor.predict(history, obstacles=scene_obstacles("zara1", "scene"), samples=5, seed=0)
         print(json.dumps({"learned": learned.__file__, "sfm": sfm.__file__, "shape": list(r.samples.shape),
-                          "finite": bool(np.isfinite(r.samples).all()), "path": r.path}))
+                          "finite": bool(np.isfinite(r.samples).all()), "path": r.path,
+                          "distilled": predictor.model.cvae.distilled is not None}))
     """)
     out = subprocess.run([str(py), "-c", script], cwd=work, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
     info = json.loads(out.stdout.strip().splitlines()[-1])
     venv = str(py.parents[1])
     assert info["learned"].startswith(venv) and info["sfm"].startswith(venv), info  # not the checkout
-    assert info["shape"] == [5, 2, 12, 2] and info["finite"] and info["path"] == "rollout"
+    assert info["shape"] == [5, 2, 12, 2] and info["finite"] and info["path"] == "rollout" and info["distilled"]
 
 
 def test_the_wheel_evaluates_with_its_own_data(installed: tuple[Path, Path]) -> None:

@@ -36,6 +36,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=d["threads"], help="trained models: torch threads (default: 2)")
     ev.add_argument("--bf16-candidates", action="store_true",
                     help="trained models with kmeans: CVAE goal candidates in bfloat16 (~2.5x faster on AMX CPUs)")
+    ev.add_argument("--goal-decoder", choices=("distilled", "full"), default=d["goal_decoder"],
+                    help="trained models: decode CVAE goals with the narrower decoder shipped beside the weights "
+                         "(distilled, default; learned.model.goal_distill) or with the full one")
     ev.add_argument("--kmeans-mode", choices=KMEANS_MODES, default=d["kmeans_mode"],
                     help="trained models: 'joint' (default): latents and noise shared per window, k-means "
                          "of a window's goals as one point per draw; 'pedestrian': independent draws, each "

@@ -15,11 +15,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
                     help="model variant: sofgan (default: the two-stage recipe of docs/training.md), paper (the "
                          "paper's configuration, one joint stage), wo1 (no CVAE), wo2 (no CVAE, no "
                          "augmentation), noforce (sofgan without the force inputs R_p and F_total_obs)")
-    tr.add_argument("--stage", choices=("both", "goal", "generator", "rollout"), default="both",
+    tr.add_argument("--stage", choices=("both", "goal", "generator", "rollout", "goal-decoder"), default="both",
                     help="two-stage variants: 'goal' trains only stage 1 (the goal module), 'generator' only "
                          "stage 2 (needs stage 1's result in --out); 'both' (default) trains stage 1, or reuses "
                          "its saved result, then the generator; 'rollout' fits the scene rollout's dynamics to "
-                         "the training split and writes rollout.json to --out (no torch, minutes)")
+                         "the training split and writes rollout.json to --out (no torch, minutes); 'goal-decoder' "
+                         "fits the narrower CVAE goal decoder to the trained one in --out and writes "
+                         "goal_decoder.safetensors there if validation accepts it (minutes)")
     tr.add_argument("--config", metavar="JSON",
                     help="TrainConfig fields as a JSON object or a JSON file, over the variant's defaults, "
                          "e.g. '{\"epochs\": 10, \"generator\": {\"goal_encoding\": \"force\"}}'")
@@ -43,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     openmp_threads(args.threads)
     if args.stage == "rollout":
         return _fit_rollout(args)
+    if args.stage == "goal-decoder":
+        return _distill_goal_decoder(args)
     from learned.model.train import profile_steps, saved_config, train
     from learned.model.train_config import config_from_json, default_out_dir
 
@@ -92,3 +96,34 @@ def _fit_rollout(args: argparse.Namespace) -> int:
           f"{fit['fitted']['collision_pct']:.3f}; validation ADE {val['default']['ade']:.4f} -> "
           f"{val['fitted']['ade']:.4f} m; {path}")
     return 0
+
+
+def _distill_goal_decoder(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from learned.model.checkpoint import load_generator
+    from learned.model.goal_distill import DistillConfig, distill_split, save_goal_decoder
+    from learned.model.train_config import default_out_dir
+
+    out = Path(args.out or default_out_dir(args.scene, args.variant or "sofgan"))
+    config = DistillConfig(seed=args.seed) if args.config is None else DistillConfig(
+        **{"seed": args.seed, **_json_object(args.config)})
+    cvae = load_generator(out, goal_decoder="full").cvae
+    layers, record = distill_split(args.scene, cvae, config, data_root=args.data, progress=not args.no_progress)
+    v = record["validation"]
+    verdict = "accepted" if record["accepted"] else "NOT accepted (nothing written)"
+    path = save_goal_decoder(out, layers, record) if record["accepted"] else None
+    print(f"{args.scene}: goal decoder distilled in {record['seconds']:.0f} s, held-out RMSE "
+          f"{record['rmse_m']:.4f} m; validation k-means goal FDE (agent) {v['theta_d']['fde_kmeans_agent']:.4f} "
+          f"-> {v['distilled']['fde_kmeans_agent']:.4f} m: {verdict}" + (f"; {path}" if path else ""))
+    return 0 if record["accepted"] else 1
+
+
+def _json_object(text: str) -> dict:
+    import json
+    from pathlib import Path
+
+    value = json.loads(Path(text).read_text(encoding="utf-8") if Path(text).is_file() else text)
+    if not isinstance(value, dict):
+        raise ValueError(f"--config must be a JSON object, got {text!r}")
+    return value

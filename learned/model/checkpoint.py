@@ -86,9 +86,20 @@ def read_generator_header(path: str | Path) -> dict:
     return json.loads(meta["sofgan"])
 
 
-def load_generator(path: str | Path, device: torch.device | str = "cpu") -> Generator:
+GOAL_DECODERS = ("distilled", "full")
+
+
+def load_generator(path: str | Path, device: torch.device | str = "cpu", *,
+                   goal_decoder: str = "distilled") -> Generator:
     """The generator stored at ``path`` (a ``.safetensors`` file or a folder holding
-    ``generator.safetensors``), in eval mode on ``device``; ``.metadata`` holds the stored metadata."""
+    ``generator.safetensors``), in eval mode on ``device``; ``.metadata`` holds the stored metadata.
+
+    ``goal_decoder="distilled"``: a CVAE's prior decodes with the narrower θ_d′ stored beside the file
+    (``goal_decoder.safetensors``, `learned.model.goal_distill`) where there is one; ``"full"``: with θ_d."""
+    from learned.model.goal_distill import load_goal_decoder
+
+    if goal_decoder not in GOAL_DECODERS:
+        raise ValueError(f"goal_decoder must be one of {GOAL_DECODERS}, got {goal_decoder!r}")
     path = generator_path(path)
     tensors, header = _read(path)
     if header.get("format") != GENERATOR_FORMAT:
@@ -96,6 +107,10 @@ def load_generator(path: str | Path, device: torch.device | str = "cpu") -> Gene
     model = Generator(**header["config"])
     model.load_state_dict(tensors, strict=True)
     model.metadata = header.get("metadata", {})
+    if goal_decoder == "distilled" and model.cvae is not None:
+        found = load_goal_decoder(path.parent)
+        if found is not None:
+            model.cvae.distilled = found[0]
     return model.to(device).eval()
 
 

@@ -57,13 +57,14 @@ def rollout_params(folder: Path, options: SamplingOptions) -> RolloutParams:
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_generator(path: str) -> Generator:
-    return load_generator(path)
+def _cached_generator(path: str, goal_decoder: str = "distilled") -> Generator:
+    return load_generator(path, goal_decoder=goal_decoder)
 
 
 def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | Path | None = None,
                   options: SamplingOptions = EVALUATION_OPTIONS, threads: int | None = None,
-                  bf16_candidates: bool = False, rollout_changes: Mapping[str, Any] | None = None) -> ForecastFn:
+                  bf16_candidates: bool = False, rollout_changes: Mapping[str, Any] | None = None,
+                  goal_decoder: str = "distilled") -> ForecastFn:
     """A `learned.protocol.evaluate.ForecastFn` for a trained generator.
 
     Args:
@@ -76,6 +77,8 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
         bf16_candidates: CVAE goal candidates in bfloat16 (`sample`'s ``candidate_dtype``).
         rollout_changes: the ``"rollout"`` path: fields of `learned.model.rollout.RolloutParams` changed over
             each split's fitted dynamics (an ablation: ``{"people": False}``).
+        goal_decoder: ``"distilled"`` (θ_d′ where the weights have one) or ``"full"`` (θ_d): see
+            `learned.model.checkpoint.load_generator`.
     """
     if output not in ("traj", "ftraj"):
         raise ValueError(f"output must be 'traj' or 'ftraj', got {output!r}")
@@ -87,7 +90,7 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
             raise ValueError(f"no SoFGAN weights at {file}; train them with `sofgan train --scene "
                              f"{scene_of(windows)}` or pass --weights")
         with torch_threads(threads):
-            model = _cached_generator(str(file))
+            model = _cached_generator(str(file), goal_decoder)
             obstacles = model.metadata.get("obstacles", "mask")
             data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
             gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))

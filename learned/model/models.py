@@ -74,6 +74,8 @@ class Evaluation:
             (default: the shipped ``learned/weights``).
         threads: trained models: torch threads while sampling.
         bf16_candidates: trained models with ``"kmeans"``: the CVAE goal candidates in bfloat16.
+        goal_decoder: trained models: ``"distilled"`` decodes CVAE goals with the narrower θ_d′ shipped beside
+            the weights where there is one (`learned.model.goal_distill`), ``"full"`` with θ_d.
         scenes: the test scenes, in the result's order.
         min_peds: minimum complete pedestrians per window (1; 2 = Social GAN's loader).
         seed: seeds one generator per scene.
@@ -88,6 +90,7 @@ class Evaluation:
     weights: str | Path | None = None
     threads: int | None = 2
     bf16_candidates: bool = False
+    goal_decoder: str = "distilled"
     scenes: tuple[str, ...] = SCENES
     min_peds: int = 1
     seed: int = 0
@@ -104,6 +107,8 @@ class Evaluation:
             if self.row.path != "rollout":
                 raise ValueError(f"rollout changes apply to the rollout model, not to {self.model!r}")
             RolloutParams.from_dict(dict(self.rollout))  # names and values checked now
+        if self.goal_decoder not in ("distilled", "full"):
+            raise ValueError(f"goal_decoder must be 'distilled' or 'full', got {self.goal_decoder!r}")
         if not isinstance(self.sampling, SamplingOptions):
             raise ValueError(f"sampling must be a SamplingOptions, got {type(self.sampling).__name__}")
         if self.row.trained and self.threads is not None and (
@@ -115,7 +120,8 @@ class Evaluation:
     def from_options(cls, options: Mapping[str, Any]) -> Evaluation:
         """An evaluation from ``sofgan evaluate``'s option names (underscores: ``samples``, ``sampling``,
         ``candidates``, ``kmeans_mode``, ``goals``, ``model``, ``weights``, ``threads``, ``bf16_candidates``,
-        ``scenes``, ``min_peds``, ``seed``, ``data``, ``save_trajectories``, ``rollout``); those left out take the command's
+        ``goal_decoder``, ``scenes``, ``min_peds``, ``seed``, ``data``, ``save_trajectories``, ``rollout``);
+        those left out take the command's
         defaults; a baseline takes only ``samples`` of the sampling options. An unknown name or a bad value
         is a ValueError naming it."""
         unknown = sorted(set(options) - set(OPTION_NAMES))
@@ -128,7 +134,8 @@ class Evaluation:
         else:
             sampling = SamplingOptions(o["samples"], o["sampling"], o["candidates"], o["kmeans_mode"], o["goals"])
         return cls(model=o["model"], sampling=sampling, weights=o["weights"], threads=o["threads"],
-                   bf16_candidates=bool(o["bf16_candidates"]), scenes=tuple(o["scenes"]), min_peds=o["min_peds"],
+                   bf16_candidates=bool(o["bf16_candidates"]), goal_decoder=o["goal_decoder"],
+                   scenes=tuple(o["scenes"]), min_peds=o["min_peds"],
                    seed=o["seed"], data_root=o["data"], save_trajectories=o["save_trajectories"],
                    rollout=o["rollout"])
 
@@ -145,7 +152,7 @@ class Evaluation:
 
         return make_forecast(row.output, weights=self.weights, options=replace(self.sampling, path=row.path),
                              threads=self.threads, bf16_candidates=self.bf16_candidates,
-                             rollout_changes=self.rollout)
+                             rollout_changes=self.rollout, goal_decoder=self.goal_decoder)
 
     def run(self, progress: bool = True) -> dict:
         """`learned.protocol.evaluate.evaluate` of the model; a trained model's result also records its
@@ -156,7 +163,7 @@ class Evaluation:
                           name=self.model)
         if self.row.trained:
             result["sampling"] = {"method": s.method, "candidates": s.n_candidates, "kmeans_mode": s.kmeans_mode,
-                                  "goals": s.goal_source}
+                                  "goals": s.goal_source, "goal_decoder": self.goal_decoder}
             if s.goal_source != "prior":
                 result["model"] = f"{result['model']} oracle-{s.goal_source}"
             if self.rollout:
@@ -168,7 +175,8 @@ class Evaluation:
 OPTION_DEFAULTS: dict[str, Any] = {
     "model": "cvm-s", "samples": 20, "sampling": EVALUATION_OPTIONS.method, "candidates": N_CANDIDATES,
     "kmeans_mode": EVALUATION_OPTIONS.kmeans_mode, "goals": "prior", "weights": None, "threads": 2,
-    "bf16_candidates": False, "scenes": SCENES, "min_peds": 1, "seed": 0, "data": None, "save_trajectories": None,
+    "bf16_candidates": False, "goal_decoder": "distilled", "scenes": SCENES, "min_peds": 1, "seed": 0, "data": None,
+    "save_trajectories": None,
     "rollout": None,
 }
 """``sofgan evaluate``'s options and their defaults (`Evaluation.from_options`)."""

@@ -348,6 +348,9 @@ class GoalCVAE(nn.Module):
                                 batch_norm=bn, last_activation=False)
         self.theta_d = make_mlp((obs_dim + c.latent_dim, *c.decoder_dims, 2), batch_norm=bn,
                                 last_activation=False)
+        # θ_d′, a narrower decoder fitted to θ_d (`learned.model.goal_distill`), as folded layers: when set, the
+        # eval-mode prior (`sample_prior`) decodes with it. Not a parameter: training and the posterior use θ_d.
+        self.distilled: list[tuple[Tensor, Tensor, bool]] | None = None
 
     # -- frames: what θ_e and θ_d read and what θ_d's output means
     def _heading_frame(self, X_r: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -435,8 +438,11 @@ class GoalCVAE(nn.Module):
             out[start: start + rows_per_chunk] = h
         return self.goal_from_output(X_r, out.reshape(k, X_r.shape[0], 2))
 
-    def _folded_decoder(self, dtype: torch.dtype) -> list[tuple[Tensor, Tensor, bool]]:
-        """θ_d in eval mode as ``(W^T, b, relu)`` per layer, batch norm folded in."""
+    def _folded_decoder(self, dtype: torch.dtype, full: bool = False) -> list[tuple[Tensor, Tensor, bool]]:
+        """θ_d in eval mode as ``(W^T, b, relu)`` per layer, batch norm folded in; θ_d′ instead where it is set
+        (`distilled`), unless ``full``."""
+        if self.distilled is not None and not full:
+            return [(w.to(dtype), b.to(dtype), relu) for w, b, relu in self.distilled]
         mods = list(self.theta_d)
         layers = []
         i = 0

@@ -190,4 +190,5 @@ def fit_data(scene: str, *, data_root=None, max_windows: int = 1500, seed: int =
     return train, val
 
 
-__all__ = ["CONTACT_CHOICES", "FITTED", "FIXED", "FitData", "choose_contact", "fit", "fit_data", "fit_split", "get", "robot_interaction", "sensitivity", "set_"]
+__all__ = ["CONTACT_CHOICES", "FITTED", "FIXED", "FitData", "choose_contact", "fit", "fit_data", "fit_split", "get",
+           "robot_interaction", "sensitivity", "set_"]

@@ -307,12 +307,15 @@ class Predictor:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> Predictor:
         """A predictor from a generator file (or a folder holding ``generator.safetensors``); ``kwargs``
-        are the constructor's. The scene rollout fitted beside the weights (``rollout.json``) is its decoder
-        unless ``rollout`` is passed (``rollout=None`` keeps the generator)."""
+        are the constructor's, and ``goal_decoder``: ``"distilled"`` (default: the narrower CVAE goal decoder
+        fitted beside the weights, ``goal_decoder.safetensors``, where there is one) or ``"full"``
+        (`learned.model.checkpoint.load_generator`). The scene rollout fitted beside the weights
+        (``rollout.json``) is its decoder unless ``rollout`` is passed (``rollout=None`` keeps the generator)."""
         folder = Path(path) if Path(path).is_dir() else Path(path).parent
         if "rollout" not in kwargs and (folder / ROLLOUT_FILE).is_file():
             kwargs["rollout"] = RolloutParams.load(folder)
-        return cls(load_generator(path), **kwargs)
+        goal_decoder = kwargs.pop("goal_decoder", "distilled")
+        return cls(load_generator(path, goal_decoder=goal_decoder), **kwargs)
 
     @property
     def path(self) -> str:

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# The narrower CVAE goal decoders shipped beside the weights (learned/weights/<scene>/goal_decoder.safetensors):
+# `sofgan train --stage goal-decoder` for every split, two lanes of one thread each (learned.model.goal_distill;
+# about 4 min a split on this project's 2-vCPU machine). Logs go to bench/results/goal_decoders/<scene>.log.
+# Usage: bench/distill_goal_decoders.sh [SCENE...]   (default: every split)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SOFGAN="${SOFGAN:-.venv/bin/sofgan}"
+LOGS=bench/results/goal_decoders
+mkdir -p "$LOGS"
+export OMP_NUM_THREADS=1
+scenes=("${@:-eth hotel univ zara1 zara2}")
+scenes=(${scenes[@]})
+lane() { for s in "$@"; do "$SOFGAN" train --scene "$s" --stage goal-decoder --threads 1 --no-progress \
+           > "$LOGS/$s.log" 2>&1 || echo "$s: not accepted (see $LOGS/$s.log)"; tail -n 1 "$LOGS/$s.log"; done; }
+half=$(( (${#scenes[@]} + 1) / 2 ))
+lane "${scenes[@]:0:$half}" & lane "${scenes[@]:$half}" & wait
