@@ -101,10 +101,15 @@ def _fit_rollout(args: argparse.Namespace) -> int:
 def _distill_goal_decoder(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    import torch
+
     from learned.model.checkpoint import load_generator
     from learned.model.goal_distill import DistillConfig, distill_split, save_goal_decoder
     from learned.model.train_config import default_out_dir
 
+    # Entry point: subnormal floats flushed to zero for the whole process. Some teachers' products underflow
+    # into subnormals, which the CPU computes in microcode: the ZARA2 fit ran 4 steps/s without this, 19 with it.
+    torch.set_flush_denormal(True)
     out = Path(args.out or default_out_dir(args.scene, args.variant or "sofgan"))
     config = DistillConfig(seed=args.seed) if args.config is None else DistillConfig(
         **{"seed": args.seed, **_json_object(args.config)})

@@ -9,9 +9,10 @@ clustered by the same k-means.
 
 The fit is a regression on θ_d itself (knowledge distillation): inputs are the observation part of the training
 split's pedestrians (`GoalCVAE.observation`) with latents drawn from the prior at the test-time scale, 20 % of
-them at 1.5x that scale (the k-means centres of 1000 draws reach into the prior's tails); the target is θ_d's
-output for that input, the loss its squared distance (m², θ_d writes a goal offset in the heading frame, a
-rotation of the world, so this is the goal's error). Adam with a cosine schedule, a fixed number of steps.
+them at 1.5x that scale (the k-means centres of 1000 draws reach into the prior's tails), a pool of 2^20 of
+them decoded by θ_d once; the target is θ_d's output for that input, the loss its squared distance (m², θ_d
+writes a goal offset in the heading frame, a rotation of the world, so this is the goal's error). Adam with a
+cosine schedule, a fixed number of steps over batches drawn from the pool.
 The record holds the fit's error on held-out inputs and, on the validation split, the k-means goal FDE with θ_d
 and with θ_d′ (`learned.model.goals.goal_diagnostics`): θ_d′ is shipped only where validation says it is as
 good (`MAX_FDE_LOSS`). No test set is read.
@@ -47,7 +48,9 @@ class DistillConfig:
     Attributes:
         width: hidden units of each of θ_d′'s two hidden layers.
         steps: Adam steps of ``batch`` rows each.
-        batch: rows per step.
+        batch: rows per step, drawn from a pool of ``pool`` inputs decoded by θ_d once (θ_d's forward pass is
+            6x the student's step: decoding every batch afresh made the fit 4x slower).
+        pool: inputs (observation, latent) in the pool.
         lr: Adam's initial learning rate (cosine decay to 0 over ``steps``).
         wide_share: share of the latents drawn at ``wide_factor`` times the test-time scale.
         wide_factor: see ``wide_share``.
@@ -57,13 +60,14 @@ class DistillConfig:
     width: int = 64
     steps: int = 15000
     batch: int = 4096
+    pool: int = 1 << 20
     lr: float = 2e-3
     wide_share: float = 0.2
     wide_factor: float = 1.5
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("width", "steps", "batch"):
+        for name in ("width", "steps", "batch", "pool"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"distill {name} must be a positive int, got {getattr(self, name)!r}")
         if not (self.lr > 0 and 0 <= self.wide_share <= 1 and self.wide_factor > 0):
@@ -110,13 +114,17 @@ def distill(cvae, observations: torch.Tensor, config: DistillConfig = DistillCon
     student = _student(obs.shape[1] + latent, config.width)
     opt = torch.optim.Adam(student.parameters(), lr=config.lr)
     t0 = time.perf_counter()
+    rows = torch.randint(0, len(obs), (config.pool,), generator=gen)
+    pool_x = torch.cat([obs[rows], _latents(config.pool, latent, scale, config, gen)], 1)
+    pool_y = torch.empty(config.pool, 2)
+    with torch.no_grad():
+        for a in range(0, config.pool, 1 << 14):
+            pool_y[a:a + (1 << 14)] = run_layers(teacher, pool_x[a:a + (1 << 14)])
     bar = tqdm(range(config.steps), desc="distil θ_d", unit="step", disable=not progress)
     running = None
     for step in bar:
-        rows = torch.randint(0, len(obs), (config.batch,), generator=gen)
-        x = torch.cat([obs[rows], _latents(config.batch, latent, scale, config, gen)], 1)
-        with torch.no_grad():
-            target = run_layers(teacher, x)
+        pick = torch.randint(0, config.pool, (config.batch,), generator=gen)
+        x, target = pool_x[pick], pool_y[pick]
         loss = ((student(x) - target) ** 2).sum(1).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -141,6 +141,11 @@ class FastGenerator:
         self._theta_d_fused = self._fuse_theta_d() if self.bf16 and self._theta_d is not None else None
         if self._theta_d is not None:
             self._theta_d_last_w = self._theta_d[-1][0].T.contiguous().numpy()  # [2, K] float32
+        # Rows of one θ_d block: MAX_ROWS of θ_d's 256-wide activations, as many more of a narrower decoder
+        # (the distilled one's 64: 4x, the same bytes in cache; fewer blocks, less Python per frame). bfloat16
+        # products keep MAX_ROWS: `warmup` prepares oneDNN's kernels up to that many rows.
+        widest = max((w.shape[1] for w, _, _ in self._theta_d[:-1]), default=256) if self._theta_d else 256
+        self.goal_rows = MAX_ROWS if self.bf16 else MAX_ROWS * max(1, 256 // widest)
 
     def _fuse_theta_d(self) -> list | None:
         """θ_d's bfloat16 layers as oneDNN linear + ReLU primitives on pre-packed weights (one pass instead
@@ -199,7 +204,9 @@ class FastGenerator:
         if self.model.cvae is None:
             raise ValueError("this generator has no CVAE")
         c = self.model.cvae.config
-        z = torch.randn(k, 1 if joint else P, c.latent_dim, generator=generator) * math.sqrt(c.test_variance)
+        z = torch.randn(k, 1 if joint else P, c.latent_dim, generator=generator)
+        if c.test_variance != 1.0:  # a pass over k P latents (1.6 M at N = 100 with k-means) only where it scales
+            z *= math.sqrt(c.test_variance)
         return z.expand(k, P, -1) if joint else z
 
     def prior_goals(self, X_r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -212,8 +219,8 @@ class FastGenerator:
         x = torch.cat([obs, z.to(X_r.dtype)], dim=2).reshape(k * P, -1)
         out = torch.empty(k * P, 2, dtype=X_r.dtype)
         with torch.no_grad():
-            for start in range(0, x.shape[0], MAX_ROWS):
-                rows = x[start: start + MAX_ROWS]
+            for start in range(0, x.shape[0], self.goal_rows):
+                rows = x[start: start + self.goal_rows]
                 n = rows.shape[0]
                 h = self._theta_d_hidden(self._padded(rows.to(self.mm_dtype)))
                 w, b, relu = self._theta_d[-1]  # float32, [K, 2]
@@ -519,7 +526,7 @@ def _paths_to_goals(fast: FastGenerator, batch, opts: SamplingOptions, generator
     if opts.path == "rollout":
         if goals is None:  # direct: the prior goals themselves
             goals = torch.cat(_map(pool, lambda ab: fast.prior_goals(batch.X_r[ab[0]:ab[1]], z[:, ab[0]:ab[1]]),
-                                   _blocks(P, max(1, MAX_ROWS // k), _workers(pool))), dim=1)
+                                   _blocks(P, max(1, fast.goal_rows // k), _workers(pool))), dim=1)
             timings.network += time.perf_counter() - t1
         t2 = time.perf_counter()
         last = batch.last_pos.numpy()
@@ -554,7 +561,7 @@ def _kmeans_goals(fast: FastGenerator, X_r: torch.Tensor, z: torch.Tensor, opts:
     network time since ``t1`` and the clustering time go to ``timings``)."""
     P = X_r.shape[0]
     cands = _map(pool, lambda ab: fast.prior_goals(X_r[ab[0]:ab[1]], z[:, ab[0]:ab[1]]),
-                 _blocks(P, max(1, MAX_ROWS // opts.n_candidates), _workers(pool)))
+                 _blocks(P, max(1, fast.goal_rows // opts.n_candidates), _workers(pool)))
     cand = torch.cat(cands, dim=1).double().numpy()  # [N_c, P, 2]
     t2 = time.perf_counter()
     timings.network += t2 - t1

@@ -37,8 +37,10 @@ def _observations(G: Generator) -> torch.Tensor:
 def test_distilled_decoder_reproduces_theta_d_and_fits_better_with_more_steps() -> None:
     G = _generator()
     obs = _observations(G)
-    short, r_short = distill(G.cvae, obs, DistillConfig(width=32, steps=20, batch=512), progress=False)
-    long, r_long = distill(G.cvae, obs, DistillConfig(width=32, steps=1500, batch=512), progress=False)
+    short, r_short = distill(G.cvae, obs, DistillConfig(width=32, steps=20, batch=512, pool=1 << 14),
+                             progress=False)
+    long, r_long = distill(G.cvae, obs, DistillConfig(width=32, steps=1500, batch=512, pool=1 << 16),
+                           progress=False)
     # θ_d's own outputs for these inputs, against which the error is measured
     teacher = G.cvae._folded_decoder(torch.float32, full=True)
     x = torch.cat([obs, torch.randn(len(obs), G.cvae.config.latent_dim, generator=torch.Generator().manual_seed(5))], 1)
@@ -54,7 +56,8 @@ def test_saved_decoder_is_attached_on_load_and_decodes_the_prior(tmp_path: Path)
     G = _generator()
     folder = tmp_path / "w"
     save_generator(folder, G)
-    layers, record = distill(G.cvae, _observations(G), DistillConfig(width=16, steps=30, batch=256), progress=False)
+    config = DistillConfig(width=16, steps=30, batch=256, pool=1 << 12)
+    layers, record = distill(G.cvae, _observations(G), config, progress=False)
     save_goal_decoder(folder, layers, {**record, "accepted": True})
     assert (folder / GOAL_DECODER_FILE).is_file() and (folder / "goal_decoder.json").is_file()
     loaded, rec = load_goal_decoder(folder)
