@@ -461,8 +461,9 @@ def near_field(state, params, dt: float) -> NearField:
       along the direction to its goal. Nobody farther ahead than ``headway_gap + headway_time v_max`` can slow
       anybody down (the cap there is above every top speed).
     * Contact (bodies: ``params.body_stiffness`` or ``body_friction`` set): the pairs closer than
-      ``2 r_max + 2 v_max dt``. No other pair can touch before the step ends, so the sub-steps only read these
-      lists. Walls that hold without bodies need none (a pair's contact force is then zero).
+      ``r_p + r_q + (v_p + v_q) dt``, v each agent's top speed (``max_speed_factor`` times its desired speed).
+      No other pair can touch before the step ends, so the sub-steps only read these lists. Walls that hold
+      without bodies need none (a pair's contact force is then zero).
     """
     from sfm.forces import _chunks
     from sfm.neighbors import CellGrid, compact_worlds

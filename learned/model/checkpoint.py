@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -96,7 +97,7 @@ def load_generator(path: str | Path, device: torch.device | str = "cpu", *,
 
     ``goal_decoder="distilled"``: a CVAE's prior decodes with the narrower θ_d′ stored beside the file
     (``goal_decoder.safetensors``, `learned.model.goal_distill`) where there is one; ``"full"``: with θ_d."""
-    from learned.model.goal_distill import load_goal_decoder
+    from learned.model.goal_distill import GOAL_DECODER_FILE, fingerprint, load_goal_decoder
 
     if goal_decoder not in GOAL_DECODERS:
         raise ValueError(f"goal_decoder must be one of {GOAL_DECODERS}, got {goal_decoder!r}")
@@ -110,7 +111,13 @@ def load_generator(path: str | Path, device: torch.device | str = "cpu", *,
     if goal_decoder == "distilled" and model.cvae is not None:
         found = load_goal_decoder(path.parent)
         if found is not None:
-            model.cvae.distilled = found[0]
+            fitted_to = found[1].get("theta_d_sha256")
+            if fitted_to is not None and fitted_to != fingerprint(model.cvae):
+                warnings.warn(f"{path.parent / GOAL_DECODER_FILE} was fitted to another goal decoder than this "
+                              "generator's (trained again?): decoding with the full one; fit it again with "
+                              "`sofgan train --stage goal-decoder`", stacklevel=2)
+            else:
+                model.cvae.distilled = found[0]
     return model.to(device).eval()
 
 

@@ -20,7 +20,7 @@ good (`MAX_FDE_LOSS`). No test set is read.
 Files: ``goal_decoder.safetensors`` beside ``generator.safetensors`` (the folded layers, ``w{i}`` ``[in, out]``
 and ``b{i}``), with the record in its header and a readable ``goal_decoder.json``. `load_goal_decoder` reads it;
 `learned.model.checkpoint.load_generator` attaches it to the CVAE (`GoalCVAE.distilled`) unless asked for the
-full θ_d.
+full θ_d, and only to the θ_d it was fitted to (`fingerprint`; another one: a warning, and θ_d).
 """
 from __future__ import annotations
 
@@ -146,6 +146,18 @@ def distill(cvae, observations: torch.Tensor, config: DistillConfig = DistillCon
     return layers, record
 
 
+def fingerprint(cvae) -> str:
+    """SHA-256 of θ_d's weights and batch-norm statistics: a θ_d′ is fitted to one θ_d, and a goal module trained
+    again in the same folder must not pick up the old θ_d′ (`learned.model.checkpoint.load_generator` checks)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name, tensor in sorted(cvae.theta_d.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
 def _macs(layers: Layers) -> int:
     return int(sum(w.shape[0] * w.shape[1] for w, _, _ in layers))
 
@@ -210,8 +222,9 @@ def distill_split(scene: str, cvae, config: DistillConfig = DistillConfig(), *, 
     record["validation"] = {"theta_d": {k: full[k] for k in keys}, "distilled": {k: mine[k] for k in keys}}
     record["accepted"] = bool(mine["fde_kmeans_agent"] <= full["fde_kmeans_agent"] + MAX_FDE_LOSS)
     record["scene"] = scene
+    record["theta_d_sha256"] = fingerprint(cvae)
     return layers, record
 
 
-__all__ = ["DistillConfig", "GOAL_DECODER_FILE", "MAX_FDE_LOSS", "distill", "distill_split", "load_goal_decoder",
-           "run_layers", "save_goal_decoder"]
+__all__ = ["DistillConfig", "GOAL_DECODER_FILE", "MAX_FDE_LOSS", "distill", "distill_split", "fingerprint",
+           "load_goal_decoder", "run_layers", "save_goal_decoder"]

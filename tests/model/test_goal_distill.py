@@ -109,3 +109,23 @@ def test_shipped_distilled_decoder_keeps_the_validation_goals(scene: str) -> Non
     mine = goal_diagnostics(load_generator(folder).cvae, val, kmeans_candidates=1000, max_peds=600)
     assert mine["fde_kmeans_agent"] <= full["fde_kmeans_agent"] + 0.01
     assert abs(mine["spread"] - full["spread"]) < 0.05 * full["spread"]  # as spread out as θ_d's goals
+
+
+def test_a_decoder_fitted_to_another_theta_d_is_not_attached(tmp_path: Path) -> None:
+    """θ_d′ records the θ_d it was fitted to; a goal module trained again in the same folder gets θ_d back, with
+    a warning, instead of a θ_d′ that decodes another function."""
+    from learned.model.goal_distill import fingerprint
+
+    G = _generator()
+    folder = tmp_path / "w"
+    save_generator(folder, G)
+    layers, record = distill(G.cvae, _observations(G), DistillConfig(width=16, steps=5, batch=64, pool=256),
+                             progress=False)
+    save_goal_decoder(folder, layers, {**record, "theta_d_sha256": fingerprint(G.cvae)})
+    assert load_generator(folder).cvae.distilled is not None
+    with torch.no_grad():
+        G.cvae.theta_d[0].weight.add_(0.01)  # "trained again"
+    save_generator(folder, G)
+    with pytest.warns(UserWarning, match="fitted to another goal decoder"):
+        again = load_generator(folder)
+    assert again.cvae.distilled is None
