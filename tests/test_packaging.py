@@ -35,7 +35,8 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         assert f"learned/protocol/assets/scenes/{scene}/obstacles_mask.wkt" in names
         assert f"learned/protocol/assets/scenes/{scene}/obstacles_scene.wkt" in names  # the rollout's maps
         assert f"learned/weights/{scene}/rollout.json" in names  # the fitted rollout: the default decoder
-        assert f"learned/weights/{scene}/goal_decoder.safetensors" in names  # θ_d′, the default goal decoder
+        # θ_d′, the default goal decoder (not ZARA2's: it failed a probe, docs/training.md)
+        assert (f"learned/weights/{scene}/goal_decoder.safetensors" in names) == (scene != "zara2")
     assert sum(n.startswith("learned/protocol/assets/eth_ucy/") for n in names) == 74
     assert "learned/protocol/assets/README.md" in names  # the data's provenance and credits travel with it
     assert {"learned/apps/ros/msg/People.msg", "learned/apps/ros/msg/Person.msg"} <= set(names)  # sofgan ros

@@ -88,9 +88,21 @@ def test_saved_decoder_is_attached_on_load_and_decodes_the_prior(tmp_path: Path)
     assert not torch.allclose(a, b, atol=1e-3)  # and not with θ_d
 
 
-@pytest.mark.parametrize("scene", ["eth", "hotel", "univ", "zara1", "zara2"])
+# ZARA2's θ_d′ passed validation but not the robot-plan probe of tests/runtime/test_scene_probes.py (a sample
+# 0.24 m from the oncoming robot, 0.47 m with θ_d): it is not shipped (docs/training.md).
+SHIPPED = ["eth", "hotel", "univ", "zara1"]
+
+
+def test_zara2_decodes_with_the_full_theta_d() -> None:
+    from learned.model.checkpoint import WEIGHTS_ROOT
+
+    assert load_goal_decoder(WEIGHTS_ROOT / "zara2") is None
+    assert load_generator(WEIGHTS_ROOT / "zara2").cvae.distilled is None
+
+
+@pytest.mark.parametrize("scene", SHIPPED)
 def test_shipped_distilled_decoder_keeps_the_validation_goals(scene: str) -> None:
-    """Every split ships θ_d′, and on validation pedestrians its k-means goals score as θ_d's do (the record's
+    """The splits that ship θ_d′: on validation pedestrians its k-means goals score as θ_d's do (the record's
     bound is 0.005 m over the whole split; on the first 600 pedestrians, 0.01 m)."""
     from learned.model.batching import WindowSet
     from learned.model.checkpoint import WEIGHTS_ROOT
