@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The narrower CVAE goal decoders shipped beside the weights (learned/weights/<scene>/goal_decoder.safetensors):
 # `sofgan train --stage goal-decoder` for every split, two lanes of one thread each (learned.model.goal_distill;
-# about 4 min a split on this project's 2-vCPU machine). Logs go to bench/results/goal_decoders/<scene>.log.
+# 1.5-3 min a split on this project's 2-vCPU machine, with its validation).
+# Logs go to bench/results/goal_decoders/<scene>.log.
 # ZARA2's accepted θ_d′ was then removed: it failed the robot-plan probe of tests/runtime/test_scene_probes.py
 # (docs/training.md); the probes run in `make test` against whatever is shipped.
 # Usage: bench/distill_goal_decoders.sh [SCENE...]   (default: every split)
