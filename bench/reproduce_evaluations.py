@@ -30,7 +30,7 @@ def options_of(recorded: dict) -> dict:
     if "sampling" in recorded:
         s = recorded["sampling"]
         options.update(sampling=s["method"], candidates=s["candidates"], kmeans_mode=s["kmeans_mode"],
-                       goals=s["goals"])
+                       goals=s["goals"], goal_decoder=s.get("goal_decoder", "full"))  # before θ_d′: θ_d
         assert (oracle or "prior") == s["goals"], recorded["model"]
     return options
 
@@ -41,6 +41,8 @@ def check(path: str) -> tuple[str, str]:
 
     recorded = json.loads(Path(path).read_text(encoding="utf-8"))
     again = Evaluation.from_options(options_of(recorded)).run(progress=False)
+    if "sampling" in recorded and "sampling" in again:  # what later versions record besides (not a number)
+        again["sampling"] = {k: v for k, v in again["sampling"].items() if k in recorded["sampling"]}
     if again == recorded:
         return path, "equal"
     diffs = [f"{scene}: {again['results'].get(scene)} != {r}" for scene, r in recorded["results"].items()

@@ -91,6 +91,9 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
                              f"{scene_of(windows)}` or pass --weights")
         with torch_threads(threads):
             model = _cached_generator(str(file), goal_decoder)
+            if model.cvae is not None:  # what decoded the goals of this split: θ_d′ only where one is shipped
+                forecast.goal_decoders[scene_of(windows) if windows.scene is not None else str(file)] = \
+                    "distilled" if model.cvae.distilled is not None else "full"
             obstacles = model.metadata.get("obstacles", "mask")
             data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)
             gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
@@ -106,4 +109,5 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
         rel = s.traj if output == "traj" else s.ftraj
         return data.tensors["last_pos"].numpy()[None, :, None, :] + rel
 
+    forecast.goal_decoders = {}  # scene -> "distilled" or "full", as the calls find them
     return forecast

@@ -158,12 +158,16 @@ class Evaluation:
         """`learned.protocol.evaluate.evaluate` of the model; a trained model's result also records its
         sampling, and an oracle's name says so (``"sofgan oracle-truth"``)."""
         s = self.sampling
-        result = evaluate(self.forecast(), samples=s.k, scenes=self.scenes, min_peds=self.min_peds, seed=self.seed,
+        forecast = self.forecast()
+        result = evaluate(forecast, samples=s.k, scenes=self.scenes, min_peds=self.min_peds, seed=self.seed,
                           progress=progress, root=self.data_root, save_trajectories=self.save_trajectories,
                           name=self.model)
         if self.row.trained:
             result["sampling"] = {"method": s.method, "candidates": s.n_candidates, "kmeans_mode": s.kmeans_mode,
                                   "goals": s.goal_source, "goal_decoder": self.goal_decoder}
+            used = getattr(forecast, "goal_decoders", None)
+            if used:  # per split, what decoded the goals: "distilled" falls back to θ_d where none is shipped
+                result["sampling"]["goal_decoders"] = dict(used)
             if s.goal_source != "prior":
                 result["model"] = f"{result['model']} oracle-{s.goal_source}"
             if self.rollout:

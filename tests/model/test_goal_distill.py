@@ -141,3 +141,17 @@ def test_a_decoder_fitted_to_another_theta_d_is_not_attached(tmp_path: Path) -> 
     with pytest.warns(UserWarning, match="fitted to another goal decoder"):
         again = load_generator(folder)
     assert again.cvae.distilled is None
+
+
+def test_an_evaluation_records_which_decoder_each_split_used() -> None:
+    """`sofgan evaluate`'s JSON names the decoder each split's goals came from: θ_d′ where one is shipped,
+    θ_d for ZARA2 (none shipped) and for every split with ``goal_decoder="full"``."""
+    from learned.model.models import Evaluation
+    from learned.model.options import SamplingOptions
+
+    sampling = SamplingOptions(3, "kmeans", n_candidates=30)
+    for decoder, want in (("distilled", {"hotel": "distilled", "zara2": "full"}),
+                          ("full", {"hotel": "full", "zara2": "full"})):
+        r = Evaluation(model="goal-ca", sampling=sampling, scenes=("hotel", "zara2"), threads=1,
+                       goal_decoder=decoder).run(progress=False)
+        assert r["sampling"]["goal_decoders"] == want
