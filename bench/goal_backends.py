@@ -73,18 +73,24 @@ def one(backend: str, decoder: str, rows: int, reps: int, threads: int) -> dict:
     x = _inputs(rows, layers[0][0].shape[0])
     xt = torch.from_numpy(x)
 
-    def plain():
-        out = torch.empty(rows, 2)
-        with torch.no_grad():
-            for s in range(0, rows, BLOCK):
-                h = xt[s:s + BLOCK]
-                for w, b, relu in layers:
-                    h = torch.addmm(b, h, w)
-                    if relu:
-                        h.relu_()
-                out[s:s + BLOCK] = h
-        return out.numpy()
+    def in_blocks(decode):
+        """``decode`` on every block of BLOCK rows, as the predictor runs θ_d."""
+        def run():
+            out = torch.empty(rows, 2)
+            with torch.no_grad():
+                for s in range(0, rows, BLOCK):
+                    out[s:s + BLOCK] = decode(xt[s:s + BLOCK])
+            return out.numpy()
+        return run
 
+    def addmm(h):
+        for w, b, relu in layers:
+            h = torch.addmm(b, h, w)
+            if relu:
+                h.relu_()
+        return h
+
+    plain = in_blocks(addmm)
     reference = plain()
     if backend == "torch":
         fn = plain
@@ -93,15 +99,12 @@ def one(backend: str, decoder: str, rows: int, reps: int, threads: int) -> dict:
                   for w, b, relu in layers[:-1]]
         w_last, b_last, _ = layers[-1]
 
-        def fn():
-            out = torch.empty(rows, 2)
-            with torch.no_grad():
-                for s in range(0, rows, BLOCK):
-                    h = xt[s:s + BLOCK]
-                    for p, b, relu in packed:
-                        h = torch.ops.mkldnn._linear_pointwise(h, p, b, "relu" if relu else "none", [], "")
-                    out[s:s + BLOCK] = torch.addmm(b_last, h, w_last)
-            return out.numpy()
+        def linear_pointwise(h):
+            for p, b, relu in packed:
+                h = torch.ops.mkldnn._linear_pointwise(h, p, b, "relu" if relu else "none", [], "")
+            return torch.addmm(b_last, h, w_last)
+
+        fn = in_blocks(linear_pointwise)
     else:
         model = torch.nn.Sequential()
         for i, (w, b, relu) in enumerate(layers):

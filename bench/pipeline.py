@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import RESULTS, machine, peak_rss_mb, save_log_log
+from learned.model.options import GOAL_DECODERS
 from sfm.benchmark_room import counterflow_scene
 
 SIZES = (1, 5, 10, 20, 50, 100, 200, 500, 1_000, 2_000)
@@ -309,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
                         choices=("auto", "bf16", "fp32", "exact"),
                         help="precisions to run, one after the other in this process (default: auto fp32; "
                              "those that resolve to the same one run once)")
-    parser.add_argument("--goal-decoder", default="distilled", choices=("distilled", "full"),
+    parser.add_argument("--goal-decoder", default="distilled", choices=GOAL_DECODERS,
                         help="the CVAE goal decoder (default: distilled, the shipped weights' default)")
     parser.add_argument("--decoder", default="rollout", choices=("rollout", "generator"),
                         help="the predictor's decoder (default: rollout, the shipped weights' default)")

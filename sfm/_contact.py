@@ -475,12 +475,12 @@ def near_field(state, params, dt: float) -> NearField:
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
     r_max = float(state.radius.max())
     v_max = params.max_speed_factor * float(state.desired_speed.max())
-    touch = 2.0 * r_max + 2.0 * v_max * dt + 1e-6 if bodies else 0.0
     # Each agent's own reach: its radius plus the farthest it can walk in the step (the sub-steps cap its speed
     # at max_speed_factor times its desired speed), so a pair is listed only if it can touch before the step
     # ends: the lists of a crowd with a few fast walkers are those of its own speeds, not of the fastest one's.
     touch_each = (state.radius + params.max_speed_factor * state.desired_speed * dt + 0.5e-6) if bodies \
         else np.zeros(n)
+    touch = 2.0 * float(touch_each.max())  # the farthest apart a listed pair can be
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
     # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
     # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.

@@ -54,16 +54,13 @@ def kernel_threads(n_agents: int, threads: int | None) -> Iterator[int]:
     before = numba.get_num_threads()
     outer = getattr(_CALL, "threads", 0)
     _CALL.threads = want
-    try:
-        if want == before:
-            yield want
-            return
+    if want != before:
         numba.set_num_threads(want)
-        try:
-            yield want
-        finally:
-            numba.set_num_threads(before)
+    try:
+        yield want
     finally:
+        if want != before:
+            numba.set_num_threads(before)
         _CALL.threads = outer
 
 

@@ -8,7 +8,7 @@ import time
 
 from learned.cli._common import add_data_option, openmp_threads
 from learned.model.models import MODELS, OPTION_DEFAULTS, OPTION_NAMES, Evaluation
-from learned.model.options import GOAL_SOURCES, KMEANS_MODES, SAMPLING_METHODS
+from learned.model.options import GOAL_DECODERS, GOAL_SOURCES, KMEANS_MODES, SAMPLING_METHODS
 from learned.protocol.data import SCENES
 
 
@@ -36,7 +36,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=d["threads"], help="trained models: torch threads (default: 2)")
     ev.add_argument("--bf16-candidates", action="store_true",
                     help="trained models with kmeans: CVAE goal candidates in bfloat16 (~2.5x faster on AMX CPUs)")
-    ev.add_argument("--goal-decoder", choices=("distilled", "full"), default=d["goal_decoder"],
+    ev.add_argument("--goal-decoder", choices=GOAL_DECODERS, default=d["goal_decoder"],
                     help="trained models: decode CVAE goals with the narrower decoder shipped beside the weights "
                          "(distilled, default; learned.model.goal_distill) or with the full one")
     ev.add_argument("--kmeans-mode", choices=KMEANS_MODES, default=d["kmeans_mode"],

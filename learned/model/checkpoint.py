@@ -27,6 +27,7 @@ from safetensors.torch import save_file
 from torch import nn
 
 from learned.model.networks import Generator, config_dict
+from learned.model.options import GOAL_DECODERS
 
 GENERATOR_FORMAT = "sofgan-generator/1"
 STATE_FORMAT = "sofgan-train-state/1"
@@ -85,9 +86,6 @@ def read_generator_header(path: str | Path) -> dict:
     if "sofgan" not in meta:
         raise ValueError(f"{path} is a safetensors file without a sofgan header")
     return json.loads(meta["sofgan"])
-
-
-GOAL_DECODERS = ("distilled", "full")
 
 
 def load_generator(path: str | Path, device: torch.device | str = "cpu", *,

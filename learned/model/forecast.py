@@ -92,7 +92,7 @@ def make_forecast(output: Literal["traj", "ftraj"] = "traj", *, weights: str | P
         with torch_threads(threads):
             model = _cached_generator(str(file), goal_decoder)
             if model.cvae is not None:  # what decoded the goals of this split: θ_d′ only where one is shipped
-                forecast.goal_decoders[scene_of(windows) if windows.scene is not None else str(file)] = \
+                forecast.goal_decoders[windows.scene or str(file)] = \
                     "distilled" if model.cvae.distilled is not None else "full"
             obstacles = model.metadata.get("obstacles", "mask")
             data = WindowSet.from_arrays(features_for(windows, obstacles), windows.traj)

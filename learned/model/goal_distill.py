@@ -93,9 +93,11 @@ def _folded(student: nn.Sequential) -> Layers:
             for i, m in enumerate(linears)]
 
 
-def _latents(n: int, latent: int, scale: float, config: DistillConfig, generator: torch.Generator) -> torch.Tensor:
-    wide = torch.rand(n, 1, generator=generator) < config.wide_share
-    return torch.randn(n, latent, generator=generator) * scale * torch.where(wide, config.wide_factor, 1.0)
+def _latents(n: int, latent: int, scale: float, generator: torch.Generator, wide_share: float = 0.0,
+             wide_factor: float = 1.0) -> torch.Tensor:
+    """``[n, latent]`` prior draws at ``scale``, a ``wide_share`` of them at ``wide_factor`` times it."""
+    wide = torch.rand(n, 1, generator=generator) < wide_share
+    return torch.randn(n, latent, generator=generator) * scale * torch.where(wide, wide_factor, 1.0)
 
 
 def distill(cvae, observations: torch.Tensor, config: DistillConfig = DistillConfig(), *,
@@ -115,7 +117,8 @@ def distill(cvae, observations: torch.Tensor, config: DistillConfig = DistillCon
     opt = torch.optim.Adam(student.parameters(), lr=config.lr)
     t0 = time.perf_counter()
     rows = torch.randint(0, len(obs), (config.pool,), generator=gen)
-    pool_x = torch.cat([obs[rows], _latents(config.pool, latent, scale, config, gen)], 1)
+    pool_x = torch.cat([obs[rows], _latents(config.pool, latent, scale, gen, config.wide_share, config.wide_factor)],
+                       1)
     pool_y = torch.empty(config.pool, 2)
     with torch.no_grad():
         for a in range(0, config.pool, 1 << 14):
@@ -137,7 +140,7 @@ def distill(cvae, observations: torch.Tensor, config: DistillConfig = DistillCon
     layers = _folded(student)
     check = obs if held_out is None else held_out.float()
     with torch.no_grad():
-        x = torch.cat([check, _latents(len(check), latent, scale, DistillConfig(wide_share=0.0), gen)], 1)
+        x = torch.cat([check, _latents(len(check), latent, scale, gen)], 1)
         err = (run_layers(layers, x) - run_layers(teacher, x)).norm(dim=1)
     record = {"config": asdict(config), "seconds": round(time.perf_counter() - t0, 1),
               "rmse_m": float(err.pow(2).mean().sqrt()), "mean_error_m": float(err.mean()),

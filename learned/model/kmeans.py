@@ -54,7 +54,8 @@ def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iters: int = 30
         iters: maximum Lloyd iterations.
         map_fn: runs blocks of ``block`` sets on worker threads (the compiled loop releases the GIL);
             None: all sets on this thread. The result is the same either way.
-        block: sets per call of the compiled loop when ``map_fn`` is given.
+        block: at most this many sets per call of the compiled loop when ``map_fn`` is given (the sets are
+            split into blocks of equal size, so that the threads get equal shares).
 
     Returns:
         ``[B, k, d]`` float64 centres.
@@ -81,9 +82,9 @@ def _kmeans_compiled(x: np.ndarray, k: int, rng: np.random.Generator, iters: int
     if map_fn is None or B <= block:
         _kmeans_sets(x, k, first, u, iters, out)
     else:
-        starts = range(0, B, block)
-        list(map_fn(lambda a: _kmeans_sets(x[a:a + block], k, first[a:a + block], u[a:a + block], iters,
-                                           out[a:a + block]), starts))
+        size = -(-B // -(-B // block))  # blocks of equal size, none above `block`: 20 sets are 10 + 10, not 16 + 4
+        list(map_fn(lambda a: _kmeans_sets(x[a:a + size], k, first[a:a + size], u[a:a + size], iters,
+                                           out[a:a + size]), range(0, B, size)))
     return out
 
 

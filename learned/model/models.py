@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from learned.model.options import EVALUATION_OPTIONS, N_CANDIDATES, PathKind, SamplingOptions
+from learned.model.options import EVALUATION_OPTIONS, GOAL_DECODERS, N_CANDIDATES, PathKind, SamplingOptions
 from learned.protocol.data import SCENES
 from learned.protocol.evaluate import ForecastFn, cvm_forecast, cvm_s_forecast, evaluate, ground_truth_forecast
 
@@ -107,8 +107,8 @@ class Evaluation:
             if self.row.path != "rollout":
                 raise ValueError(f"rollout changes apply to the rollout model, not to {self.model!r}")
             RolloutParams.from_dict(dict(self.rollout))  # names and values checked now
-        if self.goal_decoder not in ("distilled", "full"):
-            raise ValueError(f"goal_decoder must be 'distilled' or 'full', got {self.goal_decoder!r}")
+        if self.goal_decoder not in GOAL_DECODERS:
+            raise ValueError(f"goal_decoder must be one of {GOAL_DECODERS}, got {self.goal_decoder!r}")
         if not isinstance(self.sampling, SamplingOptions):
             raise ValueError(f"sampling must be a SamplingOptions, got {type(self.sampling).__name__}")
         if self.row.trained and self.threads is not None and (

@@ -25,6 +25,7 @@ PathKind = Literal["generator", "baseline", "rollout"]
 # 0.417/0.899 m against 0.549/1.275 per pedestrian and 0.444/0.972 matched; agent mode 0.195/0.348 against
 # 0.194/0.346 and 0.195/0.346 (docs/results.md).
 EVALUATION_KMEANS_MODE: KmeansMode = "joint"
+GOAL_DECODERS = ("distilled", "full")  # the CVAE goal decoder a loaded model uses (learned.model.checkpoint)
 N_CANDIDATES = 1000  # goals (or trajectories) clustered into k, as Y-Net's test-time sampling
 Method = Literal["kmeans", "direct"]
 

@@ -21,7 +21,6 @@ Where the time goes and what the bf16 path costs in accuracy: docs/predictor.md.
 """
 from __future__ import annotations
 
-import functools
 import itertools
 import math
 import time
@@ -35,7 +34,6 @@ import torch
 from learned.model.networks import Generator
 from learned.model.options import SamplingOptions
 from learned.model.rollout import RolloutParams, Surroundings, roll_out
-from learned.model.kmeans import kmeans
 from learned.model.sampling import cluster
 from learned.runtime._lstm_kernels import dense_bf16, lstm_step_bf16, lstm_step_f32
 
@@ -426,16 +424,8 @@ def _cluster(cand: np.ndarray, opts: SamplingOptions, rng: np.random.Generator, 
     pool's threads), or (``joint``) of the whole scene as one window, as `learned.model.sampling` clusters
     shared draws."""
     map_fn = None if pool is None else (lambda fn, items: _map(pool, fn, list(items)))
-    kmeans_fn = opts.kmeans
-    if pool is not None and kmeans_fn is kmeans and not joint:
-        # Blocks of at most 16 sets, as many per worker: 20 people are two blocks of 10, not 16 and 4; 100 are
-        # eight of 13, not 16 x 6 + 4 (the centres do not depend on the blocks: the seeding draws are taken
-        # before any set is clustered).
-        sets, workers = cand.shape[1], _workers(pool)
-        per_worker = -(-sets // (16 * workers))
-        kmeans_fn = functools.partial(kmeans, block=max(1, -(-sets // (workers * per_worker))))
     return cluster(cand, opts.k, rng, np.zeros(cand.shape[1], np.int64) if joint else None, map_fn=map_fn,
-                   kmeans_fn=kmeans_fn)
+                   kmeans_fn=opts.kmeans)
 
 
 def sample_fast(
