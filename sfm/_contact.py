@@ -79,9 +79,21 @@ def near_scan(pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, n
                 continue  # nobody in touch: most agents of a sparse crowd, so no second scan for them
             _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
                   lane_cutoff, False, items, start[p], True)
-            if start[p + 1] - start[p] > 1:
-                items[start[p]:start[p + 1]].sort()
+            _sort_small(items, start[p], start[p + 1])
     return start, items
+
+
+@njit(cache=True, inline="always")
+def _sort_small(items, a, b):
+    """``items[a:b].sort()`` by insertion: a contact list holds a handful of rows, and Numba's quicksort for
+    ``ndarray.sort`` takes about 2 s to compile on a first run, the same order for distinct rows."""
+    for i in range(a + 1, b):
+        v = items[i]
+        j = i - 1
+        while j >= a and items[j] > v:
+            items[j + 1] = items[j]
+            j -= 1
+        items[j + 1] = v
 
 
 @njit(cache=True, inline="always")
