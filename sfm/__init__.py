@@ -8,11 +8,13 @@ Force Representation of Gil & Sanfeliu, for thousands of agents, handed back as 
     state = sfm.step(sfm.State.create(positions, goals), dt=0.05)
 
 For a crowd simulation, step with ``params=sfm.Params.crowd()`` (bodies, contact, walls that hold) and route
-agents around obstacles with `sfm.Routes` (docs/engine.md).
+agents around obstacles with `sfm.Routes` (docs/engine.md). A first run after installation compiles the
+kernels (about 15 s on two cores; then cached): `sfm.precompile` does it in several processes at once.
 """
 from sfm.forces import Forces, compute_forces, goal_force
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
+from sfm._precompile import precompile
 from sfm.routes import RoadMap, Routes
 from sfm.simulate import State, integrate, rollout, step
 
@@ -30,6 +32,7 @@ __all__ = [
     "compute_forces",
     "goal_force",
     "integrate",
+    "precompile",
     "rollout",
     "step",
 ]

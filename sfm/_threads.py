@@ -78,15 +78,18 @@ def serial(kernel):
     The twin has its own name (``<name>_serial``), hence its own on-disk cache files: Numba's cache index
     keys do not hold the ``parallel`` flag, and two dispatchers of one function would share entries.
     """
-    if current() > 1:
-        return kernel
-    twin = _TWINS.get(kernel)
-    if twin is None:
+    return kernel if current() > 1 else twin(kernel)
+
+
+def twin(kernel):
+    """``kernel``'s serial twin (`serial`), made on first use."""
+    made = _TWINS.get(kernel)
+    if made is None:
         f = kernel.py_func
         g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
         g.__qualname__ = f.__qualname__ + "_serial"
         g.__module__ = f.__module__
         g.__doc__ = f.__doc__
         options = {k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")}
-        twin = _TWINS[kernel] = numba.njit(cache=True, **options)(g)
-    return twin
+        made = _TWINS[kernel] = numba.njit(cache=True, **options)(g)
+    return made

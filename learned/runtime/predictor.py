@@ -400,6 +400,10 @@ class Predictor:
         compile the first time; a caller that only samples directly passes ``("direct",)``)."""
         if not samplings or any(s not in ("direct", "kmeans") for s in samplings):
             raise ValueError(f"samplings must name 'direct' and/or 'kmeans', got {samplings!r}")
+        # The engine's kernels first, compiled in as many processes as this predictor has threads where the
+        # Numba cache lacks them (a first run after installation; `sfm.precompile`).
+        sfm.precompile(max(1, min(self.threads or 1, os.cpu_count() or 1)),
+                       parallel_kernels=large_scenes and (self.threads or 1) > 1)
         if self._fast is not None:
             with self._threads(0):
                 self._fast.warmup()
