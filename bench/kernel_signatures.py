@@ -58,7 +58,6 @@ sfm.compute_forces(state.positions, rng.normal(0, 1, (60, 2)), state.goals, obst
 
 import sfm._threads as threads
 rows = []
-twins = {id(t): k for k, t in threads._TWINS.items()}
 for name, module in sorted(sys.modules.items()):
     if name != "sfm" and not name.startswith("sfm."):
         continue

@@ -402,8 +402,8 @@ class Predictor:
             raise ValueError(f"samplings must name 'direct' and/or 'kmeans', got {samplings!r}")
         # The engine's kernels first, compiled in as many processes as this predictor has threads where the
         # Numba cache lacks them (a first run after installation; `sfm.precompile`).
-        sfm.precompile(max(1, min(self.threads or 1, os.cpu_count() or 1)),
-                       parallel_kernels=large_scenes and (self.threads or 1) > 1)
+        threads = self.threads or 1
+        sfm.precompile(min(threads, os.cpu_count() or 1), parallel_kernels=large_scenes and threads > 1)
         if self._fast is not None:
             with self._threads(0):
                 self._fast.warmup()
