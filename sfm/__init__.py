@@ -14,6 +14,7 @@ kernels (about 15 s on two cores; then cached): `sfm.precompile` does it in seve
 from sfm.forces import Forces, compute_forces, goal_force
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, PERSON, ROBOT, Interaction, Params
+from sfm.periodic import Periodic
 from sfm._precompile import precompile
 from sfm.routes import RoadMap, Routes
 from sfm.simulate import State, integrate, rollout, step
@@ -26,6 +27,7 @@ __all__ = [
     "Interaction",
     "Obstacles",
     "Params",
+    "Periodic",
     "RoadMap",
     "Routes",
     "State",

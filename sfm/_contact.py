@@ -144,6 +144,8 @@ def contact_substeps(
     max_speed,  # [N] m/s
     nbr_start,  # [N + 1] CSR offsets (`near_scan`)
     nbr_items,  # neighbours
+    nbr_shift,  # [items, 2] m, each neighbour's shift across a periodic seam (read only when shifted)
+    shifted,  # bool: some neighbour is an image across a seam (`sfm.periodic`)
     vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,  # sfm.Obstacles.kernel_args
     shape_of_chain,  # [chains] the shape of each chain
     wall_start,  # [N + 1] CSR offsets of each agent's wall segments (`wall_lists`)
@@ -170,7 +172,8 @@ def contact_substeps(
         v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h)
+                fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa,
+                                        h)
                 # Most agents have no wall within reach: skip the calls (their many array arguments cost more
                 # than the work).
                 near_wall = wall_start[p] < wall_start[p + 1]
@@ -201,13 +204,16 @@ def contact_substeps(
 
 
 @njit(cache=True, inline="always")
-def _agent_contact(p, x, v, radius, nbr_start, nbr_items, k_body, kappa, h):
+def _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa, h):
     fx = 0.0
     fy = 0.0
     for it in range(nbr_start[p], nbr_start[p + 1]):
         q = nbr_items[it]
         ex = x[p, 0] - x[q, 0]
         ey = x[p, 1] - x[q, 1]
+        if shifted:  # q's image across the seam: the real agent, where it is now, plus whole periods
+            ex -= nbr_shift[it, 0]
+            ey -= nbr_shift[it, 1]
         d = math.sqrt(ex * ex + ey * ey)
         g = radius[p] + radius[q] - d
         if g <= 0.0:
@@ -443,8 +449,11 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     out_pos = np.empty((n, 2))
     out_vel = np.empty((n, 2))
     if n:
+        shifted = near.contact_shift is not None
+        shift = near.contact_shift if shifted else np.zeros((0, 2))
         serial(contact_substeps)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social),
                                  radius, np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
+                                 shift, shifted,
                                  *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
                                  params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
     return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
@@ -458,14 +467,17 @@ class NearField:
         speed_cap: ``[N]`` m/s, the speed-headway cap (``inf``: no limit), or None when the headway rule is off.
         contact_start: ``[N + 1]`` CSR offsets of the contact lists (pairs that can touch within the step).
         contact_items: their neighbours, original rows.
+        contact_shift: ``[items, 2]`` m, the shift of each neighbour's image across a periodic seam (zero for
+            a neighbour on this side), or None in a world without seams.
     """
 
     speed_cap: np.ndarray | None
     contact_start: np.ndarray
     contact_items: np.ndarray
+    contact_shift: np.ndarray | None = None
 
 
-def near_field(state, params, dt: float) -> NearField:
+def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] | None = None) -> NearField:
     """The crowd step's short-range neighbours, from one grid and one scan (`near_scan`).
 
     * Headway (``params.headway_time > 0``): each agent's cap ``max(0, (s − headway_gap) / headway_time)``
@@ -476,6 +488,9 @@ def near_field(state, params, dt: float) -> NearField:
       ``r_p + r_q + (v_p + v_q) dt``, v each agent's top speed (``max_speed_factor`` times its desired speed).
       No other pair can touch before the step ends, so the sub-steps only read these lists. Walls that hold
       without bodies need none (a pair's contact force is then zero).
+    * ``images`` ``(source, shift)`` (`sfm.periodic.Periodic.images`, for at least `near_window`): the scan
+      also sees those copies of the agents across a periodic seam; a contact with one lists its source agent
+      and the shift (`NearField.contact_shift`).
     """
     from sfm.forces import _chunks
     from sfm.neighbors import CellGrid, compact_worlds
@@ -485,28 +500,61 @@ def near_field(state, params, dt: float) -> NearField:
     bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # walls alone need no pair lists
     if n < 2 or not (lanes or bodies):
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
-    r_max = float(state.radius.max())
     v_max = params.max_speed_factor * float(state.desired_speed.max())
-    # Each agent's own reach: its radius plus the farthest it can walk in the step (the sub-steps cap its speed
-    # at max_speed_factor times its desired speed), so a pair is listed only if it can touch before the step
-    # ends: the lists of a crowd with a few fast walkers are those of its own speeds, not of the fastest one's.
-    touch_each = (state.radius + params.max_speed_factor * state.desired_speed * dt + 0.5e-6) if bodies \
-        else np.zeros(n)
-    touch = 2.0 * float(touch_each.max())  # the farthest apart a listed pair can be
+    touch_each = _touch_reach(state, params, dt)
     lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
-    # A lane reaches r_p + r_q <= 2 r_max to each side: the grid must hold every agent within
-    # hypot(lane_cutoff, 2 r_max), else the cell layout would decide whether a neighbour at a lane's corner counts.
-    window = max(touch, math.hypot(lane_cutoff, 2.0 * r_max) if lanes else 0.0)
+    window = near_window(state, params, dt)
+    positions, goals, radius, worlds = state.positions, state.goals, state.radius, state.worlds
+    if images is not None and len(images[0]):
+        from sfm.periodic import with_images
+
+        source, shift = images
+        positions, goals = with_images(source, positions, shift), with_images(source, goals, shift)
+        radius, touch_each = with_images(source, radius), with_images(source, touch_each)
+        worlds = None if worlds is None else with_images(source, worlds)
+    m = len(positions)
     # Short range: cells of the window's size.
-    grid = CellGrid.build(state.positions, window, cell=window, worlds=compact_worlds(state.worlds))
-    pos_s, dir_s, radius_s = serial(_lane_inputs)(state.positions, state.goals, state.radius, grid.order,
-                                                  _chunks(n))
-    ahead = np.empty(n)
+    grid = CellGrid.build(positions, window, cell=window, worlds=compact_worlds(worlds))
+    pos_s, dir_s, radius_s = serial(_lane_inputs)(positions, goals, radius, grid.order, _chunks(m))
+    ahead = np.empty(m)
     touch_s = np.ascontiguousarray(touch_each[grid.order], dtype=np.float64)
     start, items = serial(near_scan)(pos_s, dir_s, radius_s, touch_s, *grid.kernel_args(), lane_cutoff,
-                                     lanes, _chunks(n), ahead)
-    cap = np.maximum(ahead - params.headway_gap, 0.0) / params.headway_time if lanes else None
-    return NearField(cap, start, items)
+                                     lanes, _chunks(m), ahead)
+    cap = np.maximum(ahead[:n] - params.headway_gap, 0.0) / params.headway_time if lanes else None
+    if m == n:
+        return NearField(cap, start, items)
+    # The real agents' rows come first: their lists, with each image replaced by its source and its shift.
+    items = items[:start[n]]
+    is_image = items >= n
+    shift_of = np.zeros((len(items), 2))
+    shift_of[is_image] = shift[items[is_image] - n]
+    items = np.where(is_image, source[np.where(is_image, items - n, 0)], items)
+    return NearField(cap, np.ascontiguousarray(start[:n + 1]), items, shift_of)
+
+
+def _touch_reach(state, params, dt: float) -> np.ndarray:
+    """``[N]`` each agent's contact reach: its radius plus the farthest it can walk in the step (the sub-steps
+    cap its speed at max_speed_factor times its desired speed), so that a pair is listed only if it can touch
+    before the step ends: the lists of a crowd with a few fast walkers are those of its own speeds, not of
+    the fastest one's. Zero without bodies."""
+    if not (params.body_stiffness > 0.0 or params.body_friction > 0.0):
+        return np.zeros(len(state))
+    return state.radius + params.max_speed_factor * state.desired_speed * dt + 0.5e-6
+
+
+def near_window(state, params, dt: float) -> float:
+    """How far apart, m, two agents `near_field` relates can be: twice the largest contact reach, or a lane's
+    corner ``hypot(lane cut-off, 2 r_max)`` (a lane reaches ``r_p + r_q <= 2 r_max`` to each side: the grid must
+    hold every agent within it, else the cell layout would decide whether a neighbour at a lane's corner
+    counts). 0 for fewer than two agents."""
+    if len(state) < 2:
+        return 0.0
+    touch = 2.0 * float(_touch_reach(state, params, dt).max())
+    if params.headway_time <= 0.0:
+        return touch
+    v_max = params.max_speed_factor * float(state.desired_speed.max())
+    lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6
+    return max(touch, math.hypot(lane_cutoff, 2.0 * float(state.radius.max())))
 
 
 @njit(cache=True, parallel=True)

@@ -61,9 +61,13 @@ def _in_cache(target: str, sig: str) -> bool:
 
 
 def compile_targets(items: Iterable[tuple[str, str]]) -> None:
-    """Compile (or load from the cache) each ``(target, signature)``."""
+    """Compile (or load from the cache) each ``(target, signature)``; one that no longer fits its kernel (a
+    stale `sfm._signatures` after a kernel's arguments changed) is skipped: it compiles on first use."""
     for target, sig in items:
-        dispatcher(target).compile(signature(sig))
+        try:
+            dispatcher(target).compile(signature(sig))
+        except Exception:  # noqa: BLE001 - any failure here only loses the head start
+            continue
 
 
 def _shares(items: list[tuple[str, str, float]], n: int) -> list[list[tuple[str, str]]]:

@@ -16,6 +16,7 @@ from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
 from sfm.neighbors import CellGrid, compact_worlds
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
+from sfm.periodic import Periodic, check as check_periodic, with_images
 
 BinFrame = Literal["world", "heading"]
 _SMALL_SCENE = 48
@@ -72,6 +73,7 @@ def compute_forces(
     headings: np.ndarray | None = None,
     neighbor_search: NeighborSearch = "grid",
     worlds: np.ndarray | None = None,
+    periodic: Periodic | None = None,
     threads: int | None = None,
 ) -> Forces:
     """Social forces on every agent of a scene.
@@ -94,6 +96,8 @@ def compute_forces(
         worlds: ``[N]`` non-negative ints: agents of different worlds do not push each other (independent
             scenes in one call: a predictor's samples, a vectorised environment's episodes), while every world
             feels the same obstacles; the result equals one call per world. None: one world.
+        periodic: axes that wrap around (`sfm.Periodic`, SPEC 2.8): agents feel their neighbours across the
+            seam at the nearest copy. Obstacles are not copied. None: no wrapping.
         threads: how many threads the kernels use (at most Numba's pool); None: one below
             `sfm._threads.PARALLEL_MIN` agents, the caller's Numba thread count from there (as `sfm.step`).
 
@@ -107,11 +111,11 @@ def compute_forces(
         positions, velocities, goals, obstacles, params, kinds, desired_speed, k)
     with kernel_threads(len(positions), threads):
         return _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_, n_bins, bin_frame,
-                       headings, neighbor_search, worlds)
+                       headings, neighbor_search, worlds, check_periodic(periodic))
 
 
 def _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_, n_bins, bin_frame, headings,
-            neighbor_search, worlds) -> Forces:
+            neighbor_search, worlds, periodic) -> Forces:
     """`compute_forces` of checked inputs."""
     n = len(positions)
     headings_ = None if headings is None else _validate.per_agent("headings", headings, n, 0.0, nonnegative=False)
@@ -126,7 +130,14 @@ def _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_,
     _goal_force(positions, velocities, goals, speed0, k_, goal)
     cos_h, sin_h = reference_headings(velocities, headings_, params.heading_min_speed)
     bins = (cos_h, sin_h, thresholds, bin_frame == "heading")  # what both kernels need to bin their forces
-    agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search, worlds_)
+    if periodic is None:
+        agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search, worlds_)
+    else:  # agent forces do not change under a shift by whole periods: they are those of the wrapped copies
+        periodic.check_reach(params.agent_cutoff)
+        inside = positions + periodic.wrap(positions)
+        images = periodic.images(inside, params.agent_cutoff)
+        agent, agent_bins, ttc = _agent_terms(inside, velocities, kinds_, params, bins, neighbor_search, worlds_,
+                                              images)
     obstacle, obstacle_bins = _obstacle_terms(positions, obstacles, params, bins)
     total = goal + agent + obstacle
     return Forces(
@@ -144,16 +155,18 @@ def _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_,
 
 def step_forces(positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, kinds: np.ndarray,
                 desired_speed: np.ndarray, k: np.ndarray, obstacles: Obstacles | None, params: Params,
-                worlds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                worlds: np.ndarray | None = None, images: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ``goal``, ``agent`` and ``obstacle`` fields of `compute_forces` ``[N, 2]``, equal bit for bit, without
     the bins, headings and times to collision that a simulation step does not read (`sfm.step`). The inputs
-    are those `checked_inputs` returns (and ``worlds`` as `sfm._validate.worlds` returns them)."""
+    are those `checked_inputs` returns (and ``worlds`` as `sfm._validate.worlds` returns them; ``images`` as
+    `_agent_terms` takes them)."""
     n = len(positions)
     goal = np.empty((n, 2))
     _goal_force(positions, velocities, goals, desired_speed, k, goal)
     # One world-frame bin is the total, and the kernels then read no heading: any unit vector will do.
     bins = (np.ones(n), np.zeros(n), bin_thresholds(1), False)
-    agent, _, _ = _agent_terms(positions, velocities, kinds, params, bins, "grid", worlds)
+    agent, _, _ = _agent_terms(positions, velocities, kinds, params, bins, "grid", worlds, images)
     obstacle, _ = _obstacle_terms(positions, obstacles, params, bins)
     return goal, agent, obstacle
 
@@ -179,11 +192,21 @@ def checked_inputs(positions, velocities, goals, obstacles, params, kinds, desir
 
 
 def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarray, params: Params, bins: tuple,
-                  neighbor_search: NeighborSearch, worlds: np.ndarray | None = None
+                  neighbor_search: NeighborSearch, worlds: np.ndarray | None = None,
+                  images: tuple[np.ndarray, np.ndarray] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Agent forces ``[N, 2]``, their bins ``[N, M, 2]`` and times to collision ``[N]`` (the `Forces` fields),
     through the cell grid or all pairs (within each world of ``worlds``). ``bins`` is ``(cos_h, sin_h,
-    thresholds, heading_frame)``."""
+    thresholds, heading_frame)``. ``images`` ``(source, shift)`` (`sfm.periodic.Periodic.images`): the agents
+    also feel those copies of their neighbours across a periodic world's seam."""
+    if images is not None and len(images[0]):
+        n = len(positions)
+        source, shift = images
+        agent, agent_bins, ttc = _agent_terms(
+            with_images(source, positions, shift), with_images(source, velocities), with_images(source, kinds),
+            params, (with_images(source, bins[0]), with_images(source, bins[1])) + bins[2:], neighbor_search,
+            None if worlds is None else with_images(source, worlds))
+        return agent[:n], agent_bins[:n], ttc[:n]
     n, n_bins = len(positions), len(bins[2])  # M: one threshold per bin
     agent = np.zeros((n, 2))
     agent_bins = np.zeros((n, n_bins, 2))

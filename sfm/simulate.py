@@ -21,6 +21,7 @@ from sfm._threads import kernel_threads
 from sfm.forces import Forces, checked_inputs, step_forces
 from sfm.geometry import Obstacles
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
+from sfm.periodic import Periodic, check as check_periodic
 
 if TYPE_CHECKING:
     from sfm.routes import Routes
@@ -229,6 +230,7 @@ def step(
     obstacles: Obstacles | None = None,
     params: Params | None = None,
     threads: int | None = None,
+    periodic: Periodic | None = None,
 ) -> State:
     """Advance every agent by ``dt`` (default ``params.dt``) under the total social force.
 
@@ -238,15 +240,20 @@ def step(
     then move along its routes (`sfm.Routes.advance`; arrived agents may leave the state). Agents of different
     worlds (``state.worlds``) neither push nor touch each other.
 
+    ``periodic`` (`sfm.Periodic`, SPEC 2.8): axes that wrap around. Agents feel and touch each other across the
+    seam, and after the step every position is wrapped into the ranges, its goal shifted with it by the same
+    whole periods (`sfm.periodic`). Routes are refused there (a route's waypoints do not wrap).
+
     ``threads``: how many threads the step's kernels use (at most Numba's pool); None: one below
     `sfm._threads.PARALLEL_MIN` agents (as fast alone, and not slowed by a busy core), the caller's Numba
     thread count from there.
     """
     with kernel_threads(len(state), threads):
-        return _step(state, dt, obstacles, params)
+        return _step(state, dt, obstacles, params, check_periodic(periodic))
 
 
-def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: Params | None) -> State:
+def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: Params | None,
+          periodic: Periodic | None = None) -> State:
     params = DEFAULT_PARAMS if params is None else params
     dt = params.dt if dt is None else dt
     if not (dt > 0 and np.isfinite(dt)):
@@ -259,17 +266,24 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
                     desired_speed=desired,
                     radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
                     worlds=_validate.worlds(state.worlds, len(positions)))
+    images = None
+    if periodic is not None:
+        if state.routes is not None:
+            raise ValueError("a routed state cannot step in a periodic world: its waypoints do not wrap")
+        state = _wrapped(state, periodic)
+        positions, goals = state.positions, state.goals
+        images = _images(state, params, dt, periodic)
     if params.arrival_radius > 0.0:
         desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
     near = None
     if params.headway_time > 0.0 or params.contact:
         from sfm._contact import near_field
 
-        near = near_field(state, params, dt)  # headway lanes and contact pairs, in one scan
+        near = near_field(state, params, dt, images)  # headway lanes and contact pairs, in one scan
         if near.speed_cap is not None:
             desired = np.minimum(desired, near.speed_cap)
     goal, agent, obstacle = step_forces(positions, velocities, goals, kinds, desired, k, obstacles, params,
-                                        state.worlds)
+                                        state.worlds, images)
     total = _total(goal, agent, obstacle, params.side_preference)
     if not params.contact:
         state = _integrate(state, total, dt, params)
@@ -277,7 +291,29 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
         from sfm._contact import contact_step
 
         state = contact_step(state, total, dt, obstacles, params, near)
+    if periodic is not None:
+        return _wrapped(state, periodic)
     return state if state.routes is None else state.routes.advance(state)
+
+
+def _wrapped(state: State, periodic: Periodic) -> State:
+    """The state with every position inside the periodic ranges, its goal moved by the same whole periods."""
+    shift = periodic.wrap(state.positions)
+    if not shift.any():
+        return state
+    return replace(state, positions=state.positions + shift, goals=state.goals + shift)
+
+
+def _images(state: State, params: Params, dt: float, periodic: Periodic) -> tuple[np.ndarray, np.ndarray]:
+    """The images across the seams (`Periodic.images`) of the agents within the step's longest interaction
+    range: the agent cut-off, or the near field's window (contact and headway, `sfm._contact.near_window`)."""
+    reach = params.agent_cutoff
+    if params.headway_time > 0.0 or params.contact:
+        from sfm._contact import near_window
+
+        reach = max(reach, near_window(state, params, dt))
+    periodic.check_reach(reach)
+    return periodic.images(state.positions, reach)
 
 
 @njit(cache=True)
@@ -316,12 +352,14 @@ def rollout(
     params: Params | None = None,
     progress: bool = False,
     threads: int | None = None,
+    periodic: Periodic | None = None,
 ) -> tuple[State, np.ndarray]:
     """Run ``steps`` steps and record every position; routed or not, the one stepping loop.
 
     Returns:
         The final state and the trajectories ``[steps + 1, N, 2]`` of the state's N agents, in its order
-        (row 0 is the initial state; ``threads`` as `step`'s). An agent that left (a route's ``on_arrival="remove"``) is NaN from
+        (row 0 is the initial state; ``threads`` and ``periodic`` as `step`'s: in a periodic world the rows are
+        the wrapped positions). An agent that left (a route's ``on_arrival="remove"``) is NaN from
         the step it left on, so ``np.isfinite(traj[:, :, 0]).sum(1)`` counts who is still there.
     """
     if not isinstance(steps, int | np.integer) or steps < 0:
@@ -336,7 +374,7 @@ def rollout(
 
         iterator = tqdm(iterator, desc="rollout", unit="step")
     for t in iterator:
-        state = step(state, dt, obstacles=obstacles, params=params, threads=threads)
+        state = step(state, dt, obstacles=obstacles, params=params, threads=threads, periodic=periodic)
         if len(state) == len(ids):
             trajectory[t + 1] = state.positions
         else:  # agents left: each remaining one goes to its own column

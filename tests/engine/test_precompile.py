@@ -90,3 +90,13 @@ def test_the_signatures_read_back_and_the_shares_balance():
 def test_a_bad_process_count_is_refused(bad):
     with pytest.raises(ValueError, match="processes"):
         sfm.precompile(bad)
+
+
+def test_a_signature_that_no_longer_fits_its_kernel_is_skipped():
+    # After a kernel gains arguments and before bench.kernel_signatures rewrites the list: no error, and the
+    # kernel still compiles on first use.
+    from sfm._precompile import compile_targets, dispatcher
+
+    before = len(dispatcher("sfm.neighbors:_bounds").signatures)
+    compile_targets([("sfm.neighbors:_bounds", "(float64, float64, float64)")])
+    assert len(dispatcher("sfm.neighbors:_bounds").signatures) == before
