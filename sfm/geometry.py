@@ -70,6 +70,7 @@ class Obstacles:
     shape_solid: np.ndarray
     shape_bbox: np.ndarray
     geometries: tuple = ()
+    merged: bool = False  # built with from_geometries(merge=True): no two pieces left to join
     _grids: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ----------------------------------------------------------------------------------------- builders
@@ -124,7 +125,7 @@ class Obstacles:
                     solid.append(False)
                 shape_start.append(len(chains))
                 kept.append(part)
-        return cls._from_chains(chains, closed, shape_start, solid, tuple(kept))
+        return cls._from_chains(chains, closed, shape_start, solid, tuple(kept), merged=merge)
 
     @classmethod
     def from_occupancy_grid(cls, yaml_path: str | os.PathLike, *, unknown_is_obstacle: bool = False) -> "Obstacles":
@@ -154,7 +155,7 @@ class Obstacles:
         return cls.from_geometries(mask_to_polygons(walkable == 0, homography_transform(homography)))
 
     @classmethod
-    def _from_chains(cls, chains, closed, shape_start, solid, geometries) -> "Obstacles":
+    def _from_chains(cls, chains, closed, shape_start, solid, geometries, merged: bool = False) -> "Obstacles":
         counts = np.array([len(c) for c in chains], dtype=np.int64)
         chain_start = np.zeros(len(chains) + 1, dtype=np.int64)
         np.cumsum(counts, out=chain_start[1:])
@@ -172,6 +173,7 @@ class Obstacles:
             shape_solid=np.asarray(solid, dtype=np.bool_),
             shape_bbox=bbox,
             geometries=geometries,
+            merged=merged,
         )
 
     # ----------------------------------------------------------------------------------------- queries
@@ -229,6 +231,16 @@ class Obstacles:
         module docstring as `sfm._obstacles.obstacle_forces` takes it."""
         return (self.vertices, self.chain_start, self.chain_closed, self.shape_start, self.shape_solid,
                 self.shape_bbox)
+
+    @functools.cached_property
+    def abutting_pieces(self) -> int:
+        """How many pairs of pieces touch or overlap (0 when built with ``merge=True``). Each boundary chain
+        pushes once per local minimum of its distance, so at such a joint the crowd preset's walls push twice:
+        `sfm.step` warns once per `Obstacles` when it meets them (`Obstacles.from_geometries`' ``merge``)."""
+        if self.merged or len(self.geometries) < 2:
+            return 0
+        left, right = shapely.STRtree(self.geometries).query(self.geometries, predicate="intersects")
+        return int(np.count_nonzero(left < right))
 
     @functools.cached_property
     def shape_of_chain(self) -> np.ndarray:

@@ -10,6 +10,7 @@ and `rollout` is the same loop for routed and unrouted states.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Final, Literal
 
@@ -266,6 +267,8 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
                     desired_speed=desired,
                     radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
                     worlds=_validate.worlds(state.worlds, len(positions)))
+    if params.contact and obstacles is not None and obstacles.abutting_pieces:
+        _warn_abutting(obstacles)
     images = None
     if periodic is not None:
         if state.routes is not None:
@@ -294,6 +297,17 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
     if periodic is not None:
         return _wrapped(state, periodic)
     return state if state.routes is None else state.routes.advance(state)
+
+
+def _warn_abutting(obstacles: Obstacles) -> None:
+    """Say once per `Obstacles` that its pieces abut: under the crowd preset each pushes at a joint."""
+    if obstacles._grids.setdefault("warned abutting", False):
+        return
+    obstacles._grids["warned abutting"] = True
+    warnings.warn(f"{obstacles.abutting_pieces} pair(s) of obstacle pieces touch or overlap: at each joint both "
+                  "pieces push, twice the force of one wall. Build the obstacles with "
+                  "Obstacles.from_geometries(..., merge=True) for a crowd simulation (docs/engine.md)",
+                  UserWarning, stacklevel=4)
 
 
 def _wrapped(state: State, periodic: Periodic) -> State:

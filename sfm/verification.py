@@ -7,7 +7,8 @@ Every scenario takes the parameters (default `sfm.Params.crowd`), the time step 
 `Check`; they are built and measured with the scenario kit (`sfm.scenes`). The criteria: bodies 0.2 m: no two centres closer than 0.3 m (an overlap of at most 0.1 m, our
 bound for a preset whose contact forces keep bodies apart). Walls: no centre crosses one. Door flow:
 within the 1.3-1.9 P/(m s) of the literature (Seyfried et al. 2009, Kretz et al. 2006). Fundamental
-diagram: mean speed falls with density and stays within 0.25 m/s RMS of Weidmann (1993) over 0.5-3 P/m².
+diagram: mean speed falls with density and stays within 0.15 m/s RMS of Weidmann (1993) over 0.5-3 P/m²,
+in a periodic corridor (`sfm.Periodic`).
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from sfm.geometry import Obstacles
 from sfm.params import Params
+from sfm.periodic import Periodic
 from sfm.routes import Routes
 from sfm.scenes import DT, closest_approach, crossings, outside_count, place, simulate, wall_obstacles
 from sfm.simulate import State, rollout, step
@@ -319,8 +321,8 @@ def _room_crossings(p0: np.ndarray, p1: np.ndarray, doors) -> int:
 
 def fundamental_diagram(params: Params, dt: float = DT, seed: int = 0,
                         densities: tuple = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)) -> Check:
-    """Mean speed against density in a periodic 20 m x 4 m corridor (agents leaving at x = 20 m come back at
-    x = 0; ghosts copied across the seam so that nobody sees an edge), averaged over the second 10 s of a
+    """Mean speed against density in a periodic 20 m x 4 m corridor (`sfm.Periodic`: agents leaving at
+    x = 20 m come back at x = 0 and feel each other across the seam), averaged over the second 10 s of a
     20 s run, against Weidmann."""
     speeds = np.array([corridor_speed(rho, params, dt, seed) for rho in densities])
     target = weidmann(densities)
@@ -328,36 +330,35 @@ def fundamental_diagram(params: Params, dt: float = DT, seed: int = 0,
     falls = bool(np.all(np.diff(speeds) < 0))
     numbers = {"rms_m_s": rms, "falls": falls}
     numbers.update({f"v@{rho:g}": float(v) for rho, v in zip(densities, speeds)})
-    return Check("fundamental diagram", rms <= 0.25 and falls, "speed falls with density, <= 0.25 m/s RMS of Weidmann",
-                 numbers)
+    return Check("fundamental diagram", rms <= FD_RMS and falls,
+                 f"speed falls with density, <= {FD_RMS:g} m/s RMS of Weidmann", numbers)
+
+
+FD_RMS = 0.15  # m/s: the fundamental diagram's largest RMS distance from Weidmann's
 
 
 def corridor_speed(density: float, params: Params, dt: float = DT, seed: int = 0, length: float = 20.0,
-                   width: float = 4.0, seconds: float = 20.0) -> float:
-    """Mean speed, m/s, of uni-directional flow at ``density`` P/m² in the periodic corridor of
-    `fundamental_diagram` (a jittered lattice at t = 0)."""
+                   width: float = 4.0, seconds: float = 20.0, bidirectional: bool = False) -> float:
+    """Mean speed, m/s, along the walking direction at ``density`` P/m² in the periodic corridor of
+    `fundamental_diagram` (a jittered lattice at t = 0), averaged over the second half of ``seconds``.
+    ``bidirectional``: every other agent of the lattice walks the other way (counter-flow)."""
     rng = np.random.default_rng(seed)
     n = int(round(density * length * width))
+    # The walls run past both ends by more than the obstacle cut-off: the same walls on either side of the seam.
     walls = wall_obstacles([(-10, 0), (length + 10, 0)], [(-10, width), (length + 10, width)])
     rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
     cols = int(math.ceil(n / rows))
     gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)
     pos = np.column_stack([gx.ravel(), gy.ravel()])[:n] + rng.uniform(-0.03, 0.03, (n, 2))
-    far = np.array([1000.0, 0.0])
-    state = State.create(pos, pos + far, params=params)
+    heading = np.where(np.arange(n) % 2 == 1, -1.0, 1.0) if bidirectional else np.ones(n)
+    state = State.create(pos, pos + np.column_stack([heading * 1000.0, np.zeros(n)]), params=params)
+    steps = int(round(seconds / dt))
+    periodic = Periodic(x=(0.0, length))
     speeds = []
-    for k in range(int(round(seconds / dt))):
-        x, v = state.positions, state.velocities
-        lo, hi = x[:, 0] < 6.0, x[:, 0] > length - 6.0
-        ghosts = np.vstack([x[lo] + [length, 0.0], x[hi] - [length, 0.0]])
-        full = state.add(ghosts, ghosts + far, np.vstack([v[lo], v[hi]]), params=params)
-        full = step(full, dt, obstacles=walls, params=params)
-        real = full.select(np.arange(len(full)) < n)
-        p = real.positions.copy()
-        p[:, 0] %= length
-        state = replace(real, positions=p, goals=p + far, next_id=n)
+    for k in range(steps):
+        state = step(state, dt, obstacles=walls, params=params, periodic=periodic)
         if k * dt >= seconds / 2:
-            speeds.append(float(np.mean(real.velocities[:, 0])))
+            speeds.append(float(np.mean(state.velocities[:, 0] * heading)))
     return float(np.mean(speeds))
 
 
