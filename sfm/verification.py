@@ -13,7 +13,7 @@ in a periodic corridor (`sfm.Periodic`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -342,15 +342,10 @@ def corridor_speed(density: float, params: Params, dt: float = DT, seed: int = 0
     """Mean speed, m/s, along the walking direction at ``density`` P/m² in the periodic corridor of
     `fundamental_diagram` (a jittered lattice at t = 0), averaged over the second half of ``seconds``.
     ``bidirectional``: every other agent of the lattice walks the other way (counter-flow)."""
-    rng = np.random.default_rng(seed)
-    n = int(round(density * length * width))
+    pos, heading = corridor_lattice(density, length, width, seed, bidirectional)
+    n = len(pos)
     # The walls run past both ends by more than the obstacle cut-off: the same walls on either side of the seam.
     walls = wall_obstacles([(-10, 0), (length + 10, 0)], [(-10, width), (length + 10, width)])
-    rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
-    cols = int(math.ceil(n / rows))
-    gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)
-    pos = np.column_stack([gx.ravel(), gy.ravel()])[:n] + rng.uniform(-0.03, 0.03, (n, 2))
-    heading = np.where(np.arange(n) % 2 == 1, -1.0, 1.0) if bidirectional else np.ones(n)
     state = State.create(pos, pos + np.column_stack([heading * 1000.0, np.zeros(n)]), params=params)
     steps = int(round(seconds / dt))
     periodic = Periodic(x=(0.0, length))
@@ -360,6 +355,21 @@ def corridor_speed(density: float, params: Params, dt: float = DT, seed: int = 0
         if k * dt >= seconds / 2:
             speeds.append(float(np.mean(state.velocities[:, 0] * heading)))
     return float(np.mean(speeds))
+
+
+def corridor_lattice(density: float, length: float, width: float, seed: int = 0, bidirectional: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The start of `corridor_speed`: ``density`` P/m² on a lattice over the corridor ``[0, length] x [0.25,
+    width - 0.25]``, jittered by up to 3 cm (``positions [N, 2]``), and each one's direction along x
+    (``heading [N]``: +1, or with ``bidirectional`` -1 for every other one)."""
+    rng = np.random.default_rng(seed)
+    n = int(round(density * length * width))
+    rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
+    cols = int(math.ceil(n / rows))
+    gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)
+    pos = np.column_stack([gx.ravel(), gy.ravel()])[:n] + rng.uniform(-0.03, 0.03, (n, 2))
+    heading = np.where(np.arange(n) % 2 == 1, -1.0, 1.0) if bidirectional else np.ones(n)
+    return pos, heading
 
 
 SCENARIOS: dict[str, Callable[..., Check]] = {

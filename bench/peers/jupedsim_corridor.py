@@ -29,14 +29,11 @@ def corridor_speed(model: str, density: float, *, bidirectional: bool = False, l
     again 0.1 s later).
     Agents have our bodies' radius (0.2 m) and Weidmann's free speed; everything else is the model's
     default."""
+    from sfm.verification import corridor_lattice
+
     jps = import_peer("jupedsim")
-    rng = np.random.default_rng(seed)
-    n = int(round(density * length * width))
-    rows = max(1, int(round(math.sqrt(n * (width - 0.5) / length))))
-    cols = int(math.ceil(n / rows))
-    gx, gy = np.meshgrid((np.arange(cols) + 0.5) * length / cols, 0.25 + (np.arange(rows) + 0.5) * (width - 0.5) / rows)
-    pos = np.column_stack([gx.ravel(), gy.ravel()])[:n] + rng.uniform(-0.03, 0.03, (n, 2))
-    heading = np.where(np.arange(n) % 2 == 1, -1.0, 1.0) if bidirectional else np.ones(n)
+    pos, heading = corridor_lattice(density, length, width, seed, bidirectional)
+    n = len(pos)
 
     sim = jps.Simulation(model=getattr(jps, model)(),
                          geometry=shapely.box(-_MARGIN, 0.0, length + _MARGIN, width), dt=dt)
