@@ -201,6 +201,7 @@ class Routes:
     on_arrival: OnArrival = "stop"
     road: RoadMap | None = None
     replan_after: float = 2.0
+    seen_below: int | None = None  # `auto`: agents with smaller ids have been looked at (None: not automatic)
 
     def __post_init__(self) -> None:
         if self.on_arrival not in ON_ARRIVAL:
@@ -236,6 +237,40 @@ class Routes:
         road = RoadMap.build(obstacles, clearance)
         routes = {int(i): road.route(p, g) for i, p, g in zip(state.ids, state.positions, goals)}
         return cls.of(routes, road=road, **options)
+
+    @classmethod
+    def auto(cls, state, obstacles: Obstacles | None, *, clearance: float = 0.3, road: RoadMap | None = None,
+             **options) -> "Routes":
+        """Routes for the agents whose goal is hidden (`RoadMap.route` finds more than the goal itself: the
+        straight line to it meets the obstacles inflated by ``clearance``); the others stay unrouted and walk
+        exactly as without routes. The road map is kept for re-planning, and `extended` routes the agents
+        added later in the same way (`sfm.step`'s ``routing=True``). ``options`` as in `of`."""
+        road = RoadMap.build(obstacles, clearance) if road is None else road
+        planned = _hidden_goal_routes(road, state.ids, state.positions, state.goals)
+        return replace(cls.of(planned, road=road, **options), seen_below=int(state.next_id))
+
+    def extended(self, state) -> "Routes":
+        """These routes plus, for the agents added since (`auto`), routes where their goal is hidden."""
+        if self.seen_below is None or self.road is None or state.next_id <= self.seen_below:
+            return self
+        new = state.ids >= self.seen_below
+        planned = _hidden_goal_routes(self.road, state.ids[new], state.positions[new], state.goals[new])
+        out = replace(self, seen_below=int(state.next_id))
+        if not planned:
+            return out
+        more = Routes.of(planned)
+        if not len(self.ids):
+            return replace(out, ids=more.ids, waypoints=more.waypoints, lengths=more.lengths, current=more.current,
+                           slow_since=more.slow_since, done=more.done)
+        k = max(self.waypoints.shape[1], more.waypoints.shape[1])
+        way = [np.concatenate([w, np.repeat(w[:, -1:], k - w.shape[1], axis=1)], axis=1)
+               for w in (self.waypoints, more.waypoints)]
+        # New agents have larger ids than every earlier one: the ids stay sorted.
+        return replace(out, ids=np.concatenate([self.ids, more.ids]), waypoints=np.concatenate(way),
+                       lengths=np.concatenate([self.lengths, more.lengths]),
+                       current=np.concatenate([self.current, more.current]),
+                       slow_since=np.concatenate([self.slow_since, more.slow_since]),
+                       done=np.concatenate([self.done, more.done]))
 
     def advance(self, state):
         """The state with every routed agent's goal on its current waypoint (advanced past the waypoints it
@@ -289,6 +324,22 @@ class Routes:
         since[stuck] = t
         slow_since[m] = since
         return stuck
+
+
+def _hidden_goal_routes(road: RoadMap, ids: np.ndarray, positions: np.ndarray, goals: np.ndarray) -> dict:
+    """``{id: waypoints}`` of the agents whose goal `road` does not see from where they stand."""
+    if road._blocked is None or not len(ids):
+        return {}
+    import shapely
+
+    lines = shapely.linestrings(np.stack([positions, goals], axis=1))
+    maybe = np.flatnonzero(shapely.intersects(lines, road._blocked))  # one vectorised test before the planner
+    out = {}
+    for row in maybe.tolist():
+        route = road.route(positions[row], goals[row])
+        if len(route) > 1:
+            out[int(ids[row])] = route
+    return out
 
 
 def _set_route(way: np.ndarray, lengths: np.ndarray, row: int, route: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -232,6 +232,7 @@ def step(
     params: Params | None = None,
     threads: int | None = None,
     periodic: Periodic | None = None,
+    routing: bool = False,
 ) -> State:
     """Advance every agent by ``dt`` (default ``params.dt``) under the total social force.
 
@@ -245,12 +246,31 @@ def step(
     seam, and after the step every position is wrapped into the ranges, its goal shifted with it by the same
     whole periods (`sfm.periodic`). Routes are refused there (a route's waypoints do not wrap).
 
+    ``routing``: agents whose goal is hidden behind the obstacles get a route around them (`sfm.Routes.auto`,
+    clearance 0.3 m), planned at the first such step for the agents there and later for each agent added; the
+    state then carries the routes. Agents that see their goal walk exactly as without it. A state that already
+    has routes of its own keeps them.
+
     ``threads``: how many threads the step's kernels use (at most Numba's pool); None: one below
     `sfm._threads.PARALLEL_MIN` agents (as fast alone, and not slowed by a busy core), the caller's Numba
     thread count from there.
     """
+    if routing:
+        state = _auto_routed(state, obstacles)
     with kernel_threads(len(state), threads):
         return _step(state, dt, obstacles, params, check_periodic(periodic))
+
+
+def _auto_routed(state: State, obstacles: Obstacles | None) -> State:
+    """`step`'s ``routing``: the state with routes for the agents whose goal is hidden (new ones included)."""
+    from sfm.routes import Routes
+
+    if obstacles is None:
+        return state
+    if state.routes is None:
+        return state.with_routes(Routes.auto(state, obstacles))
+    extended = state.routes.extended(state)
+    return state if extended is state.routes else state.with_routes(extended)
 
 
 def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: Params | None,
@@ -367,13 +387,14 @@ def rollout(
     progress: bool = False,
     threads: int | None = None,
     periodic: Periodic | None = None,
+    routing: bool = False,
 ) -> tuple[State, np.ndarray]:
     """Run ``steps`` steps and record every position; routed or not, the one stepping loop.
 
     Returns:
         The final state and the trajectories ``[steps + 1, N, 2]`` of the state's N agents, in its order
-        (row 0 is the initial state; ``threads`` and ``periodic`` as `step`'s: in a periodic world the rows are
-        the wrapped positions). An agent that left (a route's ``on_arrival="remove"``) is NaN from
+        (row 0 is the initial state; ``threads``, ``periodic`` and ``routing`` as `step`'s: in a periodic world
+        the rows are the wrapped positions). An agent that left (a route's ``on_arrival="remove"``) is NaN from
         the step it left on, so ``np.isfinite(traj[:, :, 0]).sum(1)`` counts who is still there.
     """
     if not isinstance(steps, int | np.integer) or steps < 0:
@@ -388,7 +409,8 @@ def rollout(
 
         iterator = tqdm(iterator, desc="rollout", unit="step")
     for t in iterator:
-        state = step(state, dt, obstacles=obstacles, params=params, threads=threads, periodic=periodic)
+        state = step(state, dt, obstacles=obstacles, params=params, threads=threads, periodic=periodic,
+                     routing=routing)
         if len(state) == len(ids):
             trajectory[t + 1] = state.positions
         else:  # agents left: each remaining one goes to its own column
