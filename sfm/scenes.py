@@ -56,6 +56,26 @@ def lattice(rng: np.random.Generator, n: int, box: tuple[float, float, float, fl
     return chosen + rng.uniform(-0.1, 0.1, chosen.shape) * spacing
 
 
+def exit_choice(positions: np.ndarray, exits: np.ndarray, widths: np.ndarray, speed: float = 1.34,
+                flow: float = 1.5) -> np.ndarray:
+    """``[N]`` the exit (row of ``exits [E, 2]``, door widths ``[E]`` m) each agent at ``positions [N, 2]``
+    takes: the one it expects to be out of soonest, the nearest first. Agents choose one after the other,
+    nearest to any exit first; for each exit the expected time is the walk (straight-line distance over
+    ``speed``) plus the wait behind those who chose it before, at ``flow`` P/(m s) through its width. An
+    uncrowded exit is the nearest; a crowded one sends some to a farther one."""
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    exits = np.asarray(exits, dtype=float).reshape(-1, 2)
+    capacity = flow * np.asarray(widths, dtype=float).reshape(len(exits))
+    distance = np.hypot(*(positions[:, None] - exits[None]).transpose(2, 0, 1))
+    queued = np.zeros(len(exits))
+    choice = np.empty(len(positions), np.int64)
+    for row in np.argsort(distance.min(axis=1), kind="stable").tolist():
+        expected = distance[row] / speed + queued / capacity
+        choice[row] = int(np.argmin(expected))
+        queued[choice[row]] += 1
+    return choice
+
+
 def wall_obstacles(*segments) -> Obstacles:
     """Engine obstacles of line strings given as point lists, merged (a wall of pieces pushes as one)."""
     from shapely.geometry import LineString

@@ -13,7 +13,7 @@ in a periodic corridor (`sfm.Periodic`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -185,6 +185,62 @@ def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0
                  {"flow": flow, "through": int(len(times)), "closest_m": closest, "wall_crossings": crossed}, traj)
 
 
+ROOMS = {  # name: (x0, x1, depth, door centre as a share of the width) of `door_room`'s room, m
+    "square": (-5.0, 5.0, 10.0, 0.5),
+    "wide": (-10.0, 10.0, 5.0, 0.5),
+    "deep": (-2.5, 2.5, 20.0, 0.5),
+    "corner": (-5.0, 5.0, 10.0, None),  # the door's right jamb is the room's right wall
+}
+
+
+def door_room(params: Params, dt: float = DT, seed: int = 0, room: str = "square", width: float = 1.0,
+              agents: int = 100, seconds: float = 300.0) -> dict:
+    """``agents`` people leave a closed room through one door of ``width`` m in its top wall (y = 0; `ROOMS`
+    names the rooms), each heading for a point 10 m beyond the door, routed around the walls where the door is
+    out of sight (`sfm.step`'s ``routing``), and leaving the run 2 m past the wall. Returns the specific flow
+    ``flow`` (P/(m s), between the passages at 10 % and 70 % of the crowd, as `bottleneck`), ``through``,
+    ``seconds`` (the last passage), ``closest_m`` (closest two centres inside the room) and ``wall_crossings``
+    (moves across the top wall beside the door)."""
+    x0, x1, depth, share = ROOMS[room]
+    lo_x = x1 - width if share is None else x0 + share * (x1 - x0) - width / 2
+    hi_x = lo_x + width
+    walls = wall_obstacles([(lo_x, 0.0), (x0, 0.0), (x0, -depth), (x1, -depth), (x1, 0.0), (hi_x, 0.0)])
+    rng = np.random.default_rng(seed)
+    state = State.create(place(rng, agents, x0 + 0.3, x1 - 0.3, -depth + 0.3, -0.5),
+                         np.tile([(lo_x + hi_x) / 2, 10.0], (agents, 1)), params=params)
+    passed: dict[int, float] = {}
+    closest, crossed = math.inf, 0
+    for k in range(int(round(seconds / dt))):
+        before = state
+        state = step(state, dt, obstacles=walls, params=params, routing=True)
+        p0, p1 = before.positions, state.positions  # no agent leaves inside a step: the rows match
+        out = (p0[:, 1] <= 0.0) & (p1[:, 1] > 0.0)
+        x_at = p0[:, 0] + (p1[:, 0] - p0[:, 0]) * np.where(out, -p0[:, 1] / np.where(out, p1[:, 1] - p0[:, 1], 1), 0)
+        crossed += int(np.count_nonzero(out & ((x_at <= lo_x) | (x_at >= hi_x))))
+        for i in state.ids[out].tolist():
+            passed.setdefault(i, (k + 1) * dt)
+        inside = p1[:, 1] < 0.0
+        if np.count_nonzero(inside) > 1:
+            closest = min(closest, closest_approach(p1[inside][None]))
+        state = state.remove(p1[:, 1] > 2.0)
+        if len(state) == 0:
+            break
+    times = np.sort(np.array(list(passed.values())))
+    lo, hi = int(round(0.1 * agents)), min(int(round(0.7 * agents)), len(times) - 1)
+    flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo and times[hi] > times[lo] else 0.0
+    return {"flow": float(flow), "through": int(len(times)), "seconds": float(times[-1]) if len(times) else math.inf,
+            "closest_m": float(closest), "wall_crossings": crossed}
+
+
+def door_flow(params: Params, dt: float = DT, seed: int = 0) -> Check:
+    """A crowd of 100 leaves the closed 10 m x 10 m room through a 1 m door in the middle of a wall (the issue
+    of a door flow measured only in the open, `bottleneck`): within the literature's band."""
+    numbers = door_room(params, dt, seed)
+    ok = FLOW_RANGE[0] <= numbers["flow"] <= FLOW_RANGE[1] and numbers["through"] == 100 \
+        and numbers["wall_crossings"] == 0
+    return Check("1 m door of a closed room", ok, "1.3-1.9 P/(m s), everybody out, no wall crossed", numbers)
+
+
 def pillar_exit(params: Params, dt: float = DT, seed: int = 0) -> Check:
     """50 people whose exit is hidden behind a flat pillar, routed around it (`sfm.Routes`): all get out."""
     from shapely.geometry import box
@@ -259,6 +315,98 @@ def demographics(params: Params, dt: float = DT, seed: int = 0) -> Check:
     worst = float(np.max(np.abs(measured / speeds - 1.0)))
     return Check("demographics (RiMEA 7)", worst <= 0.02, "each keeps its assigned speed (within 2 %)",
                  {"worst_relative_error": worst, "mean_speed": float(measured.mean())})
+
+
+def premovement(params: Params, dt: float = DT, seed: int = 0) -> Check:
+    """RiMEA test 5: 10 people in an 8 m x 5 m room with a 1 m door get premovement times uniformly
+    distributed between 10 and 100 s, and each must stand until its own time and then set off: the first
+    step at which it walks faster than 0.1 m/s lies within 1 s after its time. A premovement time is a
+    desired speed of zero until then (`State.desired_speed`; the crowd preset's arrival slow-down then keeps
+    the agent still); everybody must be out, nobody outside the room."""
+    from shapely import contains_xy
+    from shapely.geometry import box
+
+    rng = np.random.default_rng(seed)
+    region = box(0.0, 0.0, 8.0, 5.0)
+    walls = wall_obstacles([(8.0, 3.0), (8.0, 5.0), (0.0, 5.0), (0.0, 0.0), (8.0, 0.0), (8.0, 2.0)])
+    start = rng.uniform(10.0, 100.0, 10)
+    speed = np.full(10, 1.34)
+    state = State.create(place(rng, 10, 0.5, 7.0, 0.5, 4.5, gap=0.8), np.tile([11.0, 2.5], (10, 1)),
+                         desired_speed=0.0, params=params)
+    moved = np.full(10, math.inf)
+    outside, out = 0, np.zeros(10, bool)
+    for k in range(int(round(130.0 / dt))):
+        state = replace(state, desired_speed=np.where(state.time + 1e-9 >= start, speed, 0.0))
+        state = step(state, dt, obstacles=walls, params=params, routing=True)
+        fast = np.hypot(*state.velocities.T) > 0.1
+        moved = np.where(fast & ~np.isfinite(moved), state.time, moved)
+        out |= state.positions[:, 0] > 8.0  # through the door
+        outside += int(np.count_nonzero(~out & ~contains_xy(region, *state.positions.T)))
+        if out.all():
+            break
+    late = moved - start
+    ok = bool(np.all((late >= 0.0) & (late <= 1.0))) and bool(out.all()) and outside == 0
+    return Check("premovement (RiMEA 5)", ok, "each sets off within 1 s after its own time, all out",
+                 {"earliest_s": float(late.min()), "latest_s": float(late.max()), "out": int(out.sum()),
+                  "outside": outside})
+
+
+def route_allocation(params: Params, dt: float = DT, seed: int = 0) -> Check:
+    """RiMEA test 10, as a 2-D floor: six 5 m x 4 m rooms along one side of a 30 m x 2 m corridor, 1 m doors,
+    exits at both ends of the corridor. The people of the three left rooms are allocated to the right exit
+    and those of the three right rooms to the left one (so the two streams cross in the corridor); each
+    must leave through its own exit, routed there by the engine (`sfm.step`'s ``routing``)."""
+    rng = np.random.default_rng(seed)
+    pieces = [[(0.0, 0.0), (30.0, 0.0)], [(0.0, 2.0), (0.0, 6.0), (30.0, 6.0), (30.0, 2.0)]]
+    doors = [2.5 + 5.0 * i for i in range(6)]
+    cuts = [0.0] + [c for x in doors for c in (x - 0.5, x + 0.5)] + [30.0]
+    pieces += [[(a, 2.0), (b, 2.0)] for a, b in zip(cuts[::2], cuts[1::2])]
+    pieces += [[(5.0 * i, 2.0), (5.0 * i, 6.0)] for i in range(1, 6)]
+    walls = wall_obstacles(*pieces)
+    pos = np.concatenate([place(rng, 5, 5.0 * i + 0.5, 5.0 * i + 4.5, 2.5, 5.5, gap=0.6) for i in range(6)])
+    to_right = np.repeat(np.arange(6) < 3, 5)
+    state = State.create(pos, np.where(to_right[:, None], [34.0, 1.0], [-4.0, 1.0]), params=params)
+    right, left = set(), set()
+    for _ in range(int(round(120.0 / dt))):
+        state = step(state, dt, obstacles=walls, params=params, routing=True)
+        x = state.positions[:, 0]
+        right |= set(state.ids[x > 31.0].tolist())
+        left |= set(state.ids[x < -1.0].tolist())
+        state = state.remove((x > 31.0) | (x < -1.0))
+        if len(state) == 0:
+            break
+    wrong = len(right - set(np.flatnonzero(to_right).tolist())) + len(left - set(np.flatnonzero(~to_right).tolist()))
+    ok = len(right) + len(left) == 30 and wrong == 0
+    return Check("route allocation (RiMEA 10)", ok, "all 30 out, each through its allocated exit",
+                 {"out": len(right) + len(left), "wrong_exit": wrong, "still_in": len(state)})
+
+
+def exit_choice(params: Params, dt: float = DT, seed: int = 0) -> Check:
+    """RiMEA test 11: 200 people crowd the left third of a 20 m x 10 m room with a 1 m exit in the middle of
+    each end wall. They choose their exits by the expected time to get out (`sfm.scenes.exit_choice`: the
+    walk plus the wait behind those ahead at a door's flow). The guideline expects most to take the
+    nearer exit and some the farther one; everybody must get out."""
+    from sfm.scenes import exit_choice as choose
+
+    rng = np.random.default_rng(seed)
+    walls = wall_obstacles([(0.0, 5.5), (0.0, 10.0), (20.0, 10.0), (20.0, 5.5)],
+                           [(0.0, 4.5), (0.0, 0.0), (20.0, 0.0), (20.0, 4.5)])
+    pos = place(rng, 200, 0.5, 6.5, 0.5, 9.5, gap=0.45)
+    exits = np.array([[0.0, 5.0], [20.0, 5.0]])
+    choice = choose(pos, exits, np.array([1.0, 1.0]))
+    state = State.create(pos, np.where(choice[:, None] == 0, [-4.0, 5.0], [24.0, 5.0]), params=params)
+    out = 0
+    for _ in range(int(round(240.0 / dt))):
+        state = step(state, dt, obstacles=walls, params=params, routing=True)
+        gone = (state.positions[:, 0] < -1.0) | (state.positions[:, 0] > 21.0)
+        out += int(np.count_nonzero(gone))
+        state = state.remove(gone)
+        if len(state) == 0:
+            break
+    near = float(np.mean(choice == 0))
+    ok = 0.5 < near < 1.0 and out == 200
+    return Check("exit choice (RiMEA 11)", ok, "most take the nearer exit, some the farther, all 200 out",
+                 {"nearer_share": near, "out": out})
 
 
 def large_room(params: Params, dt: float = DT, seed: int = 0, agents: int = 1000) -> Check:
@@ -382,12 +530,16 @@ SCENARIOS: dict[str, Callable[..., Check]] = {
     "counterflow": counterflow,
     "bottleneck-1m": lambda params, dt=DT, seed=0: bottleneck(params, dt, seed, 1.0),
     "bottleneck-2m": lambda params, dt=DT, seed=0: bottleneck(params, dt, seed, 2.0, agents=150),
+    "door-room": door_flow,
     "around-pillar": around_pillar,
     "pillar-exit": pillar_exit,
     "corner": corner,
     "two-rooms": two_rooms,
     "demographics": demographics,
     "large-room": large_room,
+    "premovement": premovement,
+    "route-allocation": route_allocation,
+    "exit-choice": exit_choice,
     "fundamental-diagram": fundamental_diagram,
 }
 """Every scenario by the name `sofgan simulate --scenario` takes."""

@@ -179,7 +179,8 @@ def test_radius_is_a_state_field_that_follows_its_agents() -> None:
 
 
 @pytest.mark.parametrize("name", ["free-flow", "rotated-free-flow", "bottleneck-1m", "fundamental-diagram",
-                                  "corner", "two-rooms", "demographics", "offset-overtaking", "around-pillar"])
+                                  "corner", "two-rooms", "demographics", "offset-overtaking", "around-pillar",
+                                  "premovement", "route-allocation", "exit-choice"])
 def test_verification_scenarios_pass(name: str) -> None:
     """The scenarios of `sfm.verification` not covered above, with their criteria (docs/verification.md)."""
     check = SCENARIOS[name](CROWD)
@@ -286,3 +287,26 @@ def test_headway_caps_and_contact_lists_equal_a_brute_force_over_all_pairs() -> 
         np.testing.assert_array_equal(items[start[p]:start[p + 1]], want_p[want_p != p])
     global_touch = 2 * radius.max() + 2 * v_max * dt  # the one radius for all of before: longer lists
     assert start[-1] < 0.8 * (np.sum(d2 < global_touch**2) - n)
+
+
+@pytest.mark.parametrize("room", ["square", "corner", "wide", "deep"])
+def test_a_crowd_leaves_every_closed_room_through_its_door(room: str) -> None:
+    """`sfm.verification.door_room`: with routing on, 40 people all get out through a 1 m door within 2 min,
+    nobody crosses the wall beside it, and the flow is that of a crowd queueing at a door (above 1 P/(m s)).
+    The literature band (1.3-1.9) is the sweep's to judge (`python -m bench.door_flow`, docs/verification.md)."""
+    from sfm.verification import door_room
+
+    out = door_room(CROWD, 0.1, room=room, agents=40, seconds=120.0)
+    assert out["through"] == 40 and out["wall_crossings"] == 0
+    assert out["flow"] > 1.0 and out["closest_m"] >= MIN_GAP
+
+
+def test_exit_choice_weighs_the_walk_against_the_queue() -> None:
+    """`sfm.scenes.exit_choice` on ten people 1-1.9 m from one exit and 8.1-9 m from the other (speed 1 m/s,
+    1 P/s per exit): by hand, the nearer exit until its queue makes the walk to the far one quicker (the 8th
+    person: 1.7 + 7 s against 8.3 s), then the two alternate by the same sums."""
+    from sfm.scenes import exit_choice
+
+    pos = np.column_stack([1.0 + 0.1 * np.arange(10), np.zeros(10)])
+    choice = exit_choice(pos, np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([1.0, 1.0]), speed=1.0, flow=1.0)
+    assert choice.tolist() == [0, 0, 0, 0, 0, 0, 0, 1, 0, 1]
