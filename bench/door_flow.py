@@ -5,6 +5,7 @@ Usage::
     python -m bench.door_flow                  # the whole sweep, two processes; about 15 min on two cores
     python -m bench.door_flow --dts 0.05 --agents 100 --widths 1.0
     python -m bench.door_flow --headway-grid   # the crowd preset's headway rule against FD and door flow
+    python -m bench.door_flow --grid body_friction=0,3000 body_stiffness=1500,3000   # any Params.crowd fields
 
 The sweep: `sfm.verification.door_room` (a closed room, one door in its top wall, routing on) for every room
 of `sfm.verification.ROOMS` and the open wall of `sfm.verification.bottleneck` ("open"), door widths
@@ -14,7 +15,7 @@ specific flow is measured between the passages at 10 % and 70 % of the crowd; th
 it is 1.3-1.9 P/(m s) (Seyfried et al. 2009, Kretz et al. 2006).
 
 Writes ``bench/results/door_flow/``: ``table.md``, ``results.json``, ``door_flow.png``; with
-``--headway-grid``, ``headway_grid.md``.
+``--headway-grid``, ``headway_grid.md`` (``--grid``: ``grid_<fields>.md``).
 """
 from __future__ import annotations
 
@@ -130,32 +131,38 @@ def picture(results: dict, rooms, widths, out: Path) -> None:
     plt.close(fig)
 
 
-def _grid_row(job: tuple) -> str:
+def _grid_row(overrides: dict) -> str:
     import sfm
     from sfm.verification import corridor_speed, door_room, weidmann
 
-    gap, headway = job
-    params = sfm.Params.crowd(headway_gap=gap, headway_time=headway)
+    params = sfm.Params.crowd(**overrides)
     dens = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
     v = np.array([corridor_speed(r, params, 0.05) for r in dens])
     rms = float(np.sqrt(np.mean((v - weidmann(dens)) ** 2)))
     flows = [door_room(params, 0.05, room=room, agents=n)["flow"] for n in (100, 200)
              for room in ("square", "corner", "wide", "deep")]
-    return (f"| {gap:g} | {headway:g} | {rms:.3f} | " + " ".join(f"{x:.2f}" for x in v) + " | "
-            + " ".join(f"{x:.2f}" for x in flows) + f" | {min(flows):.2f}-{max(flows):.2f} |")
+    return (" | ".join(f"{x:g}" for x in overrides.values()) + f" | {rms:.3f} | " + " ".join(f"{x:.2f}" for x in v)
+            + " | " + " ".join(f"{x:.2f}" for x in flows) + f" | {min(flows):.2f}-{max(flows):.2f} |")
 
 
-def headway_grid(out: Path, workers: int) -> str:
-    jobs = list(itertools.product((0.3, 0.4, 0.45, 0.5), (0.2, 0.3, 0.4)))
+HEADWAY_GRID = {"headway_gap": (0.3, 0.4, 0.45, 0.5), "headway_time": (0.2, 0.3, 0.4)}
+
+
+def grid(axes: dict, out: Path, workers: int, name: str) -> str:
+    """Every combination of the `sfm.Params.crowd` overrides in ``axes`` (``{field: values}``) against the
+    fundamental diagram and the 1 m door; writes ``{name}.md``."""
+    jobs = [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(_grid_row, jobs))
-    text = ("The crowd preset's headway rule (`headway_gap` a, `headway_time` T; the preset: 0.3 m, 0.3 s) against "
-            "the fundamental diagram (periodic corridor, dt 0.05 s) and the 1 m door (dt 0.05 s; square, corner, "
+    command = ("--headway-grid" if axes == HEADWAY_GRID else
+               "--grid " + " ".join(f"{k}={','.join(f'{v:g}' for v in vs)}" for k, vs in axes.items()))
+    text = (f"The crowd preset (`sfm.Params.crowd()`) with {', '.join(f'`{k}`' for k in axes)} varied, against the "
+            "fundamental diagram (periodic corridor, dt 0.05 s) and the 1 m door (dt 0.05 s; square, corner, "
             f"wide, deep rooms with 100 then 200 people). Machine: {machine()}. Command: "
-            "`python -m bench.door_flow --headway-grid`.\n\n"
-            "| a m | T s | FD RMS m/s | FD speeds at 0.5-3 P/m² | door flows | door range |\n|---:|---:|---:|---|---|---|\n"
-            + "\n".join(rows) + "\n")
-    (out / "headway_grid.md").write_text(text, encoding="utf-8")
+            f"`python -m bench.door_flow {command}`.\n\n"
+            "| " + " | ".join(axes) + " | FD RMS m/s | FD speeds at 0.5-3 P/m² | door flows | door range |\n|"
+            + "---:|" * len(axes) + "---:|---|---|---|\n" + "\n".join("| " + r for r in rows) + "\n")
+    (out / f"{name}.md").write_text(text, encoding="utf-8")
     return text
 
 
@@ -167,12 +174,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--dts", type=float, nargs="+", default=list(DTS))
     parser.add_argument("--no-jupedsim", action="store_true", help="ours only")
     parser.add_argument("--headway-grid", action="store_true", help="the headway rule's grid instead of the sweep")
+    parser.add_argument("--grid", nargs="+", metavar="FIELD=V1,V2", help="a grid of Params.crowd overrides instead")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.headway_grid:
-        print(headway_grid(args.out, args.workers))
+        print(grid(HEADWAY_GRID, args.out, args.workers, "headway_grid"))
+        return
+    if args.grid:
+        axes = {k: tuple(float(v) for v in vs.split(",")) for k, vs in (a.split("=", 1) for a in args.grid)}
+        print(grid(axes, args.out, args.workers, "grid_" + "_".join(axes)))
         return
     results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers)
     (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
