@@ -41,35 +41,35 @@ def _ours(job: tuple) -> tuple:
     import sfm
     from sfm.verification import bottleneck, door_room
 
-    room, width, agents, dt = job
+    (room, width, agents, dt), seed = job
     params = sfm.Params.crowd()
     if room == "open":
-        check = bottleneck(params, dt, 0, width, agents=agents, seconds=300.0)
-        return job, {"flow": check.numbers["flow"], "through": check.numbers["through"]}
-    out = door_room(params, dt, room=room, width=width, agents=agents)
-    return job, {"flow": out["flow"], "through": out["through"]}
+        check = bottleneck(params, dt, seed, width, agents=agents, seconds=300.0)
+        return job[0], {"flow": check.numbers["flow"], "through": check.numbers["through"]}
+    out = door_room(params, dt, seed, room=room, width=width, agents=agents)
+    return job[0], {"flow": out["flow"], "through": out["through"]}
 
 
 def _jupedsim(job: tuple) -> tuple:
     from bench.peers.jupedsim_door import door_flow
 
-    room, width, agents = job
-    out = door_flow(room, width, agents)
-    return job, {"flow": out["flow"], "through": out["through"]}
+    (room, width, agents), seed = job
+    out = door_flow(room, width, agents, seed=seed)
+    return job[0], {"flow": out["flow"], "through": out["through"]}
 
 
-def sweep(rooms, widths, agents, dts, jupedsim: bool, workers: int) -> dict:
+def sweep(rooms, widths, agents, dts, jupedsim: bool, workers: int, seed: int = 0) -> dict:
     jobs = list(itertools.product(rooms, widths, agents, dts))
     jobs.sort(key=lambda j: -j[2] / j[3])  # the longest first: the two processes end together
-    results: dict = {"ours": {}, "jupedsim": {}}
+    results: dict = {"seed": seed, "ours": {}, "jupedsim": {}}
     t0 = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
-        for k, (job, out) in enumerate(pool.map(_ours, jobs), 1):
+        for k, (job, out) in enumerate(pool.map(_ours, [(j, seed) for j in jobs]), 1):
             results["ours"][json.dumps(job)] = out
             print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] ours {job}: {out['flow']:.2f}", flush=True)
         if jupedsim:
             peer_jobs = [(r, w, n) for r, w, n in itertools.product(rooms, widths, agents) if r != "open"]
-            for job, out in pool.map(_jupedsim, peer_jobs):
+            for job, out in pool.map(_jupedsim, [(j, seed) for j in peer_jobs]):
                 results["jupedsim"][json.dumps(job)] = out
                 print(f"JuPedSim {job}: {out['flow']:.2f}", flush=True)
     results["seconds"] = time.perf_counter() - t0
@@ -101,7 +101,7 @@ def table(results: dict, rooms, widths, agents, dts) -> str:
     share = np.mean([BAND[0] <= f <= BAND[1] for f in one]) if one else float("nan")
     return (f"Specific flow, P/(m s), ours with `sfm.Params.crowd()`; **bold**: outside the literature's "
             f"{BAND[0]}-{BAND[1]}. Machine: {machine()}. Command: `python -m bench.door_flow` "
-            f"({results['seconds']:.0f} s).\n\n" + "\n".join(lines) +
+            f"({results['seconds']:.0f} s; seed {results.get('seed', 0)}).\n\n" + "\n".join(lines) +
             f"\n\n1 m door: {100 * share:.0f} % of {len(one)} runs of ours inside the band.\n")
 
 
@@ -176,6 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--headway-grid", action="store_true", help="the headway rule's grid instead of the sweep")
     parser.add_argument("--grid", nargs="+", metavar="FIELD=V1,V2", help="a grid of Params.crowd overrides instead")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--seed", type=int, default=0, help="the start positions' seed (default 0)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
         axes = {k: tuple(float(v) for v in vs.split(",")) for k, vs in (a.split("=", 1) for a in args.grid)}
         print(grid(axes, args.out, args.workers, "grid_" + "_".join(axes)))
         return
-    results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers)
+    results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers, args.seed)
     (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     text = table(results, args.rooms, args.widths, args.agents, args.dts)
     (args.out / "table.md").write_text(text, encoding="utf-8")
