@@ -500,9 +500,8 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
     bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # walls alone need no pair lists
     if n < 2 or not (lanes or bodies):
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
-    v_max = params.max_speed_factor * float(state.desired_speed.max())
     touch_each = _touch_reach(state, params, dt)
-    lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6 if lanes else 0.0
+    lane_cutoff = _lane_cutoff(state, params) if lanes else 0.0
     window = near_window(state, params, dt)
     positions, goals, radius, worlds = state.positions, state.goals, state.radius, state.worlds
     if images is not None and len(images[0]):
@@ -552,9 +551,14 @@ def near_window(state, params, dt: float) -> float:
     touch = 2.0 * float(_touch_reach(state, params, dt).max())
     if params.headway_time <= 0.0:
         return touch
+    return max(touch, math.hypot(_lane_cutoff(state, params), 2.0 * float(state.radius.max())))
+
+
+def _lane_cutoff(state, params) -> float:
+    """How far ahead, m, the headway lane reaches: beyond ``headway_gap + headway_time v_max`` the cap is above
+    every top speed."""
     v_max = params.max_speed_factor * float(state.desired_speed.max())
-    lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6
-    return max(touch, math.hypot(lane_cutoff, 2.0 * float(state.radius.max())))
+    return params.headway_gap + params.headway_time * v_max + 1e-6
 
 
 @njit(cache=True, parallel=True)

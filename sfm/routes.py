@@ -259,9 +259,6 @@ class Routes:
         if not planned:
             return out
         more = Routes.of(planned)
-        if not len(self.ids):
-            return replace(out, ids=more.ids, waypoints=more.waypoints, lengths=more.lengths, current=more.current,
-                           slow_since=more.slow_since, done=more.done)
         k = max(self.waypoints.shape[1], more.waypoints.shape[1])
         way = [np.concatenate([w, np.repeat(w[:, -1:], k - w.shape[1], axis=1)], axis=1)
                for w in (self.waypoints, more.waypoints)]

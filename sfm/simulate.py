@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import weakref
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Final, Literal
 
@@ -319,11 +320,14 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
     return state if state.routes is None else state.routes.advance(state)
 
 
+_WARNED_ABUTTING: Final = weakref.WeakSet()  # the obstacles `_warn_abutting` has spoken of
+
+
 def _warn_abutting(obstacles: Obstacles) -> None:
     """Say once per `Obstacles` that its pieces abut: under the crowd preset each pushes at a joint."""
-    if obstacles._grids.setdefault("warned abutting", False):
+    if obstacles in _WARNED_ABUTTING:
         return
-    obstacles._grids["warned abutting"] = True
+    _WARNED_ABUTTING.add(obstacles)
     warnings.warn(f"{obstacles.abutting_pieces} pair(s) of obstacle pieces touch or overlap: at each joint both "
                   "pieces push, twice the force of one wall. Build the obstacles with "
                   "Obstacles.from_geometries(..., merge=True) for a crowd simulation (docs/engine.md)",

@@ -201,9 +201,8 @@ def door_room(params: Params, dt: float = DT, seed: int = 0, room: str = "square
     ``flow`` (P/(m s), between the passages at 10 % and 70 % of the crowd, as `bottleneck`), ``through``,
     ``seconds`` (the last passage), ``closest_m`` (closest two centres inside the room) and ``wall_crossings``
     (moves across the top wall beside the door)."""
-    x0, x1, depth, share = ROOMS[room]
-    lo_x = x1 - width if share is None else x0 + share * (x1 - x0) - width / 2
-    hi_x = lo_x + width
+    x0, x1, depth, _ = ROOMS[room]
+    lo_x, hi_x = door_span(room, width)
     walls = wall_obstacles([(lo_x, 0.0), (x0, 0.0), (x0, -depth), (x1, -depth), (x1, 0.0), (hi_x, 0.0)])
     rng = np.random.default_rng(seed)
     state = State.create(place(rng, agents, x0 + 0.3, x1 - 0.3, -depth + 0.3, -0.5),
@@ -226,10 +225,23 @@ def door_room(params: Params, dt: float = DT, seed: int = 0, room: str = "square
         if len(state) == 0:
             break
     times = np.sort(np.array(list(passed.values())))
+    return {"flow": specific_flow(times, agents, width), "through": int(len(times)),
+            "seconds": float(times[-1]) if len(times) else math.inf, "closest_m": float(closest),
+            "wall_crossings": crossed}
+
+
+def door_span(room: str, width: float) -> tuple[float, float]:
+    """``(lo, hi)`` x of the door of ``width`` m in the top wall of `ROOMS`' ``room``."""
+    x0, x1, _, share = ROOMS[room]
+    lo = x1 - width if share is None else x0 + share * (x1 - x0) - width / 2
+    return lo, lo + width
+
+
+def specific_flow(times: np.ndarray, agents: int, width: float) -> float:
+    """P/(m s) through a door of ``width`` m between the passages at 10 % and 70 % of ``agents`` (sorted passage
+    times ``times``, s); 0 when fewer passed."""
     lo, hi = int(round(0.1 * agents)), min(int(round(0.7 * agents)), len(times) - 1)
-    flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo and times[hi] > times[lo] else 0.0
-    return {"flow": float(flow), "through": int(len(times)), "seconds": float(times[-1]) if len(times) else math.inf,
-            "closest_m": float(closest), "wall_crossings": crossed}
+    return float((hi - lo) / (times[hi] - times[lo]) / width) if hi > lo and times[hi] > times[lo] else 0.0
 
 
 def door_flow(params: Params, dt: float = DT, seed: int = 0) -> Check:

@@ -21,12 +21,11 @@ def door_flow(room: str, width: float, agents: int, *, seed: int = 0, dt: float 
     """``flow`` (P/(m s), between the passages at 10 % and 70 % of the crowd, as ours), ``through`` and
     ``seconds`` of JuPedSim's collision-free speed model leaving `sfm.verification.ROOMS`' ``room``."""
     from sfm.scenes import place
-    from sfm.verification import ROOMS
+    from sfm.verification import ROOMS, door_span, specific_flow
 
     jps = import_peer("jupedsim")
-    x0, x1, depth, share = ROOMS[room]
-    lo_x = x1 - width if share is None else x0 + share * (x1 - x0) - width / 2
-    hi_x = lo_x + width
+    x0, x1, depth, _ = ROOMS[room]
+    lo_x, hi_x = door_span(room, width)
     inside = shapely.box(x0, -depth, x1, -_WALL / 2)
     door = shapely.box(lo_x, -_WALL, hi_x, _WALL)
     outside = shapely.box(min(x0, lo_x - 5.0), _WALL / 2, max(x1, hi_x + 5.0), 4.0)
@@ -52,6 +51,5 @@ def door_flow(room: str, width: float, agents: int, *, seed: int = 0, dt: float 
             if agent_id not in passed:  # left between two reads: it passed in that interval
                 passed[agent_id] = sim.elapsed_time()
     times = np.sort(np.array(list(passed.values())))
-    lo, hi = int(round(0.1 * agents)), min(int(round(0.7 * agents)), len(times) - 1)
-    flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo and times[hi] > times[lo] else 0.0
-    return {"flow": float(flow), "through": int(len(times)), "seconds": float(times[-1]) if len(times) else None}
+    return {"flow": specific_flow(times, agents, width), "through": int(len(times)),
+            "seconds": float(times[-1]) if len(times) else None}
