@@ -37,8 +37,8 @@ import numpy as np
 from numba import njit, prange
 
 from sfm._obstacles import _inside, _n_segments, _param, _segment
-from sfm._threads import serial
-from sfm.neighbors import row_range
+from sfm._threads import chunks, serial
+from sfm.neighbors import CellGrid, compact_worlds, row_range
 
 _COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the left), never NaN
 _BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before the segment it would cross
@@ -436,10 +436,6 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     """`sfm.step`'s crowd path: the state after ``dt`` under the social forces ``social [N, 2]`` (fixed over
     the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked;
     ``near`` is the step's `near_field`."""
-    from dataclasses import replace
-
-    from sfm.forces import _chunks
-
     n = len(state)
     n_sub = max(1, int(math.ceil(dt / params.contact_dt - 1e-9)))
     h = dt / n_sub
@@ -456,7 +452,7 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
         reach = _WALL_REACH_STEP * math.ceil((r_max + v_max * dt + 1e-6) / _WALL_REACH_STEP)
         each = np.minimum(radius + max_speed * dt + 1e-6, reach)  # every agent's own: the slow need fewer
         walls = serial(wall_lists)(positions, each, *obst.segments, *obst.segment_grid(reach).kernel_args(),
-                                   _chunks(n))
+                                   chunks(n))
     else:
         walls = (np.zeros(n + 1, np.int64), np.empty(0, np.int64), np.empty(0, np.int64))
     out_pos = np.empty((n, 2))
@@ -468,8 +464,8 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
                                  radius, np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
                                  shift, shifted,
                                  *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
-                                 params.body_friction, h, n_sub, params.walls_hold, _chunks(n), out_pos, out_vel)
-    return replace(state, positions=out_pos, velocities=out_vel, time=state.time + dt)
+                                 params.body_friction, h, n_sub, params.walls_hold, chunks(n), out_pos, out_vel)
+    return state.evolved(positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 
 @dataclass(frozen=True)
@@ -505,17 +501,12 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
       also sees those copies of the agents across a periodic seam; a contact with one lists its source agent
       and the shift (`NearField.contact_shift`).
     """
-    from sfm.forces import _chunks
-    from sfm.neighbors import CellGrid, compact_worlds
-
     n = len(state)
     lanes = params.headway_time > 0.0
     bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # walls alone need no pair lists
     if n < 2 or not (lanes or bodies):
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
-    touch_each = _touch_reach(state, params, dt)
-    lane_cutoff = _lane_cutoff(state, params) if lanes else 0.0
-    window = near_window(state, params, dt)
+    touch_each, window, lane_cutoff = _reaches(state, params, dt)
     positions, goals, radius, worlds = state.positions, state.goals, state.radius, state.worlds
     if images is not None and len(images[0]):
         from sfm.periodic import with_images
@@ -527,13 +518,13 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
     m = len(positions)
     # Short range: cells of the window's size.
     grid = CellGrid.build(positions, window, cell=window, worlds=compact_worlds(worlds))
-    pos_s, dir_s, radius_s = serial(_lane_inputs)(positions, goals, radius, grid.order, _chunks(m))
+    pos_s, dir_s, radius_s, touch_s = serial(_lane_inputs)(positions, goals, radius, touch_each, grid.order,
+                                                           chunks(m))
     ahead = np.empty(m)
-    touch_s = np.ascontiguousarray(touch_each[grid.order], dtype=np.float64)
     yielding = lanes and params.yield_time > 0.0
     start, items = serial(near_scan)(pos_s, dir_s, radius_s, touch_s, *grid.kernel_args(), lane_cutoff,
                                      lanes, math.cos(params.yield_cone) ** 2, params.headway_gap,
-                                     params.headway_time / params.yield_time if yielding else 0.0, _chunks(m),
+                                     params.headway_time / params.yield_time if yielding else 0.0, chunks(m),
                                      ahead)
     cap = np.maximum(ahead[:n] - params.headway_gap, 0.0) / params.headway_time if lanes else None
     if m == n:
@@ -547,49 +538,71 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
     return NearField(cap, np.ascontiguousarray(start[:n + 1]), items, shift_of)
 
 
-def _touch_reach(state, params, dt: float) -> np.ndarray:
-    """``[N]`` each agent's contact reach: its radius plus the farthest it can walk in the step (the sub-steps
-    cap its speed at max_speed_factor times its desired speed), so that a pair is listed only if it can touch
-    before the step ends: the lists of a crowd with a few fast walkers are those of its own speeds, not of
-    the fastest one's. Zero without bodies."""
-    if not (params.body_stiffness > 0.0 or params.body_friction > 0.0):
-        return np.zeros(len(state))
-    return state.radius + params.max_speed_factor * state.desired_speed * dt + 0.5e-6
+def _reaches(state, params, dt: float) -> tuple[np.ndarray, float, float]:
+    """``(touch_each [N], window, lane_cutoff)`` of a state of at least two agents, from one pass over it.
+
+    * ``touch_each``: each agent's contact reach, its radius plus the farthest it can walk in the step (the
+      sub-steps cap its speed at max_speed_factor times its desired speed), so that a pair is listed only if
+      it can touch before the step ends: the lists of a crowd with a few fast walkers are those of its own
+      speeds, not of the fastest one's. Zero without bodies.
+    * ``lane_cutoff``: m, how far ahead the headway lane reaches: beyond ``headway_gap + headway_time v_max``
+      the cap is above every top speed (0 without lanes).
+    * ``window``: m, how far apart two agents `near_field` relates can be: twice the largest contact reach,
+      or a lane's corner ``hypot(lane cut-off, 2 r_max)`` (a lane reaches ``r_p + r_q <= 2 r_max`` to each
+      side: the grid must hold every agent within it, else the cell layout would decide whether a neighbour
+      at a lane's corner counts), or the yielding reach.
+    """
+    bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0
+    touch_each, touch_max, r_max, speed_max = _reach_pass(state.radius, state.desired_speed,
+                                                          params.max_speed_factor, dt, bodies)
+    touch = 2.0 * touch_max
+    if params.headway_time <= 0.0:
+        return touch_each, touch, 0.0
+    v_max = params.max_speed_factor * speed_max
+    lane_cutoff = params.headway_gap + params.headway_time * v_max + 1e-6
+    r2 = 2.0 * r_max
+    window = max(touch, math.hypot(lane_cutoff, r2))
+    if params.yield_time > 0.0:
+        # Beyond a gap of yield_time v_max the yielding cap is above every top speed.
+        window = max(window, r2 + params.yield_time * params.max_speed_factor * speed_max + 1e-6)
+    return touch_each, window, lane_cutoff
+
+
+@njit(cache=True)
+def _reach_pass(radius, desired, max_speed_factor, dt, bodies):
+    """`_reaches`' arrays in one pass: ``(touch_each, its largest, the largest radius, the largest desired
+    speed)`` for N >= 1 agents (one pass instead of five NumPy calls, a third of a small step's glue)."""
+    n = radius.shape[0]
+    touch = np.zeros(n)
+    r_max = radius[0]
+    speed_max = desired[0]
+    for p in range(n):
+        if bodies:
+            touch[p] = radius[p] + max_speed_factor * desired[p] * dt + 0.5e-6
+        r_max = max(r_max, radius[p])
+        speed_max = max(speed_max, desired[p])
+    touch_max = touch[0]
+    for p in range(n):
+        touch_max = max(touch_max, touch[p])
+    return touch, touch_max, r_max, speed_max
 
 
 def near_window(state, params, dt: float) -> float:
-    """How far apart, m, two agents `near_field` relates can be: twice the largest contact reach, or a lane's
-    corner ``hypot(lane cut-off, 2 r_max)`` (a lane reaches ``r_p + r_q <= 2 r_max`` to each side: the grid must
-    hold every agent within it, else the cell layout would decide whether a neighbour at a lane's corner
-    counts). 0 for fewer than two agents."""
+    """How far apart, m, two agents `near_field` relates can be (`_reaches`); 0 for fewer than two agents."""
     if len(state) < 2:
         return 0.0
-    touch = 2.0 * float(_touch_reach(state, params, dt).max())
-    if params.headway_time <= 0.0:
-        return touch
-    r2 = 2.0 * float(state.radius.max())
-    window = max(touch, math.hypot(_lane_cutoff(state, params), r2))
-    if params.yield_time > 0.0:
-        # Beyond a gap of yield_time v_max the yielding cap is above every top speed.
-        window = max(window, r2 + params.yield_time * params.max_speed_factor * float(state.desired_speed.max())
-                     + 1e-6)
-    return window
-
-
-def _lane_cutoff(state, params) -> float:
-    """How far ahead, m, the headway lane reaches: beyond ``headway_gap + headway_time v_max`` the cap is above
-    every top speed."""
-    v_max = params.max_speed_factor * float(state.desired_speed.max())
-    return params.headway_gap + params.headway_time * v_max + 1e-6
+    return _reaches(state, params, dt)[1]
 
 
 @njit(cache=True, parallel=True)
-def _lane_inputs(pos, goals, radius, order, n_chunks):
-    """Positions, unit directions to the goals (zero on the goal) and radii, in the grid's sorted order."""
+def _lane_inputs(pos, goals, radius, touch, order, n_chunks):
+    """Positions, unit directions to the goals (zero on the goal), radii and contact reaches, in the grid's
+    sorted order."""
     n = pos.shape[0]
     pos_s = np.empty((n, 2))
     dir_s = np.empty((n, 2))
     radius_s = np.empty(n)
+    touch_s = np.empty(n)
     per_chunk = (n + n_chunks - 1) // n_chunks
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
@@ -604,4 +617,5 @@ def _lane_inputs(pos, goals, radius, order, n_chunks):
             dir_s[i, 0] = tx / scale if far else 0.0
             dir_s[i, 1] = ty / scale if far else 0.0
             radius_s[i] = radius[p]
-    return pos_s, dir_s, radius_s
+            touch_s[i] = touch[p]
+    return pos_s, dir_s, radius_s, touch_s

@@ -47,21 +47,37 @@ def current() -> int:
     return n if n else numba.get_num_threads()
 
 
-@contextlib.contextmanager
-def kernel_threads(n_agents: int, threads: int | None) -> Iterator[int]:
-    """Run the block's kernels on `resolve`'s count of threads (this thread's Numba setting, restored)."""
-    want = resolve(n_agents, threads)
-    before = numba.get_num_threads()
-    outer = getattr(_CALL, "threads", 0)
-    _CALL.threads = want
-    if want != before:
-        numba.set_num_threads(want)
-    try:
-        yield want
-    finally:
-        if want != before:
-            numba.set_num_threads(before)
-        _CALL.threads = outer
+def chunks(n: int) -> int:
+    """How many slices the kernels' ``prange`` splits N agents into: a few per thread, for load balance."""
+    return max(1, min(n, 8 * current()))
+
+
+class kernel_threads:
+    """Run the block's kernels on `resolve`'s count of threads (this thread's Numba setting, restored); the
+    ``with`` statement yields the count.
+
+    With one thread Numba's setting is left alone: every kernel then runs as its serial twin (`serial`),
+    which reads no thread count, and setting and restoring it cost ~20 µs, a fifth of a small step. A plain
+    class rather than a generator context manager for the same reason (~3 µs a call)."""
+
+    __slots__ = ("_want", "_before", "_outer")
+
+    def __init__(self, n_agents: int, threads: int | None) -> None:
+        self._want = resolve(n_agents, threads)
+
+    def __enter__(self) -> int:
+        want = self._want
+        self._outer = getattr(_CALL, "threads", 0)
+        _CALL.threads = want
+        self._before = numba.get_num_threads() if want > 1 else want
+        if want != self._before:
+            numba.set_num_threads(want)
+        return want
+
+    def __exit__(self, *exc) -> None:
+        if self._want != self._before:
+            numba.set_num_threads(self._before)
+        _CALL.threads = self._outer
 
 
 _TWINS: dict = {}

@@ -1,11 +1,16 @@
 """Input checks shared by the public functions: precise errors before anything reaches a kernel."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 
 def first_bad_row(array: np.ndarray) -> int | None:
     """Index of the first row holding NaN or inf, or None."""
+    if array.dtype == np.float64 and array.flags.c_contiguous and _all_finite(array.reshape(-1)):
+        return None  # the common case in one compiled pass: NumPy's isfinite + all cost 1.4 µs per array
     finite = np.isfinite(array)
     if finite.all():
         return None
@@ -47,9 +52,10 @@ def per_agent(name: str, value, n: int, default: float, *, nonnegative: bool = T
     row = first_bad_row(array)
     if row is not None:
         raise ValueError(f"{name} has NaN or inf at row {row}")
-    if nonnegative and np.any(array < 0):
+    array = np.ascontiguousarray(array)
+    if nonnegative and len(array) and extremes(array)[0] < 0:
         raise ValueError(f"{name} is negative at row {int(np.flatnonzero(array < 0)[0])}")
-    return np.ascontiguousarray(array)
+    return array
 
 
 def kinds(value, n: int, n_kinds: int) -> np.ndarray:
@@ -66,8 +72,14 @@ def kinds(value, n: int, n_kinds: int) -> np.ndarray:
             array = array.astype(np.int64)
         else:
             raise ValueError(f"kinds must be integers (0 = person, 1 = robot), got dtype {array.dtype}")
-    bad = (array < 0) | (array >= n_kinds)
-    if np.any(bad):
+    if array.dtype == np.int64:  # the common case, checked in one compiled pass
+        array = np.ascontiguousarray(array)
+        lo, hi = extremes(array) if len(array) else (0, 0)
+        out_of_range = lo < 0 or hi >= n_kinds
+    else:
+        out_of_range = np.any((array < 0) | (array >= n_kinds))
+    if out_of_range:
+        bad = (array < 0) | (array >= n_kinds)
         row = int(np.flatnonzero(bad)[0])
         raise ValueError(f"kinds has {array[row]} at row {row}; valid kinds are 0 .. {n_kinds - 1}")
     return np.ascontiguousarray(array, dtype=np.int64)
@@ -85,8 +97,8 @@ def groups(value, n: int) -> np.ndarray | None:
     return _numbers("groups", value, n, -1, "a group number per agent, -1 for none", "is below -1 (-1: in no group)")
 
 
-def _numbers(name: str, value, n: int, lowest: int, what: str, too_low: str) -> np.ndarray | None:
-    """An int64 ``[N]`` array of numbers >= ``lowest`` (None for None), with errors naming ``name``."""
+def _numbers(name: str, value, n: int, least: int, what: str, too_low: str) -> np.ndarray | None:
+    """An int64 ``[N]`` array of numbers >= ``least`` (None for None), with errors naming ``name``."""
     if value is None:
         return None
     array = np.asarray(value)
@@ -94,6 +106,28 @@ def _numbers(name: str, value, n: int, lowest: int, what: str, too_low: str) -> 
         raise ValueError(f"{name} must have shape ({n},), got {array.shape}")
     if n and array.dtype.kind not in "iu":
         raise ValueError(f"{name} must be integers ({what}), got dtype {array.dtype}")
-    if n and array.min() < lowest:
-        raise ValueError(f"{name} {too_low} at row {int(np.flatnonzero(array < lowest)[0])}")
-    return np.ascontiguousarray(array, dtype=np.int64)
+    array = np.ascontiguousarray(array, dtype=np.int64)
+    if n and extremes(array)[0] < least:
+        raise ValueError(f"{name} {too_low} at row {int(np.flatnonzero(array < least)[0])}")
+    return array
+
+
+# One compiled pass each, for the checks every step makes on every array (NumPy's reductions cost ~1 µs per
+# call, and a step of a few agents checks a dozen arrays).
+@njit(cache=True)
+def _all_finite(flat):
+    """Whether every value of the 1-D float64 ``flat`` is finite."""
+    for v in flat:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
+def extremes(values):
+    """``(smallest, largest)`` value of the non-empty 1-D ``values``."""
+    lo = hi = values[0]
+    for v in values:
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo, hi

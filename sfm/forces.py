@@ -11,10 +11,10 @@ import numpy as np
 from sfm import _validate
 from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
-from sfm._threads import current, kernel_threads, serial
+from sfm._threads import chunks, kernel_threads, serial
 from sfm.bins import bin_thresholds, reference_headings
 from sfm.geometry import Obstacles
-from sfm.neighbors import CellGrid, compact_worlds
+from sfm.neighbors import CellGrid, compact_worlds, largest_world
 from sfm.params import DEFAULT_PARAMS, N_KINDS, Params
 from sfm.periodic import Periodic, check as check_periodic, with_images
 
@@ -175,11 +175,39 @@ def step_forces(positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray
 
 def _goal_directions(positions: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(cos, sin)`` ``[N]`` of each agent's direction to its goal; +x for an agent on its goal."""
-    d = goals - positions
-    norm = np.hypot(d[:, 0], d[:, 1])
-    on_goal = norm < 1e-9
-    norm[on_goal] = 1.0
-    return np.where(on_goal, 1.0, d[:, 0] / norm), np.where(on_goal, 0.0, d[:, 1] / norm)
+    n = len(positions)
+    cos_h, sin_h = np.empty(n), np.empty(n)
+    _goal_directions_into(positions, goals, cos_h, sin_h)
+    return cos_h, sin_h
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _goal_directions_into(positions, goals, cos_h, sin_h):
+    for p in range(positions.shape[0]):
+        dx = goals[p, 0] - positions[p, 0]
+        dy = goals[p, 1] - positions[p, 1]
+        norm = math.hypot(dx, dy)
+        if norm < 1e-9:
+            cos_h[p], sin_h[p] = 1.0, 0.0
+        else:
+            cos_h[p], sin_h[p] = dx / norm, dy / norm
+
+
+@numba.njit(cache=True)
+def _sorted_inputs(positions, velocities, kinds, order):
+    """The agent kernel's inputs in the grid's ``order``: x, y, vx, vy, kinds (contiguous arrays) and whether
+    any agent is a robot; one pass instead of five NumPy gathers."""
+    n = order.shape[0]
+    xs, ys, vxs, vys = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    kinds_s = np.empty(n, np.int64)
+    robots = False
+    for i in range(n):
+        p = order[i]
+        xs[i], ys[i] = positions[p, 0], positions[p, 1]
+        vxs[i], vys[i] = velocities[p, 0], velocities[p, 1]
+        kinds_s[i] = kinds[p]
+        robots = robots or kinds[p] != 0
+    return xs, ys, vxs, vys, kinds_s, robots
 
 
 def checked_inputs(positions, velocities, goals, obstacles, params, kinds, desired_speed, k) -> tuple:
@@ -226,20 +254,19 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
         return agent, agent_bins, ttc
     # Below a few dozen agents a world is cheaper to scan whole than through a grid, and equal to it.
     worlds = compact_worlds(worlds)
-    largest = n if worlds is None else int(np.bincount(worlds).max())
+    largest = largest_world(worlds, n)
     if neighbor_search == "grid" and largest > _SMALL_SCENE:
         grid = CellGrid.build(positions, params.agent_cutoff, worlds=worlds)
     else:
         grid = CellGrid.all_pairs(n, worlds)
-    order = grid.order
-    kinds_s = np.ascontiguousarray(kinds[order])
+    xs, ys, vxs, vys, kinds_s, robots = _sorted_inputs(positions, velocities, kinds, grid.order)
     serial(agent_forces)(
-        positions[order, 0],  # fancy indexing: fresh contiguous arrays
-        positions[order, 1],
-        velocities[order, 0],
-        velocities[order, 1],
+        xs,
+        ys,
+        vxs,
+        vys,
         kinds_s,
-        bool(kinds_s.any()),
+        robots,
         *grid.kernel_args(),
         params.pair_table(),
         params.agent_model == "zanlungo",
@@ -250,7 +277,7 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
         params.max_exponent,
         rear_push,
         *bins,
-        _chunks(n),
+        chunks(n),
         max(grid.max_candidates(), 1),
         agent,
         agent_bins,
@@ -278,16 +305,11 @@ def _obstacle_terms(positions: np.ndarray, obstacles: Obstacles | None, params: 
         params.obstacle_cutoff,
         params.max_exponent,
         *bins,
-        _chunks(n),
+        chunks(n),
         obstacle,
         obstacle_bins,
     )
     return obstacle, obstacle_bins
-
-
-def _chunks(n: int) -> int:
-    """How many slices the kernels' ``prange`` splits N agents into: a few per thread, for load balance."""
-    return max(1, min(n, 8 * current()))
 
 
 def goal_force(

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from sfm._validate import extremes
+
 
 @dataclass(frozen=True)
 class CellGrid:
@@ -60,7 +62,7 @@ class CellGrid:
         n = len(positions)
         if n == 0:
             return cls.all_pairs(0)
-        n_worlds = 1 if worlds is None else int(worlds.max()) + 1
+        n_worlds = 1 if worlds is None else int(extremes(worlds)[1]) + 1
         worlds = np.zeros(n, np.int64) if worlds is None else worlds
         lo, hi = _bounds(positions)  # NumPy's min(axis=0) over [N, 2] is strided: 40x slower here
         extent = hi - lo
@@ -76,8 +78,7 @@ class CellGrid:
         reach = int(math.ceil(cutoff / side))
         # Two agents whose cells are dy rows and dx columns apart are at least (|dy| - 1) and (|dx| - 1)
         # cells apart; visit a cell only when that lower bound is below the cut-off.
-        gaps = np.maximum(np.abs(np.arange(-reach, reach + 1)) - 1, 0) * side
-        row_reach = np.ceil(np.sqrt(np.maximum(cutoff**2 - gaps**2, 0.0)) / side).astype(np.int64)
+        row_reach = _row_reach(cutoff**2, side, reach)
         cell_start, order, cell_of = _counting_sort(positions, worlds, n_worlds, lo[0], lo[1], side, nx, ny)
         return cls(lo.astype(np.float64), side, nx, ny, reach, row_reach, cell_start, order, cell_of)
 
@@ -88,19 +89,14 @@ class CellGrid:
 
     def max_candidates(self) -> int:
         """An upper bound on the agents any agent scans: window cells x the fullest cell, at most N."""
-        n = len(self.order)
-        fullest = int(np.max(self.cell_start[1:] - self.cell_start[:-1])) if n else 0
-        if self.nx * self.ny == 1:
-            return fullest  # all pairs: the largest world
-        window_cells = int(np.sum(2 * np.minimum(self.row_reach, self.nx) + 1))
-        return min(n, window_cells * fullest)
+        return int(_max_candidates(self.cell_start, self.row_reach, self.nx, self.ny))
 
     @classmethod
     def all_pairs(cls, n: int, worlds: np.ndarray | None = None) -> "CellGrid":
         """One cell with every agent: the all-pairs reference path; with ``worlds`` (as in `build`), one cell
         per world holding its agents."""
         if worlds is not None and n:
-            cell_start, order, cell_of = _counting_sort(np.zeros((n, 2)), worlds, int(worlds.max()) + 1,
+            cell_start, order, cell_of = _counting_sort(np.zeros((n, 2)), worlds, int(extremes(worlds)[1]) + 1,
                                                         0.0, 0.0, 1.0, 1, 1)
             return cls(np.zeros(2), math.inf, 1, 1, 0, np.zeros(1, dtype=np.int64), cell_start, order, cell_of)
         return cls(
@@ -132,9 +128,49 @@ def compact_worlds(worlds: np.ndarray | None) -> np.ndarray | None:
     """Checked worlds (int64 ``[N]``, non-negative; `sfm._validate.worlds`) as the grid takes them: unchanged
     when they are below N, else renumbered 0 .. K - 1 in order of their values, so that the grid never holds
     more planes than agents. None stays None (one world)."""
-    if worlds is None or not len(worlds) or int(worlds.max()) < len(worlds):
+    if worlds is None or not len(worlds) or int(extremes(worlds)[1]) < len(worlds):
         return worlds
     return np.unique(worlds, return_inverse=True)[1].astype(np.int64).reshape(-1)
+
+
+@njit(cache=True)
+def _row_reach(cutoff2, side, reach):
+    """``[2 reach + 1]`` `CellGrid.row_reach`: the columns to visit in each row offset, for a cut-off whose
+    square is ``cutoff2`` and cells of ``side``."""
+    out = np.empty(2 * reach + 1, np.int64)
+    for i in range(2 * reach + 1):
+        gap = max(abs(i - reach) - 1, 0) * side
+        out[i] = int(math.ceil(math.sqrt(max(cutoff2 - gap * gap, 0.0)) / side))
+    return out
+
+
+@njit(cache=True)
+def _max_candidates(cell_start, row_reach, nx, ny):
+    """`CellGrid.max_candidates`: window cells times the fullest cell, at most N (the fullest cell itself for
+    a grid of one cell per world)."""
+    n = cell_start[-1]
+    fullest = 0
+    for c in range(cell_start.shape[0] - 1):
+        fullest = max(fullest, cell_start[c + 1] - cell_start[c])
+    if nx * ny == 1:
+        return fullest  # all pairs: the largest world
+    window_cells = 0
+    for r in row_reach:
+        window_cells += 2 * min(r, nx) + 1
+    return min(n, window_cells * fullest)
+
+
+def largest_world(worlds: np.ndarray | None, n: int) -> int:
+    """The agents of the most populous world among ``n`` (``worlds`` as `compact_worlds` returns them)."""
+    return n if worlds is None or not n else int(_largest_count(worlds, int(extremes(worlds)[1]) + 1))
+
+
+@njit(cache=True)
+def _largest_count(worlds, n_worlds):
+    counts = np.zeros(n_worlds, np.int64)
+    for w in worlds:
+        counts[w] += 1
+    return counts.max()
 
 
 @njit(cache=True)

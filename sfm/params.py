@@ -207,11 +207,20 @@ class Params:
 
     def pair_table(self) -> np.ndarray:
         """Interaction parameters by pair, shape ``[N_KINDS, N_KINDS, 3]`` = (A, B, d)[kind_p, kind_q]."""
-        return _pair_table(self)
+        return self._memo("pair_table", _pair_table)
 
     def k_by_kind(self) -> np.ndarray:
         """Inverse relaxation time by kind, shape ``[N_KINDS]``, 1/s."""
-        return _k_by_kind(self)
+        return self._memo("k_by_kind", _k_by_kind)
+
+    def _memo(self, name: str, build) -> np.ndarray:
+        # Kept on the instance too (outside the fields: equality and hashing ignore it): the shared cache
+        # hashes all the fields on every call, ~1 µs, and each step asks twice.
+        key = "_memo_" + name
+        value = self.__dict__.get(key)
+        if value is None:
+            value = self.__dict__[key] = build(self)
+        return value
 
 
 # Built once per Params value (Params is frozen and hashable); the arrays are read-only.

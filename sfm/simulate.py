@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from sfm import _validate
+from sfm._contact import contact_step, near_field, near_window
 from sfm._threads import kernel_threads
 from sfm.forces import Forces, checked_inputs, step_forces
 from sfm.geometry import Obstacles
@@ -115,6 +116,15 @@ class State:
 
     def __len__(self) -> int:
         return len(self.positions)
+
+    def evolved(self, **changes) -> "State":
+        """The state with ``changes`` (fields whose values are already checked), as `dataclasses.replace`
+        gives it but without re-running ``__init__``: a step of a few agents makes three of these, and
+        ``replace`` costs ~2 µs each (a tenth of the step's kernels)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(changes)
+        return new
 
     def add(
         self,
@@ -235,7 +245,7 @@ def _integrate(state: State, total: np.ndarray, dt: float, params: Params) -> St
     too_fast = speed > max_speed
     if np.any(too_fast):
         v[too_fast] *= (max_speed[too_fast] / speed[too_fast])[:, None]
-    return replace(state, positions=state.positions + v * dt, velocities=v, time=state.time + dt)
+    return state.evolved(positions=state.positions + v * dt, velocities=v, time=state.time + dt)
 
 
 def step(
@@ -297,11 +307,11 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
         state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed, None)
     # From here on the state holds the checked arrays (float64, C-contiguous, one value per agent), also when
     # it was built by hand rather than by State.create; for a created state they are the same arrays.
-    state = replace(state, positions=positions, velocities=velocities, goals=goals, kinds=kinds,
-                    desired_speed=desired,
-                    radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
-                    worlds=_validate.worlds(state.worlds, len(positions)),
-                    groups=_validate.groups(state.groups, len(positions)))
+    state = state.evolved(positions=positions, velocities=velocities, goals=goals, kinds=kinds,
+                          desired_speed=desired,
+                          radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
+                          worlds=_validate.worlds(state.worlds, len(positions)),
+                          groups=_validate.groups(state.groups, len(positions)))
     if params.contact and obstacles is not None and obstacles.abutting_pieces:
         _warn_abutting(obstacles)
     grouped = params.groups and state.groups is not None
@@ -318,8 +328,6 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
         desired = _arrival_speeds(positions, goals, desired, params.arrival_radius)
     near = None
     if params.headway_time > 0.0 or params.contact:
-        from sfm._contact import near_field
-
         near = near_field(state, params, dt, images)  # headway lanes and contact pairs, in one scan
         if near.speed_cap is not None:
             desired = np.minimum(desired, near.speed_cap)
@@ -333,8 +341,6 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
     if not params.contact:
         state = _integrate(state, total, dt, params)
     else:
-        from sfm._contact import contact_step
-
         state = contact_step(state, total, dt, obstacles, params, near)
     if periodic is not None:
         return _wrapped(state, periodic)
@@ -368,8 +374,6 @@ def _images(state: State, params: Params, dt: float, periodic: Periodic) -> tupl
     range: the agent cut-off, or the near field's window (contact and headway, `sfm._contact.near_window`)."""
     reach = params.agent_cutoff
     if params.headway_time > 0.0 or params.contact:
-        from sfm._contact import near_window
-
         reach = max(reach, near_window(state, params, dt))
     periodic.check_reach(reach)
     return periodic.images(state.positions, reach)

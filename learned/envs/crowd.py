@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 
 import sfm
+from learned.envs._kernels import closest_gaps, engine_inputs
 from learned.envs.scenarios import Layout, Scenario
 
 ROBOT_RADIUS: Final = 0.3  # m, CrowdNav's robot
@@ -133,24 +134,20 @@ class Crowds:
     def step(self, robot_velocity: np.ndarray) -> Step:
         """Move every robot at its velocity ``[B, R, 2]`` (m/s) for one step and the humans with the engine;
         returns what happened to the robots."""
-        start_h = self.human_pos
-        start_r = self.robot_pos.copy()
-        moved_r = start_r + robot_velocity * self.dt
+        start_h, start_r = self.human_pos, self.robot_pos
+        robot_velocity = np.ascontiguousarray(robot_velocity, dtype=np.float64)
         H = len(start_h)
+        if H and self.visible:  # the robots are agents of the step, walking to where their command takes them
+            positions, velocities, goals, speed, moved_r = engine_inputs(
+                start_h, self.human_vel, self.human_goal, self.human_speed, start_r, robot_velocity, self.dt)
+            state = sfm.State(positions=positions, velocities=velocities, goals=goals, kinds=self._kinds,
+                              desired_speed=speed, ids=self._ids, radius=self._radius, worlds=self._worlds)
+        else:
+            moved_r = start_r + robot_velocity * self.dt
+            state = sfm.State(positions=start_h, velocities=self.human_vel, goals=self.human_goal,
+                              kinds=self._kinds[:H], desired_speed=self.human_speed, ids=self._ids[:H],
+                              radius=self.human_radius, worlds=self.human_world)
         if H:
-            if self.visible:
-                flat_v = robot_velocity.reshape(-1, 2)
-                speed = np.concatenate([self.human_speed, np.maximum(np.hypot(*flat_v.T), 1e-9)])
-                state = sfm.State(
-                    positions=np.concatenate([start_h, start_r.reshape(-1, 2)]),
-                    velocities=np.concatenate([self.human_vel, flat_v]),
-                    goals=np.concatenate([self.human_goal, moved_r.reshape(-1, 2)]),
-                    kinds=self._kinds, desired_speed=speed, ids=self._ids, radius=self._radius,
-                    worlds=self._worlds)
-            else:
-                state = sfm.State(positions=start_h, velocities=self.human_vel, goals=self.human_goal,
-                                  kinds=self._kinds[:H], desired_speed=self.human_speed, ids=self._ids[:H],
-                                  radius=self.human_radius, worlds=self.human_world)
             state = sfm.step(state, self.dt, obstacles=self.obstacles, params=self.params, threads=self.threads)
             self.human_pos = state.positions[:H]
             self.human_vel = state.velocities[:H]
@@ -164,16 +161,8 @@ class Crowds:
 
     def _closest(self, start_h: np.ndarray, start_r: np.ndarray) -> np.ndarray:
         """``[B, R]`` smallest gap to a human over the step's straight motions (inf without humans)."""
-        if not self.present.any():
-            return np.full((self.n_worlds, self.n_robots), np.inf)
-        rows = self.padded
-        p0 = start_h[rows][:, None] - start_r[:, :, None]  # [B, R, H_max, 2] human relative to robot
-        p1 = self.human_pos[rows][:, None] - self.robot_pos[:, :, None]
-        d = p1 - p0
-        t = np.clip(-(p0 * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
-        gap = np.hypot(*(p0 + t[..., None] * d).transpose(3, 0, 1, 2)) \
-            - self.human_radius[rows][:, None] - self.robot_radius
-        return np.where(self.present[:, None], gap, np.inf).min(-1)
+        return closest_gaps(start_h, self.human_pos, start_r, self.robot_pos, self.padded, self.present,
+                            self.human_radius, self.robot_radius)
 
     def _hit_wall(self, start_r: np.ndarray) -> np.ndarray:
         """``[B, R]`` whether a robot's step came within its radius of a wall, or ended inside a solid one."""

@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, plain_value as _plain
+from learned.envs.episodes import EnvConfig, Episodes, check_render_mode
 from learned.envs.render import draw
 
 
@@ -86,4 +86,4 @@ class CrowdNavEnv(gymnasium.Env):
         return dict(self._last_obs)
 
     def _info(self) -> dict:
-        return {k: _plain(v[0, 0]) for k, v in self.episodes.infos().items()}
+        return self.episodes.info(0, 0)

@@ -43,6 +43,7 @@ from typing import Final
 import numpy as np
 
 from learned.envs import robot as kin
+from learned.envs._kernels import nearest_table, settle
 from learned.envs.crowd import ROBOT_RADIUS, ROBOT_SPEED, Crowds
 from learned.envs.scenarios import DISCOMFORT, ETH_UCY, scenario
 
@@ -219,6 +220,10 @@ class Episodes:
         self.time_to_goal = np.full((B, R), np.nan)
         self.outcome = np.zeros((B, R), np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
         self.hit = np.zeros((B, R, 3), bool)  # which collision: human, wall, robot
+        self._no_progress = np.zeros((B, R))  # `settle`'s distances before a step, unread without progress
+        rw = config.reward
+        self._reward_terms = tuple(float(x) for x in (rw.discomfort, rw.discomfort_factor, rw.success, rw.collision,
+                                                       rw.timeout, rw.progress))
         self._beam = None
         if config.beams:
             a = np.arange(config.beams) * (2 * math.pi / config.beams)
@@ -269,9 +274,12 @@ class Episodes:
             raise ValueError(f"box actions must have shape {(*shape, 2)}, got {a.shape}")
         if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)) or a.dtype == bool:
             raise ValueError(f"box actions must be real numbers, got dtype {a.dtype}")
-        if not np.all(np.isfinite(a)):
+        a = a.astype(np.float64)
+        # A finite sum is the common case's cheap proof (NaN and inf propagate into it); only an overflowing
+        # sum of finite values needs the element-wise check.
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
             raise ValueError("actions hold NaN or inf")
-        return np.clip(a.astype(np.float64), -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip's result, without its Python wrapper (~3 µs)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One step of every world with checked actions ``[B, R, ...]``: ``(reward [B, R], terminated [B, R],
@@ -279,34 +287,15 @@ class Episodes:
         cfg, B, R = self.config, self.n_worlds, self.n_robots
         v, heading = kin.velocities(cfg.kinematics, cfg.actions, actions, self.heading, cfg.robot_speed)
         v = np.where(self.active[..., None], v, 0.0)
-        before = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
+        c, rw = self.crowds, cfg.reward
+        before = np.hypot(*(c.robot_goal - c.robot_pos).transpose(2, 0, 1)) if rw.progress else self._no_progress
         self.heading = np.where(self.active, heading, self.heading)
-        happened = self.crowds.step(v)
-        self.steps += 1
-        self.path_length += np.hypot(v[..., 0], v[..., 1]) * cfg.dt * self.active
-        closest = np.where(self.active, happened.closest, np.inf)
-        self.min_distance = np.minimum(self.min_distance, closest)
-        self.intrusions += (closest < cfg.reward.discomfort) & self.active
-        collided = self.active & (happened.hit_human | happened.hit_wall | happened.hit_robot)
-        reached = self.active & happened.reached & ~collided
-        time = self.steps * cfg.dt
-        timed_out = time >= cfg.limit - 1e-9  # [B]
-        rw = cfg.reward
-        reward = np.where(closest < rw.discomfort, (closest - rw.discomfort) * rw.discomfort_factor * cfg.dt, 0.0)
-        reward = np.where(reached, rw.success, np.where(collided, rw.collision, reward))
-        still = self.active & ~collided & ~reached
-        reward = np.where(still & timed_out[:, None], rw.timeout, reward)
-        if rw.progress:  # on every step, the last one included
-            after = np.hypot(*(self.crowds.robot_goal - self.crowds.robot_pos).transpose(2, 0, 1))
-            reward = reward + rw.progress * (before - after)
-        reward = np.where(self.active, reward, 0.0)
-        self.hit |= np.stack([happened.hit_human, happened.hit_wall, happened.hit_robot], -1) & collided[..., None]
-        self.outcome[reached] = 1
-        self.outcome[collided] = 2
-        self.outcome[still & timed_out[:, None]] = 3
-        self.time_to_goal[reached] = np.broadcast_to(time[:, None], (B, R))[reached]
-        terminated = collided | reached
-        self.active &= ~terminated & ~timed_out[:, None]
+        happened = c.step(v)
+        reward, terminated, timed_out = settle(
+            self.active, v, happened.closest, happened.hit_human, happened.hit_wall, happened.hit_robot,
+            happened.reached, self.steps, self.path_length, self.min_distance, self.intrusions, self.hit,
+            self.outcome, self.time_to_goal, float(cfg.dt), float(cfg.limit), *self._reward_terms, before,
+            c.robot_goal, c.robot_pos)
         if self._online is not None:
             for w in range(B):
                 self._feed(w)
@@ -318,43 +307,45 @@ class Episodes:
         c, cfg = self.crowds, self.config
         B, R, K = self.n_worlds, self.n_robots, self.K
         pos, vel = c.robot_pos, c.robot_vel
-        goal = c.robot_goal - pos
-        robot = np.concatenate([goal, vel, np.cos(self.heading)[..., None], np.sin(self.heading)[..., None],
-                                np.full((B, R, 1), cfg.robot_radius), np.full((B, R, 1), cfg.robot_speed)], -1)
+        robot = np.empty((B, R, 8))
+        robot[..., :2] = c.robot_goal - pos
+        robot[..., 2:4] = vel
+        robot[..., 4] = np.cos(self.heading)
+        robot[..., 5] = np.sin(self.heading)
+        robot[..., 6] = cfg.robot_radius
+        robot[..., 7] = cfg.robot_speed
         # Everybody each robot may observe: its world's humans, then its world's robots (itself excluded).
-        rows = c.padded
-        o_pos = np.concatenate([c.human_pos[rows], pos], 1)  # [B, H_max + R, 2]
-        o_vel = np.concatenate([c.human_vel[rows], vel], 1)
-        o_rad = np.concatenate([c.human_radius[rows], np.full((B, R), cfg.robot_radius)], 1)
-        o_robot = np.concatenate([np.zeros(rows.shape), np.ones((B, R))], 1)
-        present = np.concatenate([c.present, np.ones((B, R), bool)], 1)
-        rel = o_pos[:, None] - pos[:, :, None]  # [B, R, M, 2]
-        dist = np.hypot(rel[..., 0], rel[..., 1])
-        mine = np.broadcast_to(present[:, None], dist.shape).copy()
-        H = rows.shape[1]
-        mine[:, np.arange(R), H + np.arange(R)] = False  # not itself
-        dist = np.where(mine, dist, np.inf)
-        M = dist.shape[-1]
-        k = min(K, M)
-        near = np.argsort(dist, axis=-1, kind="stable")[..., :k]  # [B, R, k] nearest first
-        b = np.arange(B)[:, None, None]
-        valid = mine[b, np.arange(R)[None, :, None], near]
-        n_rel = rel[b, np.arange(R)[None, :, None], near]
-        n_dist = dist[b, np.arange(R)[None, :, None], near]
-        n_rad = o_rad[b, near]
-        table = np.concatenate([n_rel, o_vel[b, near] - vel[:, :, None], n_rad[..., None],
-                                (n_dist - n_rad - cfg.robot_radius)[..., None], o_robot[b, near][..., None]], -1)
-        table = np.where(valid[..., None], table, 0.0)
-        humans = np.zeros((B, R, K, 7))
-        humans[:, :, :k] = table
-        mask = np.zeros((B, R, K))
-        mask[:, :, :k] = valid
+        humans, mask, slots = nearest_table(c.human_pos, c.human_vel, c.human_radius, c.padded, c.present, pos,
+                                            vel, cfg.robot_radius, K)
         out = {"robot": robot, "humans": humans, "humans_mask": mask}
         if self._beam is not None:
             out["scan"] = _scan(pos.reshape(-1, 2), self._beam, self._segments, cfg.scan_range).reshape(B, R, -1)
         if self._online is not None:
-            out["predictions"] = self._predictions(near, valid, H)
+            out["predictions"] = self._predictions(slots, c.padded.shape[1])
         return {name: value.astype(np.float32) for name, value in out.items()}
+
+    def info(self, w: int, r: int) -> dict:
+        """Robot ``r`` of world ``w``'s metrics as Python values: `infos`' entries at ``[w, r]``, a time to goal
+        not reached as None (so that equal episodes have equal infos), read without building `infos`' arrays."""
+        outcome, steps = int(self.outcome[w, r]), int(self.steps[w])
+        hit = self.hit[w, r]
+        to_goal = float(self.time_to_goal[w, r])
+        intrusions = int(self.intrusions[w, r])
+        return {
+            "success": outcome == 1,
+            "collision": outcome == 2,
+            "collision_human": bool(hit[0]),
+            "collision_wall": bool(hit[1]),
+            "collision_robot": bool(hit[2]),
+            "timeout": outcome == 3,
+            "is_success": outcome == 1,
+            "time": float(np.float64(steps) * self.config.dt),
+            "time_to_goal": None if math.isnan(to_goal) else to_goal,
+            "path_length": float(self.path_length[w, r]),
+            "min_distance": float(self.min_distance[w, r]),
+            "intrusions": intrusions,
+            "intrusion_fraction": intrusions / max(steps, 1),
+        }
 
     def infos(self) -> dict[str, np.ndarray]:
         """The episode metrics of every robot, ``[B, R]`` each (the module docstring lists them)."""
@@ -398,27 +389,22 @@ class Episodes:
         robots = {i: tuple(c.robot_pos[w, i]) for i in range(self.n_robots)}
         self._online[w].update(float(c.time[w]), detections, robots)
 
-    def _predictions(self, near: np.ndarray, valid: np.ndarray, H: int) -> np.ndarray:
-        B, R, k = near.shape
-        out = np.zeros((B, R, self.K, self.config.predictions, PRED_STEPS, 2))
+    def _predictions(self, slots: np.ndarray, H: int) -> np.ndarray:
+        """``[B, R, K, S, 12, 2]`` the latest prediction of each observed person (`nearest_table`'s
+        ``slots``), relative to the robot; zeros for robots, empty rows and people not yet predicted."""
+        B, R, K = slots.shape
+        out = np.zeros((B, R, K, self.config.predictions, PRED_STEPS, 2))
         for w in range(B):
             result = self._online[w].latest
             if result is None:
                 continue
             for r in range(R):
-                for j in range(k):
-                    person = int(near[w, r, j])
-                    if valid[w, r, j] and person < H and person in result:
+                for j in range(K):
+                    person = int(slots[w, r, j])
+                    if 0 <= person < H and person in result:
                         track = result[person]  # [S, 12, 2]
                         out[w, r, j] = track - self.crowds.robot_pos[w, r]
         return out
-
-
-def plain_value(value: np.generic):
-    """A metric as a Python value for one robot's ``info``: NaN (a time to goal not reached) becomes None, so
-    that equal episodes have equal infos."""
-    value = value.item()
-    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def _wall_segments(walls) -> np.ndarray:

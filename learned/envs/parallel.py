@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, plain_value as _plain, positive_count
+from learned.envs.episodes import EnvConfig, Episodes, check_render_mode, positive_count
 from learned.envs.render import draw
 
 
@@ -104,5 +104,4 @@ class CrowdNavParallelEnv(ParallelEnv):
         return {a: {k: v[0, self._index[a]] for k, v in obs.items()} for a in agents}
 
     def _infos(self, agents: list[str]) -> dict:
-        info = self.episodes.infos()
-        return {a: {k: _plain(v[0, self._index[a]]) for k, v in info.items()} for a in agents}
+        return {a: self.episodes.info(0, self._index[a]) for a in agents}

@@ -52,7 +52,8 @@ def velocities(kinematics: Kinematics, kind: ActionKind, actions: np.ndarray, he
         v = actions * v_pref if kind == "box" else actions
         speed = np.hypot(v[..., 0], v[..., 1])
         over = speed > v_pref
-        v = np.where(over[..., None], v * (v_pref / np.maximum(speed, 1e-12))[..., None], v)
+        if over.any():
+            v = np.where(over[..., None], v * (v_pref / np.maximum(speed, 1e-12))[..., None], v)
         moving = np.hypot(v[..., 0], v[..., 1]) > 1e-9
         new_heading = np.where(moving, np.arctan2(v[..., 1], v[..., 0]), heading)
         return v, new_heading

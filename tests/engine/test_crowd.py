@@ -205,7 +205,7 @@ def test_the_wall_lists_hold_exactly_the_segments_in_reach() -> None:
     from shapely.geometry import Polygon
 
     from sfm._contact import wall_lists
-    from sfm.forces import _chunks
+    from sfm._threads import chunks
 
     rng = np.random.default_rng(4)
     shapes = [LineString([(0, 0), (10, 0), (10, 10), (0, 10), (0, 0)]), LineString([(2, 2), (4, 3), (5, 7)])]
@@ -220,7 +220,7 @@ def test_the_wall_lists_hold_exactly_the_segments_in_reach() -> None:
     pos = rng.uniform(-1, 11, (400, 2))
     reach = rng.uniform(0.1, 0.35, len(pos))  # each agent's own, within the grid's cut-off
     start, got_chain, got_index = wall_lists(pos, reach, chain, index, box,
-                                             *obstacles.segment_grid(0.35).kernel_args(), _chunks(len(pos)))
+                                             *obstacles.segment_grid(0.35).kernel_args(), chunks(len(pos)))
     for p in range(len(pos)):
         r = reach[p]
         near = ((box[:, 0] - r <= pos[p, 0]) & (pos[p, 0] <= box[:, 2] + r)

@@ -59,9 +59,11 @@ def test_the_listed_types_are_those_the_engine_calls_with():
 
     obstacles = sfm.Obstacles.from_geometries([box(2, -1, 3, 1), box(-5, 3, 5, 3.5)])
     rng = np.random.default_rng(0)
-    state = sfm.State.create(rng.uniform(-4, 0, (60, 2)), np.tile([6.0, 0.0], (60, 1)))
+    state = sfm.State.create(rng.uniform(-4, 0, (60, 2)), np.tile([6.0, 0.0], (60, 1)), groups=np.arange(60) // 3)
     sfm.step(state, 0.05, obstacles=obstacles, params=sfm.Params.crowd(), threads=1)
     sfm.compute_forces(state.positions, rng.normal(0, 1, (60, 2)), state.goals, obstacles=obstacles, threads=1)
+    in_worlds = sfm.State.create(state.positions, state.goals, worlds=np.arange(60) % 2)  # as a prediction's samples
+    sfm.step(in_worlds, 0.05, obstacles=obstacles, params=sfm.Params.crowd(), threads=1)
     listed = {(t, s) for t, s, _ in SIGNATURES}
     names = {t for t, _ in listed}
     for target in names:

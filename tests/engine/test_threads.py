@@ -80,3 +80,21 @@ def test_recording_calls_lists_each_kernel_a_step_runs_and_stops_after_the_block
     sfm.step(state, 0.05, params=sfm.Params.crowd())
     assert again == [] and len(calls) == len(names)  # nothing recorded outside a block
     np.testing.assert_array_equal(sfm.step(state, 0.05, params=sfm.Params.crowd()).positions, ref.positions)
+
+
+def test_one_thread_leaves_numbas_setting_alone_and_more_set_it_for_the_call_only():
+    from sfm._agents import agent_forces
+
+    before = numba.get_num_threads()
+    with _threads.kernel_threads(10, 1) as n:  # every kernel is its serial twin: no setting to change
+        assert n == 1 and numba.get_num_threads() == before
+        assert _threads.serial(agent_forces) is _threads.twin(agent_forces)
+    if numba.config.NUMBA_NUM_THREADS > 1:
+        numba.set_num_threads(1)
+        try:
+            with _threads.kernel_threads(10, 2) as n:
+                assert n == 2 and numba.get_num_threads() == 2
+                assert _threads.serial(agent_forces) is agent_forces
+            assert numba.get_num_threads() == 1
+        finally:
+            numba.set_num_threads(before)
