@@ -526,7 +526,7 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
                                      lanes, math.cos(params.yield_cone) ** 2, params.headway_gap,
                                      params.headway_time / params.yield_time if yielding else 0.0, chunks(m),
                                      ahead)
-    cap = np.maximum(ahead[:n] - params.headway_gap, 0.0) / params.headway_time if lanes else None
+    cap = _speed_caps(ahead, n, params.headway_gap, params.headway_time) if lanes else None
     if m == n:
         return NearField(cap, start, items)
     # The real agents' rows come first: their lists, with each image replaced by its source and its shift.
@@ -536,6 +536,15 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
     shift_of[is_image] = shift[items[is_image] - n]
     items = np.where(is_image, source[np.where(is_image, items - n, 0)], items)
     return NearField(cap, np.ascontiguousarray(start[:n + 1]), items, shift_of)
+
+
+@njit(cache=True)
+def _speed_caps(ahead, n, gap, headway_time):
+    """``[n]`` the headway caps ``max(0, s - gap) / T`` of the first ``n`` free distances ``ahead``."""
+    cap = np.empty(n)
+    for p in range(n):
+        cap[p] = max(ahead[p] - gap, 0.0) / headway_time
+    return cap
 
 
 def _reaches(state, params, dt: float) -> tuple[np.ndarray, float, float]:

@@ -96,6 +96,8 @@ def serial(kernel):
     Inside `recording_calls` the kernel comes wrapped so that its calls are recorded.
     """
     chosen = kernel if current() > 1 else twin(kernel)
+    if not _RECORDERS:  # nobody records anywhere: skip the thread-local lookup (a small step asks a dozen times)
+        return chosen
     log = getattr(_RECORDING, "calls", None)
     if log is None:
         return chosen
@@ -107,6 +109,7 @@ def serial(kernel):
 
 
 _RECORDING = threading.local()
+_RECORDERS: list = []  # one entry per `recording_calls` block open in any thread
 
 
 @contextlib.contextmanager
@@ -116,9 +119,11 @@ def recording_calls() -> Iterator[list]:
     arguments (`bench.kernel_targets`)."""
     outer = getattr(_RECORDING, "calls", None)
     _RECORDING.calls = calls = []
+    _RECORDERS.append(None)
     try:
         yield calls
     finally:
+        _RECORDERS.pop()
         _RECORDING.calls = outer
 
 

@@ -14,8 +14,7 @@ Humans are stored world by world (world 0's first); `padded` indexes give each w
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Final
+from typing import Final, NamedTuple
 
 import numpy as np
 import shapely
@@ -28,9 +27,9 @@ ROBOT_RADIUS: Final = 0.3  # m, CrowdNav's robot
 ROBOT_SPEED: Final = 1.0  # m/s, CrowdNav's robot's preferred speed
 
 
-@dataclass(frozen=True)
-class Step:
-    """What happened to each robot in one step; arrays ``[B, R]``.
+class Step(NamedTuple):
+    """What happened to each robot in one step; arrays ``[B, R]`` (a named tuple: built every step, and a
+    frozen dataclass costs several times more to make).
 
     Attributes:
         closest: m, the smallest gap (centre distance minus both radii) to a human during the step (the

@@ -272,7 +272,7 @@ class Episodes:
         a = np.asarray(actions)
         if a.shape != (*shape, 2):
             raise ValueError(f"box actions must have shape {(*shape, 2)}, got {a.shape}")
-        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)) or a.dtype == bool:
+        if a.dtype.kind not in "fiu":  # floats and integers (not bools, complex numbers or objects)
             raise ValueError(f"box actions must be real numbers, got dtype {a.dtype}")
         a = a.astype(np.float64)
         # A finite sum is the common case's cheap proof (NaN and inf propagate into it); only an overflowing
