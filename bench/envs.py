@@ -14,9 +14,14 @@ is reset inside the timed loop, as training does):
   with 6 and 101 agents, and SocNavGym and robot_sf where they run (robot_sf is not on PyPI; SocNavGym's
   wheel ships no configuration, which its constructor requires).
 
+With ``--repeats R`` the rows run R times in turn (all rows, then all again), and each is reported as the median
+of its runs with the smallest and the largest: this project's VMs drift by up to 2x within minutes, and a
+row timed once reports the phase it fell in. Each run also records `bench._common.speed_check_ms` (a fixed
+Python loop, ms) before and after, so that a reader can tell a slow phase from a slow environment.
+
 It writes ``bench/results/envs.json`` and ``bench/results/envs.md`` with the machine and thread count.
 
-    python -m bench.envs [--seconds 5] [--threads 2]
+    python -m bench.envs [--seconds 5] [--threads 2] [--repeats 3]
 """
 from __future__ import annotations
 
@@ -25,12 +30,15 @@ import json
 import os
 import time
 
-from bench._common import RESULTS, machine
+import statistics
+
+from bench._common import RESULTS, machine, speed_check_ms
 
 THREADS_DEFAULT = 2
 
 
 def _rate(step, reset, seconds: float, per_call: int = 1) -> dict:
+    check_before = speed_check_ms()
     reset()
     for _ in range(20):
         step()
@@ -40,7 +48,8 @@ def _rate(step, reset, seconds: float, per_call: int = 1) -> dict:
         step()
         n += 1
     wall = time.perf_counter() - start
-    return {"steps_per_s": n * per_call / wall, "calls": n, "seconds": wall}
+    return {"steps_per_s": n * per_call / wall, "calls": n, "seconds": wall,
+            "speed_check_ms": [round(check_before, 2), round(speed_check_ms(), 2)]}
 
 
 def _single(env_id: str, seconds: float, **kwargs) -> dict:
@@ -134,6 +143,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--threads", type=int, default=THREADS_DEFAULT, help="Numba threads (set before it loads)")
     ap.add_argument("--no-predictions", action="store_true", help="skip the rows with the predictor")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of every row, in turn (median reported)")
     args = ap.parse_args()
     os.environ["NUMBA_NUM_THREADS"] = str(args.threads)  # this process's own: before Numba loads
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
@@ -141,26 +151,40 @@ def main() -> None:
     import learned.envs  # noqa: F401  (registers the ids)
 
     s = args.seconds
-    rows = {
-        "sofgan 1 env x 5 humans": _single("sofgan/CircleCrossing-v0", s),
-        "sofgan 1 env x 100 humans (UNIV)": _single("sofgan/Univ-v0", s, humans=100),
-        "sofgan 64 envs x 10 humans (vector)": _vector(64, s, humans=10),
+    runs = {
+        "sofgan 1 env x 5 humans": lambda: _single("sofgan/CircleCrossing-v0", s),
+        "sofgan 1 env x 100 humans (UNIV)": lambda: _single("sofgan/Univ-v0", s, humans=100),
+        "sofgan 64 envs x 10 humans (vector)": lambda: _vector(64, s, humans=10),
     }
     if not args.no_predictions:
-        rows["sofgan 1 env x 5 humans + predictions"] = _single("sofgan/CircleCrossing-v0", s, predictions=20)
-        rows["sofgan 8 envs x 10 humans + predictions (vector)"] = _vector(8, s, humans=10, predictions=20)
+        runs["sofgan 1 env x 5 humans + predictions"] = lambda: _single("sofgan/CircleCrossing-v0", s, predictions=20)
+        runs["sofgan 8 envs x 10 humans + predictions (vector)"] = lambda: _vector(8, s, humans=10, predictions=20)
     for agents in (6, 101):
-        row = _navground(agents, s)
-        if row is not None:
-            rows[f"navground Cross, {agents} agents"] = row
-    result = {"machine": machine(), "threads": args.threads, "seconds_per_row": s, "rows": rows,
+        runs[f"navground Cross, {agents} agents"] = lambda agents=agents: _navground(agents, s)
+    timed: dict[str, list] = {name: [] for name in runs}
+    for _ in range(args.repeats):
+        for name, run in runs.items():
+            row = run()
+            if row is not None:
+                timed[name].append(row)
+    rows = {name: {"steps_per_s": statistics.median(r["steps_per_s"] for r in each),
+                   "min": min(r["steps_per_s"] for r in each), "max": max(r["steps_per_s"] for r in each),
+                   "speed_check_ms": [min(min(r["speed_check_ms"]) for r in each),
+                                      max(max(r["speed_check_ms"]) for r in each)],
+                   "runs": each}
+            for name, each in timed.items() if each}
+    result = {"machine": machine(), "threads": args.threads, "seconds_per_row": s, "repeats": args.repeats,
+              "rows": rows,
               "not_run": {"robot_sf": "not on PyPI",
                           "socnavgym 0.1.1": "its constructor requires a config file the PyPI wheel does not ship"}}
     (RESULTS / "envs.json").write_text(json.dumps(result, indent=1))
     lines = [f"# Environment steps per second\n\n{result['machine']}; {args.threads} threads; "
-             f"`python -m bench.envs --seconds {s:g} --threads {args.threads}`\n",
-             "| environment | steps/s |", "|---|---:|"]
-    lines += [f"| {name} | {row['steps_per_s']:,.0f} |" for name, row in rows.items()]
+             f"`python -m bench.envs --seconds {s:g} --threads {args.threads} --repeats {args.repeats}` "
+             f"(median of the runs, their range, and the speed check before and after them: ms of a fixed "
+             f"Python loop)\n",
+             "| environment | steps/s | runs' range | speed check ms |", "|---|---:|---:|---:|"]
+    lines += [f"| {name} | {row['steps_per_s']:,.0f} | {row['min']:,.0f}-{row['max']:,.0f} | "
+              f"{row['speed_check_ms'][0]:.1f}-{row['speed_check_ms'][1]:.1f} |" for name, row in rows.items()]
     lines += ["", *(f"* {k}: {v}" for k, v in result["not_run"].items())]
     (RESULTS / "envs.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

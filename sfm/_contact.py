@@ -31,19 +31,20 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from sfm._obstacles import _inside, _n_segments, _param, _segment
 from sfm._threads import chunks, serial
-from sfm.neighbors import CellGrid, compact_worlds, row_range
+from sfm.neighbors import CellGrid, compact_worlds, largest_world, row_range
 
 _COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the left), never NaN
 _BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before the segment it would cross
 _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity removed in one sub-step
 _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
+_NEAR_ALL_PAIRS = 16  # agents in a world up to which `near_field` scans all pairs instead of building a grid
 
 
 @njit(cache=True, parallel=True)
@@ -468,9 +469,9 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     return state.evolved(positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 
-@dataclass(frozen=True)
-class NearField:
-    """What `near_field` finds around every agent at the start of a step.
+class NearField(NamedTuple):
+    """What `near_field` finds around every agent at the start of a step (a named tuple: made every step, and a
+    frozen dataclass costs several times more to make).
 
     Attributes:
         speed_cap: ``[N]`` m/s, the speed-headway cap (``inf``: no limit), or None when the headway rule is off.
@@ -516,8 +517,13 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
         radius, touch_each = with_images(source, radius), with_images(source, touch_each)
         worlds = None if worlds is None else with_images(source, worlds)
     m = len(positions)
-    # Short range: cells of the window's size.
-    grid = CellGrid.build(positions, window, cell=window, worlds=compact_worlds(worlds))
+    # Short range: cells of the window's size; a few agents a world are cheaper to scan whole. The result is
+    # the same either way: the contact lists come out sorted and the lane's nearest is a minimum.
+    worlds = compact_worlds(worlds)
+    if largest_world(worlds, m) <= _NEAR_ALL_PAIRS:
+        grid = CellGrid.all_pairs(m, worlds)
+    else:
+        grid = CellGrid.build(positions, window, cell=window, worlds=worlds)
     pos_s, dir_s, radius_s, touch_s = serial(_lane_inputs)(positions, goals, radius, touch_each, grid.order,
                                                            chunks(m))
     ahead = np.empty(m)

@@ -9,7 +9,6 @@ import numba
 import numpy as np
 
 from sfm import _validate
-from sfm._validate import extremes
 from sfm._agents import agent_forces
 from sfm._obstacles import obstacle_forces
 from sfm._threads import chunks, kernel_threads, serial
@@ -255,8 +254,6 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
         return agent, agent_bins, ttc
     # Below a few dozen agents a world is cheaper to scan whole than through a grid, and equal to it.
     worlds = compact_worlds(worlds)
-    if worlds is not None and not extremes(worlds)[1]:
-        worlds = None  # all in world 0: one world, the same grid without a plane per world
     largest = largest_world(worlds, n)
     if neighbor_search == "grid" and largest > _SMALL_SCENE:
         grid = CellGrid.build(positions, params.agent_cutoff, worlds=worlds)

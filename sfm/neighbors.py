@@ -15,6 +15,7 @@ same ones (`row_range` finds the plane from the cell number).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -99,17 +100,24 @@ class CellGrid:
             cell_start, order, cell_of = _counting_sort(np.zeros((n, 2)), worlds, int(extremes(worlds)[1]) + 1,
                                                         0.0, 0.0, 1.0, 1, 1)
             return cls(np.zeros(2), math.inf, 1, 1, 0, np.zeros(1, dtype=np.int64), cell_start, order, cell_of)
-        return cls(
-            origin=np.zeros(2),
-            cell=math.inf,
-            nx=1,
-            ny=1,
-            reach=0,
-            row_reach=np.zeros(1, dtype=np.int64),
-            cell_start=np.array([0, n], dtype=np.int64),
-            order=np.arange(n, dtype=np.int64),
-            cell_of=np.zeros(n, dtype=np.int64),
-        )
+        return _one_cell(n)
+
+
+@functools.lru_cache(maxsize=64)
+def _one_cell(n: int) -> CellGrid:
+    """`CellGrid.all_pairs` of one world of n agents, made once per n: a small step asks for it twice (the agent
+    forces and the near field), and building it costs more than their scans. Shared: nothing writes to a grid."""
+    return CellGrid(
+        origin=np.zeros(2),
+        cell=math.inf,
+        nx=1,
+        ny=1,
+        reach=0,
+        row_reach=np.zeros(1, dtype=np.int64),
+        cell_start=np.array([0, n], dtype=np.int64),
+        order=np.arange(n, dtype=np.int64),
+        cell_of=np.zeros(n, dtype=np.int64),
+    )
 
 
 @njit(cache=True)
@@ -127,8 +135,13 @@ def _bounds(positions):
 def compact_worlds(worlds: np.ndarray | None) -> np.ndarray | None:
     """Checked worlds (int64 ``[N]``, non-negative; `sfm._validate.worlds`) as the grid takes them: unchanged
     when they are below N, else renumbered 0 .. K - 1 in order of their values, so that the grid never holds
-    more planes than agents. None stays None (one world)."""
-    if worlds is None or not len(worlds) or int(extremes(worlds)[1]) < len(worlds):
+    more planes than agents; None (one world) for None and when everybody is in world 0."""
+    if worlds is None or not len(worlds):
+        return worlds
+    highest = int(extremes(worlds)[1])
+    if highest == 0:
+        return None  # everybody in world 0: one world (the same grids, without a plane per world)
+    if highest < len(worlds):
         return worlds
     return np.unique(worlds, return_inverse=True)[1].astype(np.int64).reshape(-1)
 

@@ -128,6 +128,11 @@ class Crowds:
         self._worlds = np.concatenate([self.human_world, np.repeat(np.arange(self.n_worlds), R)])
         self._radius = np.concatenate([self.human_radius, np.full(self.n_worlds * R, self.robot_radius)])
         self._ids = np.arange(len(self._kinds), dtype=np.int64)
+        # The engine state of a step with the robots in it, less what each step fills in (`State.evolved`).
+        no_motion = np.zeros((len(self._kinds), 2))
+        self._with_robots = sfm.State(positions=no_motion, velocities=no_motion, goals=no_motion, kinds=self._kinds,
+                                      desired_speed=np.zeros(len(self._kinds)), ids=self._ids, radius=self._radius,
+                                      worlds=self._worlds)
 
     # ------------------------------------------------------------------------------------------- step
     def step(self, robot_velocity: np.ndarray) -> Step:
@@ -139,8 +144,8 @@ class Crowds:
         if H and self.visible:  # the robots are agents of the step, walking to where their command takes them
             positions, velocities, goals, speed, moved_r = engine_inputs(
                 start_h, self.human_vel, self.human_goal, self.human_speed, start_r, robot_velocity, self.dt)
-            state = sfm.State(positions=positions, velocities=velocities, goals=goals, kinds=self._kinds,
-                              desired_speed=speed, ids=self._ids, radius=self._radius, worlds=self._worlds)
+            state = self._with_robots.evolved(positions=positions, velocities=velocities, goals=goals,
+                                              desired_speed=speed)
         else:
             moved_r = start_r + robot_velocity * self.dt
             state = sfm.State(positions=start_h, velocities=self.human_vel, goals=self.human_goal,

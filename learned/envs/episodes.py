@@ -277,7 +277,7 @@ class Episodes:
         a = a.astype(np.float64)
         # A finite sum is the common case's cheap proof (NaN and inf propagate into it); only an overflowing
         # sum of finite values needs the element-wise check.
-        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
+        if not math.isfinite(np.add.reduce(a, axis=None)) and not np.isfinite(a).all():
             raise ValueError("actions hold NaN or inf")
         return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip's result, without its Python wrapper (~3 µs)
 

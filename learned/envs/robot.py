@@ -52,10 +52,10 @@ def velocities(kinematics: Kinematics, kind: ActionKind, actions: np.ndarray, he
         v = actions * v_pref if kind == "box" else actions
         speed = np.hypot(v[..., 0], v[..., 1])
         over = speed > v_pref
-        if over.any():
+        if np.logical_or.reduce(over, axis=None):  # .any() without its Python wrapper: arrays of one robot
             v = np.where(over[..., None], v * (v_pref / np.maximum(speed, 1e-12))[..., None], v)
-        moving = np.hypot(v[..., 0], v[..., 1]) > 1e-9
-        new_heading = np.where(moving, np.arctan2(v[..., 1], v[..., 0]), heading)
+            speed = np.hypot(v[..., 0], v[..., 1])
+        new_heading = np.where(speed > 1e-9, np.arctan2(v[..., 1], v[..., 0]), heading)
         return v, new_heading
     if kind == "box":
         speed = (np.clip(actions[..., 0], -1.0, 1.0) + 1.0) / 2.0 * v_pref

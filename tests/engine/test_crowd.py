@@ -326,3 +326,24 @@ def test_exit_choice_weighs_the_walk_against_the_queue() -> None:
     pos = np.column_stack([1.0 + 0.1 * np.arange(10), np.zeros(10)])
     choice = exit_choice(pos, np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([1.0, 1.0]), speed=1.0, flow=1.0)
     assert choice.tolist() == [0, 0, 0, 0, 0, 0, 0, 1, 0, 1]
+
+
+def test_small_worlds_scanned_whole_give_the_grids_near_field(monkeypatch) -> None:
+    """`near_field` scans all pairs of a world of at most `_NEAR_ALL_PAIRS` agents instead of building a grid:
+    the caps and the contact lists (sorted) equal the grid's, for 40 dense worlds of 12 agents."""
+    from sfm import _contact
+
+    rng = np.random.default_rng(11)
+    n = 480
+    pos = rng.uniform(0, 3, (n, 2))  # 1.3 P/m² a world
+    state = sfm.State.create(pos, pos + rng.normal(0, 3, (n, 2)), rng.normal(0, 0.5, (n, 2)),
+                             desired_speed=rng.uniform(0.5, 1.5, n), radius=rng.uniform(0.15, 0.3, n),
+                             worlds=np.arange(n) // 12, params=CROWD)
+    assert _contact._NEAR_ALL_PAIRS >= 12
+    whole = _contact.near_field(state, CROWD, 0.05)
+    monkeypatch.setattr(_contact, "_NEAR_ALL_PAIRS", 0)
+    grid = _contact.near_field(state, CROWD, 0.05)
+    assert np.array_equal(whole.speed_cap, grid.speed_cap)
+    assert np.array_equal(whole.contact_start, grid.contact_start)
+    assert np.array_equal(whole.contact_items, grid.contact_items)
+    assert len(whole.contact_items) > 100 and np.isfinite(whole.speed_cap).sum() > 50  # the rules were exercised
