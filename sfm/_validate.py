@@ -7,6 +7,51 @@ import numpy as np
 from numba import njit
 
 
+_F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
+
+
+def ready(n: int, points_: tuple, per_agent_: tuple, kinds_: np.ndarray, n_kinds: int, worlds_, groups_) -> bool:
+    """Whether a state's arrays already are what `points`, `per_agent`, `kinds`, `worlds` and `groups` would
+    return: float64 ``[N, 2]`` (``points_``) and ``[N]`` (``per_agent_``, non-negative), int64 kinds in range,
+    worlds >= 0 and groups >= -1 (or None), all C-contiguous and finite. Then a step can skip those checks,
+    whose own path names what is wrong (about 13 µs for a step of a few agents against this one's 3)."""
+    for a in points_:
+        if type(a) is not np.ndarray or a.dtype != _F64 or a.shape != (n, 2) or not a.flags.c_contiguous:
+            return False
+    for a in per_agent_:
+        if type(a) is not np.ndarray or a.dtype != _F64 or a.shape != (n,) or not a.flags.c_contiguous:
+            return False
+    ints = (kinds_,) + tuple(a for a in (worlds_, groups_) if a is not None)
+    for a in ints:
+        if type(a) is not np.ndarray or a.dtype != _I64 or a.shape != (n,) or not a.flags.c_contiguous:
+            return False
+    empty = np.empty(0, np.int64)
+    return _ready_values(*points_, *per_agent_, kinds_, n_kinds, empty if worlds_ is None else worlds_,
+                         empty if groups_ is None else groups_)
+
+
+@njit(cache=True)
+def _ready_values(positions, velocities, goals, desired, radius, kinds, n_kinds, worlds, groups):
+    """`ready`'s values in one pass: finite points and speeds, non-negative speeds and radii, kinds in
+    range, worlds >= 0, groups >= -1 (empty ``worlds`` / ``groups``: none)."""
+    for p in range(positions.shape[0]):
+        for a in range(2):
+            if not (math.isfinite(positions[p, a]) and math.isfinite(velocities[p, a])
+                    and math.isfinite(goals[p, a])):
+                return False
+        if not (math.isfinite(desired[p]) and math.isfinite(radius[p]) and desired[p] >= 0.0 and radius[p] >= 0.0):
+            return False
+        if kinds[p] < 0 or kinds[p] >= n_kinds:
+            return False
+    for w in worlds:
+        if w < 0:
+            return False
+    for g in groups:
+        if g < -1:
+            return False
+    return True
+
+
 def first_bad_row(array: np.ndarray) -> int | None:
     """Index of the first row holding NaN or inf, or None."""
     if array.dtype == np.float64 and array.flags.c_contiguous and _all_finite(array.reshape(-1)):

@@ -303,15 +303,26 @@ def _step(state: State, dt: float | None, obstacles: Obstacles | None, params: P
     dt = params.dt if dt is None else dt
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-    _, positions, velocities, goals, kinds, desired, k = checked_inputs(
-        state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed, None)
-    # From here on the state holds the checked arrays (float64, C-contiguous, one value per agent), also when
-    # it was built by hand rather than by State.create; for a created state they are the same arrays.
-    state = state.evolved(positions=positions, velocities=velocities, goals=goals, kinds=kinds,
-                          desired_speed=desired,
-                          radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
-                          worlds=_validate.worlds(state.worlds, len(positions)),
-                          groups=_validate.groups(state.groups, len(positions)))
+    n = len(state.positions)
+    if (isinstance(params, Params) and (obstacles is None or isinstance(obstacles, Obstacles))
+            and _validate.ready(n, (state.positions, state.velocities, state.goals),
+                                (state.desired_speed, state.radius), state.kinds, N_KINDS, state.worlds, state.groups)):
+        # The common case, a state whose arrays are already checked ones (every state `step` returns, and
+        # one made by State.create): one compiled pass instead of the checks below.
+        positions, velocities, goals, kinds, desired = (state.positions, state.velocities, state.goals,
+                                                        state.kinds, state.desired_speed)
+        k = params.k_by_kind()[kinds]
+    else:
+        _, positions, velocities, goals, kinds, desired, k = checked_inputs(
+            state.positions, state.velocities, state.goals, obstacles, params, state.kinds, state.desired_speed,
+            None)
+        # From here on the state holds the checked arrays (float64, C-contiguous, one value per agent), also
+        # when it was built by hand rather than by State.create.
+        state = state.evolved(positions=positions, velocities=velocities, goals=goals, kinds=kinds,
+                              desired_speed=desired,
+                              radius=_validate.per_agent("radius", state.radius, len(positions), params.body_radius),
+                              worlds=_validate.worlds(state.worlds, len(positions)),
+                              groups=_validate.groups(state.groups, len(positions)))
     if params.contact and obstacles is not None and obstacles.abutting_pieces:
         _warn_abutting(obstacles)
     grouped = params.groups and state.groups is not None

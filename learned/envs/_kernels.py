@@ -45,7 +45,8 @@ def closest_gaps(start_h, end_h, start_r, end_r, padded, present, human_radius, 
 
 @njit(cache=True)
 def nearest_table(human_pos, human_vel, human_radius, padded, present, robot_pos, robot_vel, robot_radius, K):
-    """``(humans [B, R, K, 7], mask [B, R, K], slots [B, R, K])``: for each robot the K nearest others of its
+    """``(humans [B, R, K, 7], mask [B, R, K], slots [B, R, K])`` (float32, float32, int64): for each robot the
+    K nearest others of its
     world by centre distance (its world's humans, then its world's other robots; ties by that order), nearest
     first, as rows ``dx, dy, dvx, dvy, radius, gap, is_robot`` relative to the robot (`learned.envs.episodes`
     documents them); zero rows and mask 0 beyond the others there are. ``slots``: who each row is, the
@@ -54,8 +55,8 @@ def nearest_table(human_pos, human_vel, human_radius, padded, present, robot_pos
     H = padded.shape[1]
     M = H + R
     k = min(K, M)
-    humans = np.zeros((B, R, K, 7))
-    mask = np.zeros((B, R, K))
+    humans = np.zeros((B, R, K, 7), np.float32)  # computed in float64, stored rounded as NumPy's astype rounds
+    mask = np.zeros((B, R, K), np.float32)
     slots = np.full((B, R, K), -1, np.int64)
     dist = np.empty(M)
     for b in range(B):
@@ -96,6 +97,38 @@ def nearest_table(human_pos, human_vel, human_radius, padded, present, robot_pos
                 mask[b, r, i] = 1.0
                 slots[b, r, i] = j
     return humans, mask, slots
+
+
+@njit(cache=True)
+def robot_rows(robot_goal, robot_pos, robot_vel, cos_h, sin_h, radius, speed):
+    """``[B, R, 8]`` float32: each robot's observation row, goal dx, dy; vx, vy; cos, sin of the heading
+    (``cos_h``, ``sin_h`` ``[B, R]``); radius; preferred speed."""
+    B, R = robot_pos.shape[0], robot_pos.shape[1]
+    out = np.empty((B, R, 8), np.float32)
+    for b in range(B):
+        for r in range(R):
+            row = out[b, r]
+            row[0] = robot_goal[b, r, 0] - robot_pos[b, r, 0]
+            row[1] = robot_goal[b, r, 1] - robot_pos[b, r, 1]
+            row[2] = robot_vel[b, r, 0]
+            row[3] = robot_vel[b, r, 1]
+            row[4] = cos_h[b, r]
+            row[5] = sin_h[b, r]
+            row[6] = radius
+            row[7] = speed
+    return out
+
+
+@njit(cache=True)
+def arrived(robot_pos, robot_goal, radius):
+    """``[B, R]`` whether each robot's centre is within ``radius`` of its goal."""
+    B, R = robot_pos.shape[0], robot_pos.shape[1]
+    out = np.empty((B, R), np.bool_)
+    for b in range(B):
+        for r in range(R):
+            out[b, r] = math.hypot(robot_pos[b, r, 0] - robot_goal[b, r, 0],
+                                   robot_pos[b, r, 1] - robot_goal[b, r, 1]) < radius
+    return out
 
 
 @njit(cache=True)

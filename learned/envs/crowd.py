@@ -20,7 +20,7 @@ import numpy as np
 import shapely
 
 import sfm
-from learned.envs._kernels import closest_gaps, engine_inputs
+from learned.envs._kernels import arrived, closest_gaps, engine_inputs
 from learned.envs.scenarios import Layout, Scenario
 
 ROBOT_RADIUS: Final = 0.3  # m, CrowdNav's robot
@@ -159,9 +159,9 @@ class Crowds:
         self.robot_vel = np.array(robot_velocity, dtype=np.float64)
         self.time += self.dt
         closest = self._closest(start_h, start_r)
-        to_goal = np.hypot(*(self.robot_pos - self.robot_goal).transpose(2, 0, 1))
         return Step(closest=closest, hit_human=closest < 0.0, hit_wall=self._hit_wall(start_r),
-                    hit_robot=self._hit_robot(start_r), reached=to_goal < self.robot_radius)
+                    hit_robot=self._hit_robot(start_r),
+                    reached=arrived(self.robot_pos, self.robot_goal, self.robot_radius))
 
     def _closest(self, start_h: np.ndarray, start_r: np.ndarray) -> np.ndarray:
         """``[B, R]`` smallest gap to a human over the step's straight motions (inf without humans)."""

@@ -43,7 +43,7 @@ from typing import Final
 import numpy as np
 
 from learned.envs import robot as kin
-from learned.envs._kernels import nearest_table, settle
+from learned.envs._kernels import nearest_table, robot_rows, settle
 from learned.envs.crowd import ROBOT_RADIUS, ROBOT_SPEED, Crowds
 from learned.envs.scenarios import DISCOMFORT, ETH_UCY, scenario
 
@@ -307,13 +307,8 @@ class Episodes:
         c, cfg = self.crowds, self.config
         B, R, K = self.n_worlds, self.n_robots, self.K
         pos, vel = c.robot_pos, c.robot_vel
-        robot = np.empty((B, R, 8))
-        robot[..., :2] = c.robot_goal - pos
-        robot[..., 2:4] = vel
-        robot[..., 4] = np.cos(self.heading)
-        robot[..., 5] = np.sin(self.heading)
-        robot[..., 6] = cfg.robot_radius
-        robot[..., 7] = cfg.robot_speed
+        robot = robot_rows(c.robot_goal, pos, vel, np.cos(self.heading), np.sin(self.heading),
+                           float(cfg.robot_radius), float(cfg.robot_speed))
         # Everybody each robot may observe: its world's humans, then its world's robots (itself excluded).
         humans, mask, slots = nearest_table(c.human_pos, c.human_vel, c.human_radius, c.padded, c.present, pos,
                                             vel, cfg.robot_radius, K)
@@ -322,7 +317,7 @@ class Episodes:
             out["scan"] = _scan(pos.reshape(-1, 2), self._beam, self._segments, cfg.scan_range).reshape(B, R, -1)
         if self._online is not None:
             out["predictions"] = self._predictions(slots, c.padded.shape[1])
-        return {name: value.astype(np.float32) for name, value in out.items()}
+        return {name: value.astype(np.float32, copy=False) for name, value in out.items()}
 
     def info(self, w: int, r: int) -> dict:
         """Robot ``r`` of world ``w``'s metrics as Python values: `infos`' entries at ``[w, r]``, a time to goal

@@ -347,3 +347,47 @@ def test_small_worlds_scanned_whole_give_the_grids_near_field(monkeypatch) -> No
     assert np.array_equal(whole.contact_start, grid.contact_start)
     assert np.array_equal(whole.contact_items, grid.contact_items)
     assert len(whole.contact_items) > 100 and np.isfinite(whole.speed_cap).sum() > 50  # the rules were exercised
+
+
+def test_a_step_skips_the_checks_only_for_arrays_that_pass_them() -> None:
+    """`sfm._validate.ready`: true for a created state's arrays; false, so that `step` runs the checks that
+    name the problem, for each way one array can be wrong."""
+    from sfm import _validate
+
+    rng = np.random.default_rng(2)
+    n = 7
+    s = sfm.State.create(rng.uniform(0, 5, (n, 2)), rng.uniform(0, 5, (n, 2)), rng.normal(0, 1, (n, 2)),
+                         kinds=np.r_[np.zeros(n - 1, int), 1], worlds=np.arange(n) % 2, groups=np.full(n, -1),
+                         params=CROWD)
+
+    def ready(**change):
+        a = dict(positions=s.positions, velocities=s.velocities, goals=s.goals, desired=s.desired_speed,
+                 radius=s.radius, kinds=s.kinds, worlds=s.worlds, groups=s.groups) | change
+        return _validate.ready(n, (a["positions"], a["velocities"], a["goals"]), (a["desired"], a["radius"]),
+                               a["kinds"], sfm.params.N_KINDS, a["worlds"], a["groups"])
+
+    def with_value(array, row, value):
+        out = array.copy()
+        out[row] = value
+        return out
+
+    assert ready() and ready(worlds=None, groups=None)
+    wrong = {
+        "positions": [with_value(s.positions, 3, np.nan), s.positions.astype(np.float32),
+                      np.asfortranarray(s.positions), s.positions[:, :1], s.positions.tolist()],
+        "velocities": [with_value(s.velocities, 0, np.inf), s.velocities[:-1]],
+        "goals": [with_value(s.goals, 6, -np.inf)],
+        "desired": [with_value(s.desired_speed, 2, -0.1), with_value(s.desired_speed, 2, np.nan)],
+        "radius": [with_value(s.radius, 1, -0.2), s.radius.astype(np.float32)],
+        "kinds": [with_value(s.kinds, 4, 2), with_value(s.kinds, 4, -1), s.kinds.astype(np.int32)],
+        "worlds": [with_value(s.worlds, 5, -1)],
+        "groups": [with_value(s.groups, 5, -2)],
+    }
+    for name, values in wrong.items():
+        for value in values:
+            assert not ready(**{name: value}), name
+    # and the step then names the problem, as without the shortcut
+    bad = sfm.State(positions=s.positions, velocities=with_value(s.velocities, 0, np.inf), goals=s.goals,
+                    kinds=s.kinds, desired_speed=s.desired_speed, ids=s.ids, radius=s.radius)
+    with pytest.raises(ValueError, match="velocities has NaN or inf at row 0"):
+        sfm.step(bad, 0.05, params=CROWD)

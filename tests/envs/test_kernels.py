@@ -86,8 +86,21 @@ def test_nearest_table_equals_the_numpy_expression(seed, K_rows):
     t = _tables(seed)
     got = K.nearest_table(t["end_h"], t["human_vel"], t["human_radius"], t["padded"], t["present"], t["end_r"],
                           t["robot_vel"], 0.3, K_rows)
-    for g, r in zip(got, _nearest_numpy(t, 0.3, K_rows)):
-        assert np.array_equal(g, r)
+    humans, mask, slots = _nearest_numpy(t, 0.3, K_rows)
+    for g, r in zip(got, (humans.astype(np.float32), mask.astype(np.float32), slots)):  # the observation's dtypes
+        assert g.dtype == r.dtype and np.array_equal(g, r)
+
+
+def test_robot_rows_and_arrivals_equal_the_numpy_expressions():
+    t = _tables(9)
+    heading = t["rng"].uniform(-np.pi, np.pi, (t["B"], t["R"]))
+    goal = t["start_r"] + t["rng"].normal(0, 0.3, t["start_r"].shape)
+    got = K.robot_rows(goal, t["end_r"], t["robot_vel"], np.cos(heading), np.sin(heading), 0.3, 1.0)
+    ref = np.concatenate([goal - t["end_r"], t["robot_vel"], np.cos(heading)[..., None], np.sin(heading)[..., None],
+                          np.full(heading.shape + (1,), 0.3), np.full(heading.shape + (1,), 1.0)], -1)
+    assert got.dtype == np.float32 and np.array_equal(got, ref.astype(np.float32))
+    near = K.arrived(t["start_r"], goal, 0.3)
+    assert np.array_equal(near, np.hypot(*(t["start_r"] - goal).transpose(2, 0, 1)) < 0.3) and 0 < near.sum() < near.size
 
 
 def test_engine_inputs_equal_the_concatenation():
