@@ -578,8 +578,10 @@ def _reaches(state, params, dt: float) -> tuple[np.ndarray, float, float]:
     r2 = 2.0 * r_max
     window = max(touch, math.hypot(lane_cutoff, r2))
     if params.yield_time > 0.0:
-        # Beyond a gap of yield_time v_max the yielding cap is above every top speed.
-        window = max(window, r2 + params.yield_time * params.max_speed_factor * speed_max + 1e-6)
+        # Beyond a gap of yield_time v_max the yielding cap is above every top speed; the lane cut-off's 1e-6
+        # reaches yield_time / headway_time as far in gaps (`near_scan` compares gap_h + (T / T_y) g with it).
+        slack = 1e-6 * max(1.0, params.yield_time / params.headway_time)
+        window = max(window, r2 + params.yield_time * params.max_speed_factor * speed_max + slack)
     return touch_each, window, lane_cutoff
 
 

@@ -43,7 +43,7 @@ from typing import Final
 import numpy as np
 
 from learned.envs import robot as kin
-from learned.envs._kernels import nearest_table, robot_rows, settle
+from learned.envs._kernels import all_finite, nearest_table, robot_rows, settle
 from learned.envs.crowd import ROBOT_RADIUS, ROBOT_SPEED, Crowds
 from learned.envs.scenarios import DISCOMFORT, ETH_UCY, scenario
 
@@ -274,10 +274,8 @@ class Episodes:
             raise ValueError(f"box actions must have shape {(*shape, 2)}, got {a.shape}")
         if a.dtype.kind not in "fiu":  # floats and integers (not bools, complex numbers or objects)
             raise ValueError(f"box actions must be real numbers, got dtype {a.dtype}")
-        a = a.astype(np.float64)
-        # A finite sum is the common case's cheap proof (NaN and inf propagate into it); only an overflowing
-        # sum of finite values needs the element-wise check.
-        if not math.isfinite(np.add.reduce(a, axis=None)) and not np.isfinite(a).all():
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        if not all_finite(a.reshape(-1)):
             raise ValueError("actions hold NaN or inf")
         return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip's result, without its Python wrapper (~3 µs)
 
@@ -334,7 +332,7 @@ class Episodes:
             "collision_robot": bool(hit[2]),
             "timeout": outcome == 3,
             "is_success": outcome == 1,
-            "time": float(np.float64(steps) * self.config.dt),
+            "time": (self.steps[w] * self.config.dt).item(),  # an int for an int dt, as `infos` gives it
             "time_to_goal": None if math.isnan(to_goal) else to_goal,
             "path_length": float(self.path_length[w, r]),
             "min_distance": float(self.min_distance[w, r]),

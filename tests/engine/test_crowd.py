@@ -391,3 +391,27 @@ def test_a_step_skips_the_checks_only_for_arrays_that_pass_them() -> None:
                     kinds=s.kinds, desired_speed=s.desired_speed, ids=s.ids, radius=s.radius)
     with pytest.raises(ValueError, match="velocities has NaN or inf at row 0"):
         sfm.step(bad, 0.05, params=CROWD)
+
+
+def test_the_near_window_holds_every_yielding_neighbour_when_yielding_is_slower_than_headway(monkeypatch) -> None:
+    """With yield_time > headway_time a yielding neighbour counts out to a gap of yield_time v_max plus the lane
+    cut-off's 1e-6 scaled by yield_time / headway_time: the window must hold it, else the grid's cell layout
+    decides (found by a review: a neighbour just beyond a window of slack 1e-6, seen by the all-pairs scan of a
+    small world and not by the grid)."""
+    from sfm import _contact
+
+    params = sfm.Params.crowd(headway_time=0.1, yield_time=0.6, max_speed_factor=0.8, body_stiffness=0.0,
+                              body_friction=0.0, arrival_radius=0.0)
+    goals = np.tile([100.0, 0.0], (3, 1))
+    probe = sfm.State.create(np.zeros((3, 2)), goals, desired_speed=1.0, radius=0.2)
+    w = _contact.near_window(probe, params, params.dt)
+    # the farthest a yielding neighbour counts: 2 r + T_y v_max + 1e-6 T_y / T (here 0.88 + 6e-6 m)
+    reach = 0.4 + params.yield_time * params.max_speed_factor + 1e-6 * params.yield_time / params.headway_time
+    x1 = w * (1 - 1e-7)  # just below a cell boundary: a neighbour beyond the window is two cells on
+    state = sfm.State.create(np.array([[0.0, 0.0], [x1, 0.0], [x1 + reach - 3e-6, 0.0]]), goals, desired_speed=1.0,
+                             radius=0.2)
+    whole = _contact.near_field(state, params, params.dt)
+    monkeypatch.setattr(_contact, "_NEAR_ALL_PAIRS", 0)
+    grid = _contact.near_field(state, params, params.dt)
+    assert np.array_equal(whole.speed_cap, grid.speed_cap)
+    assert np.isfinite(whole.speed_cap[1])  # the third agent does cap the second

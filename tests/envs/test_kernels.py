@@ -2,6 +2,7 @@
 expressions they replaced (written out here as the references), on random tables with empty slots, several
 worlds and several robots; and `Episodes.info` equals `Episodes.infos` read at one robot."""
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -182,8 +183,9 @@ def test_settle_equals_the_numpy_bookkeeping_over_many_steps(progress):
     assert ended > 3 and set(np.unique(state["outcome"])) == {1, 2, 3}  # every outcome was exercised
 
 
-def test_info_of_one_robot_equals_infos_read_there():
-    ep = Episodes(EnvConfig(scenario="circle_crossing"), 3, 2)
+@pytest.mark.parametrize("dt", [0.25, 1])
+def test_info_of_one_robot_equals_infos_read_there(dt):
+    ep = Episodes(EnvConfig(scenario="circle_crossing", dt=dt), 3, 2)
     ep.reset(np.arange(3), [np.random.default_rng(s) for s in range(3)])
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -202,7 +204,11 @@ def test_info_of_one_robot_equals_infos_read_there():
 
 def test_huge_finite_actions_are_clipped_and_nan_or_inf_refused():
     ep = Episodes(EnvConfig(), 1, 1)
-    assert np.array_equal(ep.check_actions(np.array([1e308, 1e308]), ()), [1.0, 1.0])  # the sum overflows
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning from a finite check on the way
+        assert np.array_equal(ep.check_actions(np.array([1e308, 1e308]), ()), [1.0, 1.0])
+        with pytest.raises(ValueError, match="NaN or inf"):
+            ep.check_actions(np.array([np.inf, -np.inf]), ())
     assert np.array_equal(ep.check_actions(np.array([-3.0, 0.25], np.float32), ()), [-1.0, 0.25])
     for bad in ([np.nan, 0.0], [np.inf, -np.inf], [0.0, -np.inf]):
         with pytest.raises(ValueError, match="NaN or inf"):
