@@ -70,24 +70,31 @@ def _approach_times(m, ex_s, ey_s, ux_s, uy_s, cos2, wide_cone, t_buf):
         t_buf[k] = t if ok else math.inf
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _predicted_term(rx, ry, ux, uy, tp, robot, ib0, ib1, d0, d1, predicted_delta, max_exponent):
+    """One neighbour's eq. 3 at the time ``tp``: the exponential's argument and the predicted separation
+    d' = e - u tp, ``(arg, d'x, d'y, |d'|)`` (e itself where d' vanishes)."""
+    d = math.sqrt(rx * rx + ry * ry)
+    qx = rx - ux * tp
+    qy = ry - uy * tp
+    qn = math.sqrt(qx * qx + qy * qy)
+    tiny = qn < COINCIDENT
+    qx = rx if tiny else qx
+    qy = ry if tiny else qy
+    qn = d if tiny else qn
+    delta = (qn if predicted_delta else d) - (d1 if robot else d0)
+    return min(-delta * (ib1 if robot else ib0), max_exponent), qx, qy, qn
+
+
 @njit(cache=True, error_model="numpy")
 def _zanlungo_terms(m, ex_s, ey_s, ux_s, uy_s, kq, tp, scale, a0, a1, ib0, ib1, d0, d1, predicted_delta,
                     max_exponent, arg, fxb, fyb):
     """Eq. 3 before the exponential: its argument in ``arg`` and ``A |v_p| / t_p * d'/|d'|`` in (fxb, fyb)."""
     for k in range(m):
         robot = kq[k] != 0
-        rx = ex_s[k]
-        ry = ey_s[k]
-        d = math.sqrt(rx * rx + ry * ry)
-        qx = rx - ux_s[k] * tp
-        qy = ry - uy_s[k] * tp
-        qn = math.sqrt(qx * qx + qy * qy)
-        tiny = qn < COINCIDENT
-        qx = rx if tiny else qx
-        qy = ry if tiny else qy
-        qn = d if tiny else qn
-        delta = (qn if predicted_delta else d) - (d1 if robot else d0)
-        arg[k] = min(-delta * (ib1 if robot else ib0), max_exponent)
+        e_arg, qx, qy, qn = _predicted_term(ex_s[k], ey_s[k], ux_s[k], uy_s[k], tp, robot, ib0, ib1, d0, d1,
+                                            predicted_delta, max_exponent)
+        arg[k] = e_arg
         coef = (a1 if robot else a0) * scale / qn
         fxb[k] = coef * qx
         fyb[k] = coef * qy
@@ -105,20 +112,10 @@ def _zanlungo_view_terms(m, ex_s, ey_s, ux_s, uy_s, kq, tp_all, tp_ahead, speed,
     scale_front = 0.0 if none_ahead else speed / t_front
     for k in range(m):
         robot = kq[k] != 0
-        rx = ex_s[k]
-        ry = ey_s[k]
-        behind = rx * hx + ry * hy >= 0.0  # e = p - q points along the heading: q is behind
-        tp = tp_all if behind else t_front
-        d = math.sqrt(rx * rx + ry * ry)
-        qx = rx - ux_s[k] * tp
-        qy = ry - uy_s[k] * tp
-        qn = math.sqrt(qx * qx + qy * qy)
-        tiny = qn < COINCIDENT
-        qx = rx if tiny else qx
-        qy = ry if tiny else qy
-        qn = d if tiny else qn
-        delta = (qn if predicted_delta else d) - (d1 if robot else d0)
-        arg[k] = min(-delta * (ib1 if robot else ib0), max_exponent)
+        behind = ex_s[k] * hx + ey_s[k] * hy >= 0.0  # e = p - q points along the heading: q is behind
+        e_arg, qx, qy, qn = _predicted_term(ex_s[k], ey_s[k], ux_s[k], uy_s[k], tp_all if behind else t_front,
+                                            robot, ib0, ib1, d0, d1, predicted_delta, max_exponent)
+        arg[k] = e_arg
         coef = (a1 if robot else a0) * (scale_behind if behind else scale_front) / qn
         fxb[k] = coef * qx
         fyb[k] = coef * qy

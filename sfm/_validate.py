@@ -54,7 +54,7 @@ def _ready_values(positions, velocities, goals, desired, radius, kinds, n_kinds,
 
 def first_bad_row(array: np.ndarray) -> int | None:
     """Index of the first row holding NaN or inf, or None."""
-    if array.dtype == np.float64 and array.flags.c_contiguous and _all_finite(array.reshape(-1)):
+    if array.dtype == np.float64 and array.flags.c_contiguous and all_finite(array.reshape(-1)):
         return None  # the common case in one compiled pass: NumPy's isfinite + all cost 1.4 µs per array
     finite = np.isfinite(array)
     if finite.all():
@@ -160,7 +160,7 @@ def _numbers(name: str, value, n: int, least: int, what: str, too_low: str) -> n
 # One compiled pass each, for the checks every step makes on every array (NumPy's reductions cost ~1 µs per
 # call, and a step of a few agents checks a dozen arrays).
 @njit(cache=True)
-def _all_finite(flat):
+def all_finite(flat):
     """Whether every value of the 1-D float64 ``flat`` is finite."""
     for v in flat:
         if not math.isfinite(v):

@@ -11,15 +11,6 @@ from numba import njit
 
 
 @njit(cache=True)
-def all_finite(flat):
-    """Whether every value of the 1-D float64 ``flat`` is finite (NumPy's reductions warn on overflow)."""
-    for v in flat:
-        if not math.isfinite(v):
-            return False
-    return True
-
-
-@njit(cache=True)
 def closest_gaps(start_h, end_h, start_r, end_r, padded, present, human_radius, robot_radius):
     """``[B, R]`` each robot's smallest gap to a human of its world over the step's straight motions: the
     closest point of the two segments' relative motion, minus both radii; inf in a world without humans.

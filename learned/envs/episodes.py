@@ -43,9 +43,10 @@ from typing import Final
 import numpy as np
 
 from learned.envs import robot as kin
-from learned.envs._kernels import all_finite, nearest_table, robot_rows, settle
+from learned.envs._kernels import nearest_table, robot_rows, settle
 from learned.envs.crowd import ROBOT_RADIUS, ROBOT_SPEED, Crowds
 from learned.envs.scenarios import DISCOMFORT, ETH_UCY, scenario
+from sfm._validate import all_finite
 
 PRED_STEPS: Final = 12  # the predictor's horizon, 0.4 s apart
 MAX_OBSERVED: Final = 10  # default K: the scenario's humans, at most this many
