@@ -180,7 +180,8 @@ def agent_forces(
     predicted_delta,  # bool: delta from |d'| (Zanlungo 2011) instead of the current distance (paper)
     t_min,  # s
     cos_cone,  # cos of the approach cone half-angle
-    cutoff2,  # m^2
+    cutoff2,  # m^2, with a person as the neighbour
+    cutoff2_robot,  # m^2, with a robot as the neighbour (read only when mixed)
     max_exponent,
     rear_push,  # λ < 1: a field of view (`_zanlungo_view_terms`, `_cut_rear_push`) along the heading cos_h, sin_h; 1: the paper's sum
     cos_h,  # [N] reference heading (original order); with rear_push < 1 also the field of view's
@@ -241,9 +242,12 @@ def agent_forces(
                     ey_s[slot] = ey
                     ux_s[slot] = vx_s[j] - vx
                     uy_s[slot] = vy_s[j] - vy
+                    limit = cutoff2
                     if mixed:
                         kq[slot] = kind_s[j]
-                    m += (d2 < cutoff2) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
+                        if kind_s[j] != 0:
+                            limit = cutoff2_robot
+                    m += (d2 < limit) & (d2 >= COINCIDENT * COINCIDENT)  # also drops j == i
             hx = cos_h[p]
             hy = sin_h[p]
             view = zanlungo and rear_push < 1.0

@@ -45,6 +45,7 @@ _BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before th
 _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity removed in one sub-step
 _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
 _NEAR_ALL_PAIRS = 16  # agents in a world up to which `near_field` scans all pairs instead of building a grid
+_SLOTS = 8  # contacts per agent `near_scan` keeps from its scan (more: that agent is scanned again)
 
 
 @njit(cache=True, parallel=True)
@@ -67,23 +68,29 @@ def near_scan(pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, n
     n = pos_s.shape[0]
     counts = np.zeros(n + 1, np.int64)
     per_chunk = (n + n_chunks - 1) // n_chunks
-    nothing = np.empty(0, np.int64)
+    # The first `_SLOTS` contacts of each agent are kept from the scan; only an agent with more is scanned again.
+    slots = np.empty(n * _SLOTS, np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+            p = order[i]
             c, best = _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
-                            lane_cutoff, lanes, yield_cos2, yield_gap, yield_ratio, nothing, 0, False)
-            counts[order[i] + 1] = c
-            ahead[order[i]] = best
+                            lane_cutoff, lanes, yield_cos2, yield_gap, yield_ratio, slots, p * _SLOTS, _SLOTS)
+            counts[p + 1] = c
+            ahead[p] = best
     start = np.cumsum(counts)
     items = np.empty(start[n], np.int64)
     for chunk in prange(n_chunks):
         for i in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
             p = order[i]
-            if start[p + 1] == start[p]:
-                continue  # nobody in touch: most agents of a sparse crowd, so no second scan for them
-            _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
-                  lane_cutoff, False, yield_cos2, yield_gap, 0.0, items, start[p], True)
-            _sort_small(items, start[p], start[p + 1])
+            a = start[p]
+            c = start[p + 1] - a
+            if c <= _SLOTS:
+                for k in range(c):
+                    items[a + k] = slots[p * _SLOTS + k]
+            else:
+                _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach,
+                      lane_cutoff, False, yield_cos2, yield_gap, 0.0, items, a, c)
+            _sort_small(items, a, a + c)
     return start, items
 
 
@@ -102,9 +109,9 @@ def _sort_small(items, a, b):
 
 @njit(cache=True, inline="always")
 def _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny, reach, row_reach, lane_cutoff,
-          lanes, yield_cos2, yield_gap, yield_ratio, items, w, write):
-    """Sorted agent i's contacts (their count; with ``write`` their original rows written to ``items`` from
-    ``w`` on) and, with ``lanes``, its distance to the nearest agent in its lane ahead (see `near_scan`)."""
+          lanes, yield_cos2, yield_gap, yield_ratio, items, w, limit):
+    """Sorted agent i's contacts (their count; the original rows of the first ``limit`` written to ``items``
+    from ``w`` on) and, with ``lanes``, its distance to the nearest agent in its lane ahead (see `near_scan`)."""
     c = 0
     best = math.inf
     ex = dir_s[i, 0]
@@ -118,7 +125,7 @@ def _near(i, pos_s, dir_s, radius_s, touch_s, order, cell_of, cell_start, nx, ny
             ry = pos_s[j, 1] - pos_s[i, 1]
             touch = touch_s[i] + touch_s[j]
             if rx * rx + ry * ry < touch * touch:
-                if write:
+                if c < limit:
                     items[w + c] = order[j]
                 c += 1
             if not lanes:
@@ -188,8 +195,7 @@ def contact_substeps(
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa,
                                         h)
-                # Most agents have no wall within reach: skip the calls (their many array arguments cost more
-                # than the work).
+                # Most agents have no wall within reach: skip the wall work.
                 near_wall = wall_start[p] < wall_start[p + 1]
                 if near_wall:
                     wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
@@ -305,7 +311,9 @@ def _near_segments(px, py, reach, seg_chain, seg_index, seg_box, grid_origin, gr
     return c
 
 
-@njit(cache=True)
+# Inlined, as `_hold`: called from the sub-steps' loop with their dozen array arguments, the two cost more than
+# their arithmetic (the sub-steps of a rollout step of 2 000 agents among 84 segments ran 1.9x slower).
+@njit(cache=True, inline="always")
 def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
                   shape_of_chain, w0, w1, wall_chain, wall_segment, k_body, kappa, h):
     fx = 0.0
@@ -367,7 +375,7 @@ def _wall_contact(px, py, vx, vy, r, vertices, chain_start, chain_closed, shape_
     return fx, fy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hold(x0, y0, x1, y1, vx, vy, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
           w0, w1, wall_chain, wall_segment):
     """The end of a sub-step's move ``(x0, y0) -> (x1, y1)`` that crosses none of the agent's listed boundary

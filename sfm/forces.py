@@ -133,9 +133,9 @@ def _forces(positions, velocities, goals, obstacles, params, kinds_, speed0, k_,
     if periodic is None:
         agent, agent_bins, ttc = _agent_terms(positions, velocities, kinds_, params, bins, neighbor_search, worlds_)
     else:  # agent forces do not change under a shift by whole periods: they are those of the wrapped copies
-        periodic.check_reach(params.agent_cutoff)
+        periodic.check_reach(params.interaction_reach)
         inside = positions + periodic.wrap(positions)
-        images = periodic.images(inside, params.agent_cutoff)
+        images = periodic.images(inside, params.interaction_reach)
         agent, agent_bins, ttc = _agent_terms(inside, velocities, kinds_, params, bins, neighbor_search, worlds_,
                                               images)
     obstacle, obstacle_bins = _obstacle_terms(positions, obstacles, params, bins)
@@ -255,8 +255,12 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
     # Below a few dozen agents a world is cheaper to scan whole than through a grid, and equal to it.
     worlds = compact_worlds(worlds)
     largest = largest_world(worlds, n)
+    person_cutoff, robot_cutoff = params.cutoffs
     if neighbor_search == "grid" and largest > _SMALL_SCENE:
-        grid = CellGrid.build(positions, params.agent_cutoff, worlds=worlds)
+        # Without robots every neighbour is a person: the grid of the person cut-off.
+        robots_here = _validate.extremes(kinds)[1] > 0
+        grid = CellGrid.build(positions, max(person_cutoff, robot_cutoff) if robots_here else person_cutoff,
+                              worlds=worlds)
     else:
         grid = CellGrid.all_pairs(n, worlds)
     xs, ys, vxs, vys, kinds_s, robots = _sorted_inputs(positions, velocities, kinds, grid.order)
@@ -273,7 +277,8 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
         params.delta == "predicted",
         params.t_min,
         math.cos(params.cone_angle),
-        params.agent_cutoff**2,
+        person_cutoff**2,
+        robot_cutoff**2,
         params.max_exponent,
         rear_push,
         *bins,

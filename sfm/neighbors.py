@@ -25,6 +25,13 @@ from numba import njit
 from sfm._validate import extremes
 
 
+# m: the default cells are at least this wide (or as wide as a shorter cut-off). A quarter of a short cut-off
+# leaves a cell or two of agents per row range, and the ranges then cost more than the candidates they spare:
+# with a 2 m cut-off (the scene rollout's people) cells of 2 m scanned 20-25 % faster than of 0.5 m, and with
+# SPEC's 6 m cells of 2 m and of 1.5 m were within 1 %.
+MIN_CELL = 2.0
+
+
 @dataclass(frozen=True)
 class CellGrid:
     """Agents sorted by cell.
@@ -54,7 +61,8 @@ class CellGrid:
     @classmethod
     def build(cls, positions: np.ndarray, cutoff: float, *, cell: float | None = None,
               worlds: np.ndarray | None = None) -> "CellGrid":
-        """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 4``).
+        """Sort ``positions`` ``[N, 2]`` into cells of side ``cell`` (default ``cutoff / 4``, at least `MIN_CELL`
+        or the cut-off itself if shorter).
 
         The cell grows when the agents are spread so widely that the grid would need more than about
         ``4 N`` cells, so memory stays O(N) whatever the positions. ``worlds`` ``[N]`` (int64, as
@@ -67,7 +75,7 @@ class CellGrid:
         worlds = np.zeros(n, np.int64) if worlds is None else worlds
         lo, hi = _bounds(positions)  # NumPy's min(axis=0) over [N, 2] is strided: 40x slower here
         extent = hi - lo
-        side = cutoff / 4.0 if cell is None else float(cell)
+        side = max(cutoff / 4.0, min(cutoff, MIN_CELL)) if cell is None else float(cell)
         max_cells = 4 * n + 16
         side = max(side, math.sqrt(float(extent[0]) * float(extent[1]) * n_worlds / max_cells), 1e-6)
         nx = int(extent[0] // side) + 1

@@ -71,6 +71,10 @@ class Params:
     t_min: float = 0.1  # s, SPEC 2.3: keeps |v_p| / t_p bounded
     cone_angle: float = math.pi / 4  # rad, SPEC 2.3: q must approach inside this cone
     agent_cutoff: float = 6.0  # m, SPEC 2.3; agents at distance < cutoff interact
+    # m: a shorter (or longer) cut-off where the neighbour q is a person (the person <- person and robot <- person
+    # rows); None: agent_cutoff for every pair. The scene rollout's people feel people within 2 m (chosen on
+    # validation) and robots within agent_cutoff.
+    person_cutoff: float | None = None
     obstacle_cutoff: float = 3.0  # m, SPEC 2.2: exp((0.2 - 3) / 0.1) ~ 7e-13
     heading_min_speed: float = 0.05  # m/s, SPEC 2.6: slower agents take the given heading or +x
 
@@ -122,6 +126,9 @@ class Params:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Params.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.person_cutoff is not None and not (isinstance(self.person_cutoff, float | int)
+                                                   and math.isfinite(self.person_cutoff) and self.person_cutoff > 0):
+            raise ValueError(f"Params.person_cutoff must be None or a finite number > 0, got {self.person_cutoff!r}")
         for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor", "body_radius",
                      "body_stiffness", "body_friction", "arrival_radius", "headway_time", "headway_gap",
                      "yield_time",
@@ -204,6 +211,17 @@ class Params:
     def contact(self) -> bool:
         """Whether `step` integrates bodies (stiffness or friction set) or walls that hold."""
         return self.body_stiffness > 0.0 or self.body_friction > 0.0 or self.walls_hold
+
+    @property
+    def cutoffs(self) -> tuple[float, float]:
+        """``(with a person, with a robot)``: m, the agent cut-off by the kind of the neighbour q."""
+        person = self.agent_cutoff if self.person_cutoff is None else float(self.person_cutoff)
+        return person, self.agent_cutoff
+
+    @property
+    def interaction_reach(self) -> float:
+        """m, the farthest two agents interact (the larger of `cutoffs`)."""
+        return max(self.cutoffs)
 
     def pair_table(self) -> np.ndarray:
         """Interaction parameters by pair, shape ``[N_KINDS, N_KINDS, 3]`` = (A, B, d)[kind_p, kind_q]."""

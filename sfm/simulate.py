@@ -383,7 +383,7 @@ def _wrapped(state: State, periodic: Periodic) -> State:
 def _images(state: State, params: Params, dt: float, periodic: Periodic) -> tuple[np.ndarray, np.ndarray]:
     """The images across the seams (`Periodic.images`) of the agents within the step's longest interaction
     range: the agent cut-off, or the near field's window (contact and headway, `sfm._contact.near_window`)."""
-    reach = params.agent_cutoff
+    reach = params.interaction_reach
     if params.headway_time > 0.0 or params.contact:
         reach = max(reach, near_window(state, params, dt))
     periodic.check_reach(reach)

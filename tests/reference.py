@@ -45,7 +45,9 @@ def agent_contributions(positions, velocities, kinds, params: Params):
     for p in range(n):
         r = positions[p] - positions  # r_qp = x_p - x_q, one row per q
         d = np.linalg.norm(r, axis=1)
-        near = (d < params.agent_cutoff) & (d >= 1e-9)
+        person_cutoff = params.agent_cutoff if params.person_cutoff is None else params.person_cutoff
+        cutoff = np.where(np.asarray(kinds) == 0, person_cutoff, params.agent_cutoff)  # by the kind of q
+        near = (d < cutoff) & (d >= 1e-9)
         near[p] = False
         qs = np.flatnonzero(near)
         forces = []

@@ -53,6 +53,10 @@ CATCH_UP: Final = 0.5  # m/s
 # 0.02 s gives 1.1 (the preset's 0.01 s is for dense crowds pushing for minutes; a 4.8 s prediction needs half
 # the sub-steps).
 CONTACT_DT: Final = 0.02
+# SPEC 2.2 skips obstacles beyond 3 m, where the default interaction (d 0.2 m, B 0.1 m) has fallen to
+# exp((0.2 - 3) / 0.1) ~ 7e-13 of its strength. The rollout's fitted B is shorter (ZARA1: 0.0125 m), and its
+# obstacles are skipped at the same fraction: beyond d + OBSTACLE_RANGE B (0.55 m there, 3 m for the default).
+OBSTACLE_RANGE: Final = 28.0
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,8 @@ class RolloutParams:
             (semi-implicit Euler's stability bound for two touching bodies).
         dt: s, the engine step (a divisor of the 0.4 s benchmark step); ``k_v dt`` must stay below 2 (the
             velocity tracking is explicit), and the fit keeps it at most 1.
+        person_cutoff: m, how far a person feels other people (`sfm.Params.person_cutoff`; robots always from
+            SPEC 2.3's 6 m); None: 6 m. Chosen on validation (`learned.model.rollout_fit.choose_cutoff`).
         walls_hold: no step moves a person across an obstacle boundary (`sfm.Params.walls_hold`).
         people, robots, obstacles: which forces act (the ablations switch one off).
     """
@@ -91,6 +97,7 @@ class RolloutParams:
     body_stiffness: float = 1500.0
     contact_dt: float = CONTACT_DT
     dt: float = 0.2
+    person_cutoff: float | None = None
     walls_hold: bool = True
     people: bool = True
     robots: bool = True
@@ -105,6 +112,8 @@ class RolloutParams:
         steps = STEP / self.dt
         if not (self.dt > 0 and abs(steps - round(steps)) < 1e-9):
             raise ValueError(f"rollout dt must divide the {STEP} s step, got {self.dt!r}")
+        if self.person_cutoff is not None and not (np.isfinite(self.person_cutoff) and self.person_cutoff > 0):
+            raise ValueError(f"rollout person_cutoff must be None or a finite number > 0, got {self.person_cutoff!r}")
         if self.k_v * self.dt >= 2.0:
             raise ValueError(f"rollout k_v dt must be below 2 (explicit velocity tracking), got {self.k_v * self.dt}")
         omega_h = math.sqrt(2.0 * self.body_stiffness) * min(self.dt, self.contact_dt)
@@ -129,18 +138,19 @@ class RolloutParams:
         """The `sfm.Params` of the rollout's steps: the paper's model with these interactions, the goal force's
         k = 1 / dt (`roll_out`), nobody faster than `MAX_SPEED_FACTOR` times the speed its tracking asks for,
         bodies (the crowd preset's contact, in ``contact_dt`` sub-steps) when ``radius > 0``, and, when asked,
-        walls that hold."""
+        walls that hold; obstacles skipped where their force has fallen below SPEC 2.2's (`OBSTACLE_RANGE`)."""
         off = sfm.Interaction(A=0.0, B=1.0, d=0.0)
         bodies = self.radius > 0.0
         return sfm.Params(
             k_person=1.0 / self.dt, k_robot=1.0 / self.dt, max_speed_factor=MAX_SPEED_FACTOR,
             walls_hold=self.walls_hold, body_radius=max(self.radius, 1e-3), side_preference=self.side_preference,
+            person_cutoff=self.person_cutoff,
             body_stiffness=self.body_stiffness if bodies else 0.0,
             contact_dt=min(self.dt, self.contact_dt) if bodies else self.dt,
             person_from_person=self.person if self.people else off,
             person_from_robot=self.robot if self.robots else off,
             robot_from_person=off, robot_from_robot=off,
-            obstacle=self.obstacle,
+            obstacle=self.obstacle, obstacle_cutoff=self.obstacle.d + OBSTACLE_RANGE * self.obstacle.B,
         )
 
     def to_dict(self) -> dict:

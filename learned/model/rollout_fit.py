@@ -44,6 +44,10 @@ CLOSE_WEIGHT: Final = 0.1  # m per percentage point of close approaches beyond t
 # the default's (1500, 0.02), and the contact sub-steps are most of a rollout's time.
 CONTACT_CHOICES: Final = ((1500.0, 0.02), (1000.0, 0.03), (500.0, 0.04))
 CONTACT_TIE: Final = 1e-3  # m of objective within which the cheaper bodies win
+# How far a person feels other people (m), tried on validation after the bodies, longest first: SPEC 2.3's 6 m
+# and shorter ones, the shortest within `CONTACT_TIE` of the best winning (the agent forces' cost goes with the
+# cut-off's area; robots keep acting from 6 m, `sfm.Params.person_cutoff`).
+CUTOFF_CHOICES: Final = (6.0, 4.0, 3.0, 2.0)
 
 
 def robot_interaction(k_v: float) -> sfm.Interaction:
@@ -113,6 +117,16 @@ def choose_contact(data: FitData, params: RolloutParams,
     return replace(params, body_stiffness=best["body_stiffness"], contact_dt=best["contact_dt"]), scores
 
 
+def choose_cutoff(data: FitData, params: RolloutParams,
+                  choices: Sequence[float] = CUTOFF_CHOICES) -> tuple[RolloutParams, list[dict]]:
+    """The person cut-off of ``choices`` (m) that scores best on ``data`` (validation windows), the shortest one
+    where the objectives are within `CONTACT_TIE`; and every choice's score."""
+    scores = [{"person_cutoff": c, **data.score(replace(params, person_cutoff=c))} for c in choices]
+    best_objective = min(s["objective"] for s in scores)
+    best = min((s for s in scores if s["objective"] <= best_objective + CONTACT_TIE), key=lambda s: s["person_cutoff"])
+    return replace(params, person_cutoff=best["person_cutoff"]), scores
+
+
 def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Windows:
     """At most ``max_windows`` windows drawn at random (in their order), with their pedestrians."""
     if windows.num_windows <= max_windows:
@@ -172,12 +186,13 @@ def sensitivity(data: FitData, params: RolloutParams, names: Sequence[str] = FIT
 def fit_split(scene: str, *, data_root=None, max_windows: int = 1500, seed: int = 0, rounds: int = 2,
               progress: bool = True, log: Callable[[str], None] | None = None) -> RolloutParams:
     """Fit on ``max_windows`` training windows of the leave-one-out split ``scene``, then choose the bodies
-    (`choose_contact`) on (as many) validation windows; the record also holds the fitted and the default
-    dynamics scored there."""
+    (`choose_contact`) and the person cut-off (`choose_cutoff`) on (as many) validation windows; the record
+    also holds the fitted and the default dynamics scored there."""
     train, val = fit_data(scene, data_root=data_root, max_windows=max_windows, seed=seed)
     fitted = fit(train, names=FITTED, rounds=rounds, progress=progress, log=log)
     chosen, contact = choose_contact(val, fitted)
-    record = dict(fitted.fit, scene=scene, seed=seed, contact=contact,
+    chosen, cutoff = choose_cutoff(val, chosen)
+    record = dict(fitted.fit, scene=scene, seed=seed, contact=contact, cutoff=cutoff,
                   validation={"fitted": val.score(chosen), "default": val.score(RolloutParams())})
     return replace(chosen, fit=record)
 
@@ -190,5 +205,5 @@ def fit_data(scene: str, *, data_root=None, max_windows: int = 1500, seed: int =
     return train, val
 
 
-__all__ = ["CONTACT_CHOICES", "FITTED", "FIXED", "FitData", "choose_contact", "fit", "fit_data", "fit_split", "get",
-           "robot_interaction", "sensitivity", "set_"]
+__all__ = ["CONTACT_CHOICES", "CUTOFF_CHOICES", "FITTED", "FIXED", "FitData", "choose_contact", "choose_cutoff", "fit",
+           "fit_data", "fit_split", "get", "robot_interaction", "sensitivity", "set_"]

@@ -305,6 +305,31 @@ def test_headway_caps_and_contact_lists_equal_a_brute_force_over_all_pairs() -> 
     assert start[-1] < 0.8 * (np.sum(d2 < global_touch**2) - n)
 
 
+def test_contact_lists_longer_than_the_scans_slots_equal_a_brute_force() -> None:
+    """Contact without lanes (the scene rollout's engine: bodies, no headway rule) on a crowd so dense and fast
+    that many agents have more contacts than `near_scan` keeps from its first scan (`_SLOTS`, then scanned
+    again): every list equals a NumPy brute force over all pairs, sorted."""
+    from sfm import _contact
+
+    rng = np.random.default_rng(3)
+    n, dt = 1200, 0.2
+    pos = rng.uniform(0, 30, (n, 2))
+    params = sfm.Params(body_stiffness=1500.0, walls_hold=True)
+    state = sfm.State.create(pos, pos + rng.normal(0, 3, (n, 2)), desired_speed=rng.uniform(0.2, 4.0, n),
+                             params=params, radius=rng.uniform(0.15, 0.3, n))
+    near = _contact.near_field(state, params, dt)
+    assert near.speed_cap is None
+    reach = state.radius + params.max_speed_factor * state.desired_speed * dt
+    touch = reach[:, None] + reach[None, :] + 1e-6
+    d2 = np.sum((pos[None] - pos[:, None]) ** 2, axis=2)
+    start, items = near.contact_start, near.contact_items
+    counts = np.diff(start)
+    assert np.sum(counts > _contact._SLOTS) > n // 4 and np.sum(counts <= _contact._SLOTS) > n // 10
+    for p in range(n):
+        want = np.flatnonzero(d2[p] < touch[p] ** 2)
+        np.testing.assert_array_equal(items[start[p]:start[p + 1]], want[want != p])
+
+
 @pytest.mark.parametrize("room", ["square", "corner", "wide", "deep"])
 def test_a_crowd_leaves_every_closed_room_through_its_door(room: str) -> None:
     """`sfm.verification.door_room`: with routing on, 40 people all get out through a 1 m door within 2 min,

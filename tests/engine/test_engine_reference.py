@@ -123,13 +123,15 @@ def test_grid_survives_far_spread_agents():
     assert np.all(np.linalg.norm(a.agent, axis=1) > 0)
 
 
-@pytest.mark.parametrize("delta", ["current", "predicted"])
-def test_engine_equals_reference_through_the_cell_grid(delta):
-    """Scenes above the small-scene threshold take the cell grid; they too equal the reference."""
+@pytest.mark.parametrize("delta, person_cutoff", [("current", None), ("predicted", None), ("current", 2.0),
+                                                   ("predicted", 9.0)])
+def test_engine_equals_reference_through_the_cell_grid(delta, person_cutoff):
+    """Scenes above the small-scene threshold take the cell grid; they too equal the reference, also with a
+    cut-off of its own for people as neighbours (shorter and longer than the robots' 6 m)."""
     rng = np.random.default_rng(77)
     scene = random_scene(rng, n=160, size=25.0)
     geometries = random_obstacles(rng, 25.0)
-    params = sfm.Params(delta=delta)
+    params = sfm.Params(delta=delta, person_cutoff=person_cutoff)
     got = sfm.compute_forces(scene["positions"], scene["velocities"], scene["goals"],
                              obstacles=sfm.Obstacles.from_geometries(geometries), params=params,
                              kinds=scene["kinds"], desired_speed=scene["desired_speed"], bin_frame="heading",
@@ -141,6 +143,27 @@ def test_engine_equals_reference_through_the_cell_grid(delta):
     assert_rows_close(got.agent, want["agent"], want["agent_scale"], "agent")
     assert_rows_close(got.agent_bins, want["agent_bins"], want["agent_scale"], "agent_bins")
     assert_rows_close(got.total, want["total"], want["agent_scale"] + want["obstacle_scale"] + want["goal_scale"], "total")
+
+
+def test_a_person_cut_off_among_people_alone_is_the_agent_cut_off():
+    """Without robots every neighbour is a person: ``person_cutoff = c`` is ``agent_cutoff = c`` exactly (the grid
+    of the person cut-off), and with one robot in the scene the robot still acts from beyond ``c``."""
+    rng = np.random.default_rng(5)
+    scene = random_scene(rng, n=300, size=30.0)
+    people = np.zeros(300, np.int64)
+    args = (scene["positions"], scene["velocities"], scene["goals"])
+    short = sfm.compute_forces(*args, params=sfm.Params(person_cutoff=2.0), kinds=people)
+    same = sfm.compute_forces(*args, params=sfm.Params(agent_cutoff=2.0), kinds=people)
+    np.testing.assert_array_equal(short.agent, same.agent)
+    six = sfm.compute_forces(*args, params=sfm.Params(), kinds=people)
+    assert np.abs(short.agent - six.agent).max() > 1e-3  # the cut-off matters in this scene
+    robot = people.copy()
+    robot[0] = 1
+    felt = sfm.compute_forces(*args, params=sfm.Params(person_cutoff=2.0), kinds=robot)
+    d = np.linalg.norm(scene["positions"] - scene["positions"][0], axis=1)
+    beyond = (d > 2.0) & (d < 6.0)
+    changed = np.abs(felt.agent - short.agent).max(axis=1) > 1e-9  # (the grid's cells differ: its sums' order)
+    assert changed[beyond].sum() > 3 and not changed[d >= 6.0].any()
 
 
 def test_obstacle_grid_cells_list_exactly_the_boxes_that_reach_them():

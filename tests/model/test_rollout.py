@@ -3,7 +3,9 @@ independent worlds, obstacles hold, and its parameters round-trip."""
 from __future__ import annotations
 
 import json
+import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -109,6 +111,27 @@ def test_a_wall_of_abutting_pieces_pushes_as_one_wall_without_a_warning():
     ref = roll_out(last, step, goals, np.zeros(2, np.int64), RolloutParams(), Surroundings(whole))
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-9)
     assert out[..., 1].max() < 0.5  # and it holds
+
+
+@pytest.mark.parametrize("B", [0.1, 0.0125, 0.3])
+def test_the_rollouts_obstacle_cut_off_drops_only_what_spec_2_2s_drops(B):
+    # SPEC 2.2 skips obstacles beyond 3 m, where the default interaction is exp((0.2 - 3) / 0.1) of its strength;
+    # the rollout skips its own (fitted) interaction at the same fraction: the default's cut-off is 3 m, and
+    # forces with and without the cut-off differ by at most that fraction of A, on points 0-4 m from the walls.
+    params = RolloutParams(obstacle=sfm.Interaction(A=2.0, B=B, d=0.2))
+    engine = params.engine()
+    assert engine.obstacle_cutoff == pytest.approx(0.2 + 28.0 * B)
+    if B == 0.1:
+        assert engine.obstacle_cutoff == pytest.approx(sfm.Params().obstacle_cutoff)
+    walls = sfm.Obstacles.from_geometries([box(0.0, 0.0, 4.0, 1.0), box(-3.0, 3.0, -2.0, 9.0)])
+    pos = np.random.default_rng(1).uniform(-6.0, 8.0, (3000, 2))
+    zero = np.zeros_like(pos)
+    near = sfm.compute_forces(pos, zero, pos + 1.0, obstacles=walls, params=engine).obstacle
+    every = sfm.compute_forces(pos, zero, pos + 1.0, obstacles=walls,
+                               params=replace(engine, obstacle_cutoff=40.0)).obstacle
+    lost = np.abs(near - every).max()
+    assert lost <= 2.0 * 2.0 * math.exp((0.2 - 3.0) / 0.1)  # two walls' worth of the negligible fraction of A
+    assert np.abs(every).max() > 1.0  # and the points do feel the walls
 
 
 def test_a_robot_moves_along_its_plan_and_a_short_plan_holds_its_last_point():
