@@ -3,8 +3,9 @@
 Agents are sorted so that each cell's agents are contiguous and cells are numbered row by row; the
 candidates of an agent are then ``2 * reach + 1`` contiguous ranges (one per row of cells), which keeps the
 force kernels streaming through memory. Each row range is only as wide as the cut-off circle allows at that
-row's distance (``row_reach``), so with cells of a quarter of the cut-off an agent scans about 1.5 times
-the area of its cut-off circle instead of 2.9 times for a square of 3 x 3 cells of the cut-off's size.
+row's distance (``row_reach``), so with cells of a quarter of the cut-off (`MIN_CELL` at least) an agent scans
+about 1.5 times the area of its cut-off circle instead of 2.9 times for a square of 3 x 3 cells of the cut-off's
+size.
 Neighbours are the agents at distance strictly below the cut-off. At constant density the work per agent
 is constant, so a step is O(N). :meth:`CellGrid.all_pairs` is the same structure with one cell holding
 everybody: the O(N²) reference path, sharing every line of force code with the fast path.
