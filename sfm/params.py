@@ -127,6 +127,7 @@ class Params:
             if getattr(self, name) <= 0:
                 raise ValueError(f"Params.{name} must be > 0, got {getattr(self, name)!r}")
         if self.person_cutoff is not None and not (isinstance(self.person_cutoff, float | int)
+                                                   and not isinstance(self.person_cutoff, bool)
                                                    and math.isfinite(self.person_cutoff) and self.person_cutoff > 0):
             raise ValueError(f"Params.person_cutoff must be None or a finite number > 0, got {self.person_cutoff!r}")
         for name in ("k_person", "k_robot", "desired_speed", "heading_min_speed", "max_speed_factor", "body_radius",

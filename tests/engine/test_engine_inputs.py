@@ -79,6 +79,12 @@ def test_bad_options():
         sfm.Params(yield_time=-0.1)
     with pytest.raises(ValueError, match="Params.yield_cone must be in"):
         sfm.Params(yield_cone=math.pi / 2)
+    for bad in (0.0, -2.0, True, "2"):
+        with pytest.raises(ValueError, match="Params.person_cutoff must be None or a finite number > 0"):
+            sfm.Params(person_cutoff=bad)
+    with pytest.raises(ValueError, match="Params.person_cutoff must be finite"):
+        sfm.Params(person_cutoff=math.inf)
+    assert sfm.Params(person_cutoff=2).cutoffs == (2.0, 6.0) and sfm.Params().cutoffs == (6.0, 6.0)
 
 
 @pytest.mark.parametrize("n", [0, 1])

@@ -148,11 +148,15 @@ def test_a_robot_moves_along_its_plan_and_a_short_plan_holds_its_last_point():
 
 
 def test_rollout_params_round_trip_and_bad_values(tmp_path):
-    params = RolloutParams(k_v=3.0, person=sfm.Interaction(A=2.0, B=0.3, d=0.0), fit={"trials": 5})
+    params = RolloutParams(k_v=3.0, person=sfm.Interaction(A=2.0, B=0.3, d=0.0), person_cutoff=2.0,
+                           fit={"trials": 5})
     path = params.save(tmp_path)
     assert path.name == ROLLOUT_FILE
     back = RolloutParams.load(tmp_path)
     assert back == params and back.fit == {"trials": 5}
+    assert back.engine().cutoffs == (2.0, 6.0)  # people within 2 m, robots within SPEC's 6 m
+    with pytest.raises(ValueError, match="person_cutoff"):
+        RolloutParams(person_cutoff=0.0)
     with pytest.raises(ValueError, match="dt must divide"):
         RolloutParams(dt=0.3)
     with pytest.raises(ValueError, match="k_p"):

@@ -44,3 +44,21 @@ def test_get_and_set_reach_nested_fields():
     q = F.set_(F.set_(p, "person.B", 0.3), "k_v", 2.0)
     assert F.get(q, "person.B") == 0.3 and F.get(q, "k_v") == 2.0 and q.person.A == p.person.A
     assert p.person.B != 0.3  # frozen: the original is unchanged
+
+
+def test_the_cut_off_choice_keeps_what_matters_and_else_the_shortest(windows):
+    # Futures made with strong person forces felt from 6 m: cutting them at 1 m costs more than the 1 mm tie, so
+    # 6 m is kept; without person forces every cut-off scores the same and the shortest wins.
+    truth = RolloutParams(k_v=1.0, k_p=0.3, person=sfm.Interaction(A=4.0, B=1.5, d=0.0), person_cutoff=6.0)
+    obs = windows.obs
+    made = roll_out(obs[:, -1], obs[:, -1] - obs[:, -2], windows.pred[None, :, -1], windows.window_of, truth,
+                    window_surroundings(windows))[0]
+    synthetic = replace(windows, traj=np.concatenate([obs, made], axis=1))
+    data = F.FitData.of(synthetic, goals=windows.pred[:, -1])
+    chosen, scores = F.choose_cutoff(data, truth, choices=(6.0, 1.0))
+    assert [s["person_cutoff"] for s in scores] == [6.0, 1.0]
+    assert scores[0]["ade"] < 1e-9 and scores[1]["objective"] > scores[0]["objective"] + F.CONTACT_TIE
+    assert chosen.person_cutoff == 6.0
+    alone = replace(truth, people=False)
+    chosen, scores = F.choose_cutoff(data, alone, choices=(6.0, 1.0))
+    assert scores[0]["objective"] == scores[1]["objective"] and chosen.person_cutoff == 1.0
