@@ -44,7 +44,6 @@ _COINCIDENT = 1e-9  # m: centres this close push apart along x (lower row to the
 _BACK_OFF = 1e-6  # m: a stopped agent stays this far (along its path) before the segment it would cross
 _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity removed in one sub-step
 _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
-_HARD_PASSES = 3  # hard bodies' passes per sub-step (one pass left counter-flow pairs 1-2 cm inside 0.4 m)
 _NEAR_ALL_PAIRS = 16  # agents in a world up to which `near_field` scans all pairs instead of building a grid
 _SLOTS = 8  # contacts per agent `near_scan` keeps from its scan (more: that agent is scanned again)
 
@@ -178,7 +177,6 @@ def contact_substeps(
     h,  # s, sub-step
     n_sub,
     hold,  # bool: walls that hold
-    hard_passes,  # int: hard bodies' passes per sub-step (`_no_closing`); 0: the spring alone
     n_chunks,
     out_pos,  # [N, 2] written
     out_vel,  # [N, 2] written
@@ -187,9 +185,6 @@ def contact_substeps(
     # Sub-steps alternate between two buffers (no copies); the last one writes into out_pos and out_vel.
     spare_x = np.empty_like(pos)
     spare_v = np.empty_like(vel)
-    # Hard bodies: each sub-step's velocities, then its passes, alternate between these two.
-    cur = np.empty_like(vel) if hard_passes > 0 else spare_v
-    nxt = np.empty_like(vel) if hard_passes > 0 else spare_v
     per_chunk = (n + n_chunks - 1) // n_chunks
     for sub in range(n_sub):
         x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
@@ -198,98 +193,34 @@ def contact_substeps(
         v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                vx, vy = _sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
-                                       vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
-                                       shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
-                if hard_passes > 0:
-                    cur[p, 0] = vx
-                    cur[p, 1] = vy
-                    continue
-                _sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox,
-                          shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
-        if hard_passes == 0:
-            continue
-        for _ in range(hard_passes):
-            for chunk in prange(n_chunks):
-                for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                    _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h, nxt)
-            cur, nxt = nxt, cur
-        for chunk in prange(n_chunks):
-            for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                _sub_move(p, x, cur[p, 0], cur[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
-                          shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
-
-
-@njit(cache=True, inline="always")
-def _sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, vertices, chain_start,
-                  chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start, wall_chain,
-                  wall_segment, k_body, kappa, h):
-    """Agent p's velocity after one sub-step of the social forces, its contacts and walls, at most its top speed."""
-    fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa, h)
-    # Most agents have no wall within reach: skip the wall work.
-    if wall_start[p] < wall_start[p + 1]:
-        wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start, chain_closed,
-                               shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start[p], wall_start[p + 1],
-                               wall_chain, wall_segment, k_body, kappa, h)
-        fx += wx
-        fy += wy
-    vx = v[p, 0] + (social[p, 0] + fx) * h
-    vy = v[p, 1] + (social[p, 1] + fy) * h
-    speed = math.sqrt(vx * vx + vy * vy)
-    if speed > max_speed[p]:
-        s = max_speed[p] / speed
-        vx *= s
-        vy *= s
-    return vx, vy
-
-
-@njit(cache=True, inline="always")
-def _sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
-              wall_start, wall_chain, wall_segment, h, x_new, v_new):
-    """Agent p moved by one sub-step at velocity (vx, vy), stopped before any wall it would cross (``hold``)."""
-    px = x[p, 0] + vx * h
-    py = x[p, 1] + vy * h
-    if hold and wall_start[p] < wall_start[p + 1]:
-        px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed, shape_of_chain,
-                               shape_bbox, shape_solid, wall_start[p], wall_start[p + 1], wall_chain, wall_segment)
-    x_new[p, 0] = px
-    x_new[p, 1] = py
-    v_new[p, 0] = vx
-    v_new[p, 1] = vy
-
-
-@njit(cache=True, inline="always")
-def _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h, out):
-    """One pass of hard bodies (`Params.hard_bodies`) for agent p: of every listed pair whose velocities ``cur``
-    would close its free gap faster than ``gap / h`` within the sub-step (or an overlap at all), p removes half
-    the excess (the momentum-conserving share of two equal bodies), then keeps to its top speed, into ``out``.
-    A waiting person (top speed 0) is then not shoved, and the walker's next pass removes what it could not."""
-    vx = cur[p, 0]
-    vy = cur[p, 1]
-    for it in range(nbr_start[p], nbr_start[p + 1]):
-        q = nbr_items[it]
-        ex = x[p, 0] - x[q, 0]
-        ey = x[p, 1] - x[q, 1]
-        if shifted:
-            ex -= nbr_shift[it, 0]
-            ey -= nbr_shift[it, 1]
-        d = math.sqrt(ex * ex + ey * ey)
-        if d < _COINCIDENT:
-            continue  # no direction: the spring separates them (`_agent_contact`)
-        nx_ = ex / d
-        ny_ = ey / d
-        gap = max(d - radius[p] - radius[q], 0.0)
-        excess = -((cur[p, 0] - cur[q, 0]) * nx_ + (cur[p, 1] - cur[q, 1]) * ny_) - gap / h
-        if excess > 0.0:
-            vx += 0.5 * excess * nx_
-            vy += 0.5 * excess * ny_
-    speed = math.sqrt(vx * vx + vy * vy)
-    if speed > max_speed[p]:
-        s = max_speed[p] / speed
-        vx *= s
-        vy *= s
-    out[p, 0] = vx
-    out[p, 1] = vy
+                fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa,
+                                        h)
+                # Most agents have no wall within reach: skip the wall work.
+                near_wall = wall_start[p] < wall_start[p + 1]
+                if near_wall:
+                    wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
+                                           chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain,
+                                           wall_start[p], wall_start[p + 1], wall_chain, wall_segment, k_body,
+                                           kappa, h)
+                    fx += wx
+                    fy += wy
+                vx = v[p, 0] + (social[p, 0] + fx) * h
+                vy = v[p, 1] + (social[p, 1] + fy) * h
+                speed = math.sqrt(vx * vx + vy * vy)
+                if speed > max_speed[p]:
+                    s = max_speed[p] / speed
+                    vx *= s
+                    vy *= s
+                px = x[p, 0] + vx * h
+                py = x[p, 1] + vy * h
+                if hold and near_wall:
+                    px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
+                                           shape_of_chain, shape_bbox, shape_solid, wall_start[p],
+                                           wall_start[p + 1], wall_chain, wall_segment)
+                x_new[p, 0] = px
+                x_new[p, 1] = py
+                v_new[p, 0] = vx
+                v_new[p, 1] = vy
 
 
 @njit(cache=True, inline="always")
@@ -515,7 +446,6 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     the step) plus contact, in sub-steps of at most ``params.contact_dt``, with walls that hold if asked;
     ``near`` is the step's `near_field`."""
     n = len(state)
-    bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # the pair lists exist (`near_field`)
     n_sub = max(1, int(math.ceil(dt / params.contact_dt - 1e-9)))
     h = dt / n_sub
     max_speed = params.max_speed_factor * state.desired_speed
@@ -543,9 +473,7 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
                                  radius, np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
                                  shift, shifted,
                                  *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
-                                 params.body_friction, h, n_sub, params.walls_hold,
-                                 _HARD_PASSES if params.hard_bodies and bodies else 0, chunks(n),
-                                 out_pos, out_vel)
+                                 params.body_friction, h, n_sub, params.walls_hold, chunks(n), out_pos, out_vel)
     return state.evolved(positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 

@@ -88,11 +88,6 @@ class Params:
     body_friction: float = 0.0  # 1/(m s), κ of the sliding friction κ g Δv_t t per unit mass
     contact_dt: float = 0.01  # s, the longest contact sub-step (see sfm._contact)
     walls_hold: bool = False  # no step moves a centre across an obstacle boundary
-    # Bodies that do not squeeze: in each contact sub-step, three passes in which each of two listed bodies
-    # removes half of what their velocities would close of the free gap beyond gap / h, or of an overlap (the
-    # spring still pushes overlaps apart). Read only with bodies. Off in the crowd preset until its sweeps are
-    # rerun with it (docs/verification.md, "What is not done yet").
-    hard_bodies: bool = False
     side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
     arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
     # Speed-headway rule: desired speed at most (s - headway_gap) / headway_time, s the distance to the nearest
@@ -148,9 +143,8 @@ class Params:
         if self.delta not in ("current", "predicted"):
             raise ValueError(f"Params.delta must be 'current' or 'predicted', got {self.delta!r}")
 
-        for name in ("walls_hold", "hard_bodies"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"Params.{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.walls_hold, bool):
+            raise ValueError(f"Params.walls_hold must be a bool, got {self.walls_hold!r}")
         if not 0.0 <= self.rear_push <= 1.0:
             raise ValueError(f"Params.rear_push must be in [0, 1], got {self.rear_push!r}")
         if not 0.0 < self.yield_cone < math.pi / 2:

@@ -440,18 +440,3 @@ def test_the_near_window_holds_every_yielding_neighbour_when_yielding_is_slower_
     grid = _contact.near_field(state, params, params.dt)
     assert np.array_equal(whole.speed_cap, grid.speed_cap)
     assert np.isfinite(whole.speed_cap[1])  # the third agent does cap the second
-
-
-@pytest.mark.parametrize("dt", [0.01, 0.05, 0.1])
-def test_hard_bodies_keep_two_bodies_apart_where_nobody_is_crushed(dt: float) -> None:
-    """Issue 25, item 2 (`Params.hard_bodies`, off in the preset for now): a walker stopping behind a standing
-    person in a corridor too narrow to pass, and 15 against 15 in a 4 m corridor, keep every pair of 0.2 m
-    bodies at least 0.4 m - 1 cm apart; with the spring alone they press 2-4 cm into each other. A waiting
-    person bumped by the others is not shoved (RiMEA 5 still passes: nobody sets off before its time)."""
-    from sfm.verification import counterflow, narrow_corridor, premovement
-
-    hard = sfm.Params.crowd(hard_bodies=True)
-    for scenario in (narrow_corridor, counterflow):
-        assert scenario(hard, dt).numbers["closest_m"] >= 0.39
-    assert min(scenario(CROWD, dt).numbers["closest_m"] for scenario in (narrow_corridor, counterflow)) < 0.39
-    assert premovement(hard, dt).passed
