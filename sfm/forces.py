@@ -257,10 +257,10 @@ def _agent_terms(positions: np.ndarray, velocities: np.ndarray, kinds: np.ndarra
     largest = largest_world(worlds, n)
     person_cutoff, robot_cutoff = params.cutoffs
     if neighbor_search == "grid" and largest > _SMALL_SCENE:
-        # Without robots every neighbour is a person: the grid of the person cut-off.
-        robots_here = _validate.extremes(kinds)[1] > 0
-        grid = CellGrid.build(positions, max(person_cutoff, robot_cutoff) if robots_here else person_cutoff,
-                              worlds=worlds)
+        reach = max(person_cutoff, robot_cutoff)
+        if person_cutoff < robot_cutoff and _validate.extremes(kinds)[1] == 0:
+            reach = person_cutoff  # without robots every neighbour is a person
+        grid = CellGrid.build(positions, reach, worlds=worlds)
     else:
         grid = CellGrid.all_pairs(n, worlds)
     xs, ys, vxs, vys, kinds_s, robots = _sorted_inputs(positions, velocities, kinds, grid.order)

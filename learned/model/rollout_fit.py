@@ -111,9 +111,7 @@ def choose_contact(data: FitData, params: RolloutParams,
         trial = replace(params, body_stiffness=k, contact_dt=h)
         scores.append({"body_stiffness": k, "contact_dt": h, "substeps": round(trial.dt / trial.integrator_step),
                        **data.score(trial)})
-    best_objective = min(s["objective"] for s in scores)
-    best = min((s for s in scores if s["objective"] <= best_objective + CONTACT_TIE),
-               key=lambda s: (s["substeps"], s["objective"]))
+    best = _cheapest(scores, key=lambda s: (s["substeps"], s["objective"]))
     return replace(params, body_stiffness=best["body_stiffness"], contact_dt=best["contact_dt"]), scores
 
 
@@ -122,9 +120,14 @@ def choose_cutoff(data: FitData, params: RolloutParams,
     """The person cut-off of ``choices`` (m) that scores best on ``data`` (validation windows), the shortest one
     where the objectives are within `CONTACT_TIE`; and every choice's score."""
     scores = [{"person_cutoff": c, **data.score(replace(params, person_cutoff=c))} for c in choices]
-    best_objective = min(s["objective"] for s in scores)
-    best = min((s for s in scores if s["objective"] <= best_objective + CONTACT_TIE), key=lambda s: s["person_cutoff"])
+    best = _cheapest(scores, key=lambda s: s["person_cutoff"])
     return replace(params, person_cutoff=best["person_cutoff"]), scores
+
+
+def _cheapest(scores: list[dict], key: Callable[[dict], object]) -> dict:
+    """The score, of those whose objective is within `CONTACT_TIE` of the best, that ``key`` ranks first."""
+    best_objective = min(s["objective"] for s in scores)
+    return min((s for s in scores if s["objective"] <= best_objective + CONTACT_TIE), key=key)
 
 
 def subset(windows: Windows, max_windows: int, rng: np.random.Generator) -> Windows:
