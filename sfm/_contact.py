@@ -193,34 +193,51 @@ def contact_substeps(
         v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa,
-                                        h)
-                # Most agents have no wall within reach: skip the wall work.
-                near_wall = wall_start[p] < wall_start[p + 1]
-                if near_wall:
-                    wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start,
-                                           chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain,
-                                           wall_start[p], wall_start[p + 1], wall_chain, wall_segment, k_body,
-                                           kappa, h)
-                    fx += wx
-                    fy += wy
-                vx = v[p, 0] + (social[p, 0] + fx) * h
-                vy = v[p, 1] + (social[p, 1] + fy) * h
-                speed = math.sqrt(vx * vx + vy * vy)
-                if speed > max_speed[p]:
-                    s = max_speed[p] / speed
-                    vx *= s
-                    vy *= s
-                px = x[p, 0] + vx * h
-                py = x[p, 1] + vy * h
-                if hold and near_wall:
-                    px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed,
-                                           shape_of_chain, shape_bbox, shape_solid, wall_start[p],
-                                           wall_start[p + 1], wall_chain, wall_segment)
-                x_new[p, 0] = px
-                x_new[p, 1] = py
-                v_new[p, 0] = vx
-                v_new[p, 1] = vy
+                vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
+                                      vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
+                                      shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
+                sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox,
+                         shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
+
+
+@njit(cache=True, inline="always")
+def sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, vertices, chain_start,
+                 chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start, wall_chain,
+                 wall_segment, k_body, kappa, h):
+    """Agent p's velocity after one sub-step of the step's social forces, its contacts and its walls, at most its
+    top speed."""
+    fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa, h)
+    # Most agents have no wall within reach: skip the wall work.
+    if wall_start[p] < wall_start[p + 1]:
+        wx, wy = _wall_contact(x[p, 0], x[p, 1], v[p, 0], v[p, 1], radius[p], vertices, chain_start, chain_closed,
+                               shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start[p], wall_start[p + 1],
+                               wall_chain, wall_segment, k_body, kappa, h)
+        fx += wx
+        fy += wy
+    vx = v[p, 0] + (social[p, 0] + fx) * h
+    vy = v[p, 1] + (social[p, 1] + fy) * h
+    speed = math.sqrt(vx * vx + vy * vy)
+    if speed > max_speed[p]:
+        s = max_speed[p] / speed
+        vx *= s
+        vy *= s
+    return vx, vy
+
+
+@njit(cache=True, inline="always")
+def sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
+             wall_start, wall_chain, wall_segment, h, x_new, v_new):
+    """Agent p moved by one sub-step at velocity (vx, vy), stopped before any wall it would cross (``hold``),
+    into row p of ``x_new`` and ``v_new``."""
+    px = x[p, 0] + vx * h
+    py = x[p, 1] + vy * h
+    if hold and wall_start[p] < wall_start[p + 1]:
+        px, py, vx, vy = _hold(x[p, 0], x[p, 1], px, py, vx, vy, vertices, chain_start, chain_closed, shape_of_chain,
+                               shape_bbox, shape_solid, wall_start[p], wall_start[p + 1], wall_chain, wall_segment)
+    x_new[p, 0] = px
+    x_new[p, 1] = py
+    v_new[p, 0] = vx
+    v_new[p, 1] = vy
 
 
 @njit(cache=True, inline="always")
@@ -469,11 +486,15 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     if n:
         shifted = near.contact_shift is not None
         shift = near.contact_shift if shifted else np.zeros((0, 2))
-        serial(contact_substeps)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social),
-                                 radius, np.ascontiguousarray(max_speed), near.contact_start, near.contact_items,
-                                 shift, shifted,
-                                 *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
-                                 params.body_friction, h, n_sub, params.walls_hold, chunks(n), out_pos, out_vel)
+        kernel = contact_substeps
+        if params.hard_bodies and (params.body_stiffness > 0.0 or params.body_friction > 0.0):
+            from sfm._hard_bodies import hard_substeps  # imports this module
+
+            kernel = hard_substeps
+        serial(kernel)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
+                       np.ascontiguousarray(max_speed), near.contact_start, near.contact_items, shift, shifted,
+                       *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
+                       params.body_friction, h, n_sub, params.walls_hold, chunks(n), out_pos, out_vel)
     return state.evolved(positions=out_pos, velocities=out_vel, time=state.time + dt)
 
 

@@ -88,6 +88,10 @@ class Params:
     body_friction: float = 0.0  # 1/(m s), κ of the sliding friction κ g Δv_t t per unit mass
     contact_dt: float = 0.01  # s, the longest contact sub-step (see sfm._contact)
     walls_hold: bool = False  # no step moves a centre across an obstacle boundary
+    # Bodies that do not squeeze (sfm._hard_bodies): in each contact sub-step, of every pair of listed bodies whose
+    # velocities would close more than their free gap, each removes half the excess (three passes, each agent
+    # then kept to its top speed); the spring still pushes overlaps apart. Read only with bodies (k or κ set).
+    hard_bodies: bool = False
     side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
     arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
     # Speed-headway rule: desired speed at most (s - headway_gap) / headway_time, s the distance to the nearest
@@ -143,8 +147,9 @@ class Params:
         if self.delta not in ("current", "predicted"):
             raise ValueError(f"Params.delta must be 'current' or 'predicted', got {self.delta!r}")
 
-        if not isinstance(self.walls_hold, bool):
-            raise ValueError(f"Params.walls_hold must be a bool, got {self.walls_hold!r}")
+        for name in ("walls_hold", "hard_bodies"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Params.{name} must be a bool, got {getattr(self, name)!r}")
         if not 0.0 <= self.rear_push <= 1.0:
             raise ValueError(f"Params.rear_push must be in [0, 1], got {self.rear_push!r}")
         if not 0.0 < self.yield_cone < math.pi / 2:
@@ -165,6 +170,9 @@ class Params:
           against other agents and walls: k = 1.2e5 kg/s² and κ = 2.4e5 kg/(m s) of Helbing, Farkas & Vicsek
           2000 for 80 kg, i.e. 1500 s⁻² and 3000 1/(m s) per unit mass. Integrated in sub-steps of at most
           ``contact_dt`` = 0.01 s (`sfm._contact`: stable at dt = 0.05 and 0.1 s).
+        * Bodies that do not squeeze (``hard_bodies``): within each sub-step, no pair of bodies closes more than
+          its free gap (each removes half the excess; `sfm._hard_bodies`), so two 0.2 m bodies stay 0.4 m
+          apart where nobody is crushed; the spring alone let them press 2-4 cm into each other.
         * Walls that hold (``walls_hold``): no sub-step moves a centre across an obstacle boundary.
         * Side preference: agent forces turned 10° counter-clockwise, so that an exactly aligned encounter
           (a walker behind a slower one, two people head on) resolves to the walker's right instead of a
@@ -196,7 +204,7 @@ class Params:
         built of pieces pushes as one. Keyword arguments override any field.
         """
         preset = dict(body_radius=0.2, body_stiffness=1500.0, body_friction=3000.0, contact_dt=0.01,
-                      walls_hold=True, side_preference=math.radians(10.0), arrival_radius=0.5, headway_time=0.3,
+                      walls_hold=True, hard_bodies=True, side_preference=math.radians(10.0), arrival_radius=0.5, headway_time=0.3,
                       headway_gap=0.3, rear_push=0.6, max_speed_factor=1.0, yield_time=0.2, yield_cone=0.8,
                       group_gaze=4.0, group_attraction=3.0, group_repulsion=1.0,
                       group_repulsion_distance=0.8, group_vision=math.pi / 2)

@@ -98,12 +98,14 @@ def standing_person(params: Params, dt: float = DT, seed: int = 0) -> Check:
 
 
 def narrow_corridor(params: Params, dt: float = DT, seed: int = 0) -> Check:
-    """A standing person in a 0.7 m corridor (two bodies need 0.8 m): the walker behind never passes."""
+    """A standing person in a 0.7 m corridor (two bodies need 0.8 m): the walker behind never passes, i.e. its
+    centre never comes level with the person's along the corridor. (Not "stays 0.3 m behind along x": two
+    bodies 0.4 m apart, each up to 0.15 m off the axis, can stand 0.27 m apart along x without passing.)"""
     walls = wall_obstacles([(-5, -0.35), (20, -0.35)], [(-5, 0.35), (20, 0.35)])
     state = State.create([[0.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [3.0, 0.0]], params=params)
     _, traj = simulate(state, 15.0, dt, walls, params)
     closest = closest_approach(traj)
-    behind = bool((traj[:, 0, 0] < traj[:, 1, 0] - MIN_GAP).all())
+    behind = bool((traj[:, 0, 0] < traj[:, 1, 0]).all())
     inside = bool(np.abs(traj[:, :, 1]).max() < 0.35)
     return Check("standing person, 0.7 m corridor", closest >= MIN_GAP and behind and inside,
                  "never passes, closest >= 0.3 m, stays inside", {"closest_m": closest, "passed": not behind}, traj)

@@ -440,3 +440,35 @@ def test_the_near_window_holds_every_yielding_neighbour_when_yielding_is_slower_
     grid = _contact.near_field(state, params, params.dt)
     assert np.array_equal(whole.speed_cap, grid.speed_cap)
     assert np.isfinite(whole.speed_cap[1])  # the third agent does cap the second
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.05, 0.1])
+def test_bodies_stay_apart_where_nobody_is_crushed(dt: float) -> None:
+    """Issue 25, item 2 (`Params.hard_bodies`, on in the preset): a walker stopping behind a standing person in a
+    corridor too narrow to pass, and 15 against 15 in a 4 m corridor, keep every pair of 0.2 m bodies at least
+    0.4 m - 1 cm apart; the spring alone lets them press 2-4 cm into each other. A waiting person bumped by the
+    others is not shoved (RiMEA 5 still passes: nobody sets off before its time)."""
+    from sfm.verification import counterflow, narrow_corridor, premovement
+
+    spring = replace(CROWD, hard_bodies=False)
+    for scenario in (narrow_corridor, counterflow):
+        check = scenario(CROWD, dt)
+        assert check.passed and check.numbers["closest_m"] >= 0.39, check.line()
+    assert min(scenario(spring, dt).numbers["closest_m"] for scenario in (narrow_corridor, counterflow)) < 0.39
+    assert premovement(CROWD, dt).passed
+
+
+def test_hard_bodies_do_not_depend_on_the_thread_count() -> None:
+    """The hard-body passes are Jacobi passes (each agent reads the previous pass of everyone, writes its own row):
+    one and two threads give the same crowd bit for bit."""
+    rng = np.random.default_rng(3)
+    pos = np.stack(np.meshgrid(np.arange(25) * 0.42, np.arange(24) * 0.42), -1).reshape(-1, 2)
+    pos += rng.uniform(-0.01, 0.01, pos.shape)  # 600 people, 2 cm apart: every body touches its neighbours
+    state = sfm.State.create(pos, pos[::-1].copy(), params=CROWD)
+    runs = []
+    for threads in (1, 2):
+        s = state
+        for _ in range(10):
+            s = sfm.step(s, 0.1, params=CROWD, threads=threads)
+        runs.append(s.positions)
+    np.testing.assert_array_equal(runs[0], runs[1])

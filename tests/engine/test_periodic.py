@@ -143,3 +143,23 @@ def test_bad_periodic_worlds_are_refused():
     routed = state.with_routes(sfm.Routes.of({0: [[3.0, 0.0], [5.0, 0.0]]}))
     with pytest.raises(ValueError, match="routed"):
         sfm.step(routed, periodic=sfm.Periodic(x=(0.0, 20.0)))
+
+
+def test_hard_bodies_hold_across_the_seam() -> None:
+    """Two people walking at each other across the seam of a 14 m ring, slightly offset: with hard bodies
+    (`Params.hard_bodies`, the crowd preset's) their centres, measured across the seam, never come closer than
+    0.4 m - 1 cm; with the spring alone they do (the image's shift enters the hard-body passes as it does the
+    contact)."""
+    ring = sfm.Periodic(x=(0.0, 14.0))
+    closest = {}
+    for hard in (False, True):
+        params = sfm.Params.crowd(hard_bodies=hard, headway_time=0.0, yield_time=0.0)
+        state = sfm.State.create([[12.0, 0.0], [2.0, 0.05]], [[26.0, 0.0], [-12.0, 0.05]], params=params,
+                                 desired_speed=1.3)
+        best = np.inf
+        for _ in range(120):
+            state = sfm.step(state, 0.05, params=params, periodic=ring)
+            dx = (state.positions[1, 0] - state.positions[0, 0] + 7.0) % 14.0 - 7.0
+            best = min(best, float(np.hypot(dx, state.positions[1, 1] - state.positions[0, 1])))
+        closest[hard] = best
+    assert closest[True] >= 0.39 and closest[False] < 0.39, closest
