@@ -131,15 +131,16 @@ def picture(results: dict, rooms, widths, out: Path) -> None:
     plt.close(fig)
 
 
-def _grid_row(overrides: dict) -> str:
+def _grid_row(job: tuple) -> str:
     import sfm
     from sfm.verification import corridor_speed, door_room, weidmann
 
+    overrides, agents, seed = job
     params = sfm.Params.crowd(**overrides)
     dens = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
     v = np.array([corridor_speed(r, params, 0.05) for r in dens])
     rms = float(np.sqrt(np.mean((v - weidmann(dens)) ** 2)))
-    flows = [door_room(params, 0.05, room=room, agents=n)["flow"] for n in (100, 200)
+    flows = [door_room(params, 0.05, seed, room=room, agents=n)["flow"] for n in agents
              for room in ("square", "corner", "wide", "deep")]
     return (" | ".join(f"{x:g}" for x in overrides.values()) + f" | {rms:.3f} | " + " ".join(f"{x:.2f}" for x in v)
             + " | " + " ".join(f"{x:.2f}" for x in flows) + f" | {min(flows):.2f}-{max(flows):.2f} |")
@@ -148,18 +149,20 @@ def _grid_row(overrides: dict) -> str:
 HEADWAY_GRID = {"headway_gap": (0.3, 0.4, 0.45, 0.5), "headway_time": (0.2, 0.3, 0.4)}
 
 
-def grid(axes: dict, out: Path, workers: int, name: str) -> str:
+def grid(axes: dict, out: Path, workers: int, name: str, agents=(100, 200), seed: int = 0) -> str:
     """Every combination of the `sfm.Params.crowd` overrides in ``axes`` (``{field: values}``) against the
-    fundamental diagram and the 1 m door; writes ``{name}.md``."""
-    jobs = [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
+    fundamental diagram and the 1 m door (the four closed rooms with each of ``agents``, start positions of
+    ``seed``); writes ``{name}.md``."""
+    jobs = [(dict(zip(axes, values)), tuple(agents), seed) for values in itertools.product(*axes.values())]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(_grid_row, jobs))
     command = ("--headway-grid" if axes == HEADWAY_GRID else
                "--grid " + " ".join(f"{k}={','.join(f'{v:g}' for v in vs)}" for k, vs in axes.items()))
+    command += f" --grid-agents {' '.join(map(str, agents))} --seed {seed}"
     text = (f"The crowd preset (`sfm.Params.crowd()`) with {', '.join(f'`{k}`' for k in axes)} varied, against the "
             "fundamental diagram (periodic corridor, dt 0.05 s) and the 1 m door (dt 0.05 s; square, corner, "
-            f"wide, deep rooms with 100 then 200 people). Machine: {machine()}. Command: "
-            f"`python -m bench.door_flow {command}`.\n\n"
+            f"wide, deep rooms with {', then '.join(map(str, agents))} people; seed {seed}). Machine: {machine()}. "
+            f"Command: `python -m bench.door_flow {command}`.\n\n"
             "| " + " | ".join(axes) + " | FD RMS m/s | FD speeds at 0.5-3 P/m² | door flows | door range |\n|"
             + "---:|" * len(axes) + "---:|---|---|---|\n" + "\n".join("| " + r for r in rows) + "\n")
     (out / f"{name}.md").write_text(text, encoding="utf-8")
@@ -175,17 +178,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-jupedsim", action="store_true", help="ours only")
     parser.add_argument("--headway-grid", action="store_true", help="the headway rule's grid instead of the sweep")
     parser.add_argument("--grid", nargs="+", metavar="FIELD=V1,V2", help="a grid of Params.crowd overrides instead")
+    parser.add_argument("--grid-agents", type=int, nargs="+", default=[100, 200],
+                        help="the grid's crowd sizes (default 100 200)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="the start positions' seed (default 0)")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.headway_grid:
-        print(grid(HEADWAY_GRID, args.out, args.workers, "headway_grid"))
+        print(grid(HEADWAY_GRID, args.out, args.workers, "headway_grid", args.grid_agents, args.seed))
         return
     if args.grid:
         axes = {k: tuple(float(v) for v in vs.split(",")) for k, vs in (a.split("=", 1) for a in args.grid)}
-        print(grid(axes, args.out, args.workers, "grid_" + "_".join(axes)))
+        print(grid(axes, args.out, args.workers, "grid_" + "_".join(axes), args.grid_agents, args.seed))
         return
     results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers, args.seed)
     (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")

@@ -167,8 +167,9 @@ def counterflow(params: Params, dt: float = DT, seed: int = 0) -> Check:
 
 def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0, agents: int = 100,
                seconds: float = 90.0) -> Check:
-    """``agents`` people through a door of ``width`` m in a thin wall: the specific flow between the 10th and
-    the 70th passage, closest approach and wall crossings."""
+    """``agents`` people through a door of ``width`` m in a thin wall: the specific flow between the passages at
+    10 % and 70 % of the crowd (`specific_flow`: for 100 people the 10th and the 70th), closest approach and wall
+    crossings."""
     rng = np.random.default_rng(seed)
     pos = place(rng, agents, -5, 5, -12, -0.5)
     h = width / 2
@@ -179,8 +180,7 @@ def bottleneck(params: Params, dt: float = DT, seed: int = 0, width: float = 1.0
     through = traj[:, :, 1] > 0
     first = np.where(through.any(0), through.argmax(0), -1) * dt
     times = np.sort(first[first >= 0])
-    lo, hi = 10, min(70, len(times) - 1)
-    flow = (hi - lo) / (times[hi] - times[lo]) / width if hi > lo else 0.0
+    flow = specific_flow(times, agents, width)
     crossed = crossings(traj, 0.0, gap=(-h, h))
     ok = FLOW_RANGE[0] <= flow <= FLOW_RANGE[1] and crossed == 0 and (dt != DT or closest >= MIN_GAP)
     return Check(f"bottleneck {width:g} m", ok, "1.3-1.9 P/(m s), no wall crossed, closest >= 0.3 m at dt 0.05",
