@@ -41,8 +41,8 @@ def _ours(job: tuple) -> tuple:
     import sfm
     from sfm.verification import bottleneck, door_room
 
-    (room, width, agents, dt), seed = job
-    params = sfm.Params.crowd()
+    (room, width, agents, dt), seed, overrides = job
+    params = sfm.Params.crowd(**overrides)
     if room == "open":
         check = bottleneck(params, dt, seed, width, agents=agents, seconds=300.0)
         return job[0], {"flow": check.numbers["flow"], "through": check.numbers["through"]}
@@ -58,13 +58,15 @@ def _jupedsim(job: tuple) -> tuple:
     return job[0], {"flow": out["flow"], "through": out["through"]}
 
 
-def sweep(rooms, widths, agents, dts, jupedsim: bool, workers: int, seed: int = 0) -> dict:
+def sweep(rooms, widths, agents, dts, jupedsim: bool, workers: int, seed: int = 0, overrides: dict | None = None
+          ) -> dict:
     jobs = list(itertools.product(rooms, widths, agents, dts))
     jobs.sort(key=lambda j: -j[2] / j[3])  # the longest first: the two processes end together
-    results: dict = {"seed": seed, "ours": {}, "jupedsim": {}}
+    overrides = overrides or {}
+    results: dict = {"seed": seed, "overrides": overrides, "ours": {}, "jupedsim": {}}
     t0 = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
-        for k, (job, out) in enumerate(pool.map(_ours, [(j, seed) for j in jobs]), 1):
+        for k, (job, out) in enumerate(pool.map(_ours, [(j, seed, overrides) for j in jobs]), 1):
             results["ours"][json.dumps(job)] = out
             print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] ours {job}: {out['flow']:.2f}", flush=True)
         if jupedsim:
@@ -99,7 +101,9 @@ def table(results: dict, rooms, widths, agents, dts) -> str:
         lines.append(f"| {room} (JuPedSim CFSM) | {n} | 0.01 | " + " | ".join(cells) + " |")
     one = [v["flow"] for k, v in ours.items() if k[1] == 1.0]
     share = np.mean([BAND[0] <= f <= BAND[1] for f in one]) if one else float("nan")
-    return (f"Specific flow, P/(m s), ours with `sfm.Params.crowd()`; **bold**: outside the literature's "
+    overrides = results.get("overrides") or {}
+    preset = "sfm.Params.crowd(" + ", ".join(f"{k}={v:g}" for k, v in overrides.items()) + ")"
+    return (f"Specific flow, P/(m s), ours with `{preset}`; **bold**: outside the literature's "
             f"{BAND[0]}-{BAND[1]}. Machine: {machine()}. Command: `python -m bench.door_flow` "
             f"({results['seconds']:.0f} s; seed {results.get('seed', 0)}).\n\n" + "\n".join(lines) +
             f"\n\n1 m door: {100 * share:.0f} % of {len(one)} runs of ours inside the band.\n")
@@ -180,6 +184,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--grid", nargs="+", metavar="FIELD=V1,V2", help="a grid of Params.crowd overrides instead")
     parser.add_argument("--grid-agents", type=int, nargs="+", default=[100, 200],
                         help="the grid's crowd sizes (default 100 200)")
+    parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=V",
+                        help="the sweep with these Params.crowd overrides (default none: the preset)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="the start positions' seed (default 0)")
     parser.add_argument("--out", type=Path, default=OUT)
@@ -192,7 +198,9 @@ def main(argv: list[str] | None = None) -> None:
         axes = {k: tuple(float(v) for v in vs.split(",")) for k, vs in (a.split("=", 1) for a in args.grid)}
         print(grid(axes, args.out, args.workers, "grid_" + "_".join(axes), args.grid_agents, args.seed))
         return
-    results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers, args.seed)
+    overrides = {k: float(v) for k, v in (a.split("=", 1) for a in args.set)}
+    results = sweep(args.rooms, args.widths, args.agents, args.dts, not args.no_jupedsim, args.workers, args.seed,
+                    overrides)
     (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     text = table(results, args.rooms, args.widths, args.agents, args.dts)
     (args.out / "table.md").write_text(text, encoding="utf-8")

@@ -42,41 +42,51 @@ def hard_substeps(pos, vel, social, radius, max_speed, nbr_start, nbr_items, nbr
     """`sfm._contact.contact_substeps` (the same arguments, in the same order) with the speculative contact of
     this module between each sub-step's velocity update and its move."""
     n = pos.shape[0]
-    x = pos.copy()
-    v = vel.copy()
-    cur = np.empty_like(vel)  # each pass reads one and writes the other
-    nxt = np.empty_like(vel)
+    # Sub-steps alternate between two buffers as in `contact_substeps`; the passes between two more.
+    spare_x = np.empty_like(pos)
+    spare_v = np.empty_like(vel)
+    first = np.empty_like(vel)
+    second = np.empty_like(vel)
+    changed = np.zeros(n_chunks, np.bool_)
     per_chunk = (n + n_chunks - 1) // n_chunks
-    for _ in range(n_sub):
+    for sub in range(n_sub):
+        x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
+        v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
+        x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
+        v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
                                       vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
                                       shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
-                cur[p, 0] = vx
-                cur[p, 1] = vy
-        for k in range(HARD_PASSES):
-            read = cur if k % 2 == 0 else nxt
-            write = nxt if k % 2 == 0 else cur
+                first[p, 0] = vx
+                first[p, 1] = vy
+        read = first
+        write = second
+        for _ in range(HARD_PASSES):
+            changed[:] = False
             for chunk in prange(n_chunks):
                 for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                    _no_closing(p, x, read, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h, write)
-        last = nxt if HARD_PASSES % 2 == 1 else cur
+                    if _no_closing(p, x, read, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h,
+                                   write):
+                        changed[chunk] = True
+            read, write = write, read
+            if not changed.any():
+                break  # a pass that changed nobody: every further pass would repeat it exactly
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                sub_move(p, x, last[p, 0], last[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
-                         shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, out_pos, out_vel)
-        x[:] = out_pos
-        v[:] = out_vel
+                sub_move(p, x, read[p, 0], read[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
+                         shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
 
 
 @njit(cache=True, inline="always")
 def _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h, out):
     """One pass for agent p: of every listed pair whose velocities ``cur`` would close its free gap by more than
     the gap within the sub-step (an overlap: at all), p removes half the excess, then keeps to its top speed;
-    into row p of ``out``."""
+    into row p of ``out``. Returns whether p's row differs from ``cur``'s."""
     vx = cur[p, 0]
     vy = cur[p, 1]
+    moved = False
     for it in range(nbr_start[p], nbr_start[p + 1]):
         q = nbr_items[it]
         ex = x[p, 0] - x[q, 0]
@@ -94,10 +104,13 @@ def _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, s
         if excess > 0.0:
             vx += 0.5 * excess * nx_
             vy += 0.5 * excess * ny_
+            moved = True
     speed = math.sqrt(vx * vx + vy * vy)
     if speed > max_speed[p]:
         s = max_speed[p] / speed
         vx *= s
         vy *= s
+        moved = True
     out[p, 0] = vx
     out[p, 1] = vy
+    return moved

@@ -180,19 +180,19 @@ class Params:
           right-hand side"). Deterministic.
         * Arrival: within 0.5 m of its goal an agent's desired speed falls linearly to zero (Reynolds 1999's
           "arrival" steering), so that agents stop on their goals instead of circling them.
-        * Speed and headway: desired speed at most (s − 0.3 m) / 0.2 s, s the distance to the nearest agent
+        * Speed and headway: desired speed at most (s − 0.3 m) / 0.3 s, s the distance to the nearest agent
           in the lane ahead (the form of Seyfried et al. 2005, d = a + T v; T and a chosen on Weidmann's
           fundamental diagram and the 1 m door, docs/verification.md). Two agents facing each other do not wait for each other.
         * Yielding: desired speed at most g / 0.2 s, g the free gap to the nearest body within 0.8 rad (46°)
           of the walking direction that does not walk at this one: people who touch the one ahead stop
           pressing into it (``yield_time``, ``yield_cone``).
-        * Field of view (``rear_push`` = 0.7): with the direction to the goal as the heading, the neighbours
+        * Field of view (``rear_push`` = 0.65): with the direction to the goal as the heading, the neighbours
           ahead share the first approach among those ahead (SPEC 2.3's t_p over what one sees), and of a
-          neighbour behind only 70 % of the push along the heading acts: the crowd behind a door does not
+          neighbour behind only 65 % of the push along the heading acts: the crowd behind a door does not
           drive the people at its front through it (Helbing & Molnár 1995 weigh what is outside the field of
           view by c = 0.5). `compute_forces` keeps SPEC 2.3's sum: the SoFGAN features are unchanged.
         * Top speed = the desired speed (``max_speed_factor`` 1.0, SPEC 2.5's default is 1.3): nobody is
-          pushed past it. 0.7, 0.2 s, 1.0 and the yielding are chosen on the fundamental diagram and the 1 m
+          pushed past it. 0.65, 1.0 and the yielding are chosen on the fundamental diagram and the 1 m
           door of four rooms together (docs/verification.md, "Door flow"; with hard bodies: 2026-12-25).
         * Groups (Moussaïd et al. 2010), for the agents a state puts in groups (`State.groups`; nobody else
           feels them): a member whose head must turn beyond the vision field (±90°) to see the rest of its
@@ -205,7 +205,7 @@ class Params:
         """
         preset = dict(body_radius=0.2, body_stiffness=1500.0, body_friction=3000.0, contact_dt=0.01,
                       walls_hold=True, hard_bodies=True, side_preference=math.radians(10.0), arrival_radius=0.5,
-                      headway_time=0.2, headway_gap=0.3, rear_push=0.7, max_speed_factor=1.0, yield_time=0.2,
+                      headway_time=0.3, headway_gap=0.3, rear_push=0.65, max_speed_factor=1.0, yield_time=0.2,
                       yield_cone=0.8,
                       group_gaze=4.0, group_attraction=3.0, group_repulsion=1.0,
                       group_repulsion_distance=0.8, group_vision=math.pi / 2)
