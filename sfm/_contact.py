@@ -19,6 +19,19 @@ that hold.
   speed-headway rule of the preset). Walls likewise: one list per step of each agent's boundary segments
   within ``r_p + v_p dt`` by box (`wall_lists`); far from walls it is empty, and a sub-step there does no
   wall work at all.
+* **Hard bodies** (`Params.hard_bodies`, on in the crowd preset; `hard_substeps`): the spring alone lets a body
+  press in until its force balances the social forces behind it, 2-4 cm between two 0.2 m bodies where nobody
+  is crushed. A speculative contact (as in game physics engines) removes, after each sub-step's velocity
+  update and before its move, the part of a pair's approach that would close more than its free gap within
+  the sub-step: with n from q to p and ``gap = max(d − r_p − r_q, 0)``, the closing speed ``−(v_p − v_q) · n``
+  may be at most ``gap / h`` (an overlapping pair may not close at all; the spring still pushes it apart).
+  Each body removes half the excess along n (the momentum-conserving share of two equal bodies, so a walker
+  does not shove a waiting person away at its closing speed), then is scaled back to its top speed; a
+  waiting person (top speed 0) takes none of it, and the walker removes the rest in the next pass.
+  `HARD_PASSES` Jacobi passes per sub-step, each reading everyone's previous pass (one pass left counter-flow
+  pairs 1-2 cm inside 0.4 m: a correction against one neighbour opens another); a pass that changes nobody
+  ends them early. A kernel of its own, not a branch in `contact_substeps`: the branch and its buffers made
+  the spring's kernel, which the predictor's rollout runs, about twice as slow.
 * **Walls that hold**: each sub-step's displacement is tested against every boundary segment near the
   agent. If it would cross one, the agent stops just before the first crossing (1 µm along the path, on
   the side it came from), and its velocity loses its component into the segment. No centre ever ends a
@@ -46,6 +59,7 @@ _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity remo
 _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
 _NEAR_ALL_PAIRS = 16  # agents in a world up to which `near_field` scans all pairs instead of building a grid
 _SLOTS = 8  # contacts per agent `near_scan` keeps from its scan (more: that agent is scanned again)
+HARD_PASSES = 3  # hard bodies' passes per sub-step (one pass: counter-flow pairs 1-2 cm inside 0.4 m; three: 0.399 m)
 
 
 @njit(cache=True, parallel=True)
@@ -198,6 +212,87 @@ def contact_substeps(
                                       shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
                 sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox,
                          shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
+
+
+@njit(cache=True, parallel=True)
+def hard_substeps(pos, vel, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, vertices,
+                  chain_start, chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start,
+                  wall_chain, wall_segment, k_body, kappa, h, n_sub, hold, n_chunks, out_pos, out_vel):
+    """`contact_substeps` (the same arguments, in the same order) with the hard bodies' passes (`_no_closing`,
+    the module's "Hard bodies") between each sub-step's velocity update and its move."""
+    n = pos.shape[0]
+    # Sub-steps alternate between two buffers as in `contact_substeps`; the passes between two more.
+    spare_x = np.empty_like(pos)
+    spare_v = np.empty_like(vel)
+    first = np.empty_like(vel)
+    second = np.empty_like(vel)
+    changed = np.zeros(n_chunks, np.bool_)
+    per_chunk = (n + n_chunks - 1) // n_chunks
+    for sub in range(n_sub):
+        x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
+        v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
+        x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
+        v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
+        for chunk in prange(n_chunks):
+            for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+                vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
+                                      vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
+                                      shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
+                first[p, 0] = vx
+                first[p, 1] = vy
+        read = first
+        write = second
+        for _ in range(HARD_PASSES):
+            changed[:] = False
+            for chunk in prange(n_chunks):
+                for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+                    if _no_closing(p, x, read, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h,
+                                   write):
+                        changed[chunk] = True
+            read, write = write, read
+            if not changed.any():
+                break  # a pass that changed nobody: every further pass would repeat it exactly
+        for chunk in prange(n_chunks):
+            for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
+                sub_move(p, x, read[p, 0], read[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
+                         shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
+
+
+@njit(cache=True, inline="always")
+def _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, h, out):
+    """One pass for agent p: of every listed pair whose velocities ``cur`` would close its free gap by more than
+    the gap within the sub-step (an overlap: at all), p removes half the excess, then keeps to its top speed;
+    into row p of ``out``. Returns whether p's row differs from ``cur``'s."""
+    vx = cur[p, 0]
+    vy = cur[p, 1]
+    moved = False
+    for it in range(nbr_start[p], nbr_start[p + 1]):
+        q = nbr_items[it]
+        ex = x[p, 0] - x[q, 0]
+        ey = x[p, 1] - x[q, 1]
+        if shifted:  # q's image across the seam (`sfm._contact._agent_contact`)
+            ex -= nbr_shift[it, 0]
+            ey -= nbr_shift[it, 1]
+        d = math.sqrt(ex * ex + ey * ey)
+        if d < _COINCIDENT:
+            continue  # no direction: the spring separates them
+        nx_ = ex / d
+        ny_ = ey / d
+        gap = max(d - radius[p] - radius[q], 0.0)
+        excess = -((cur[p, 0] - cur[q, 0]) * nx_ + (cur[p, 1] - cur[q, 1]) * ny_) - gap / h
+        if excess > 0.0:
+            vx += 0.5 * excess * nx_
+            vy += 0.5 * excess * ny_
+            moved = True
+    speed = math.sqrt(vx * vx + vy * vy)
+    if speed > max_speed[p]:
+        s = max_speed[p] / speed
+        vx *= s
+        vy *= s
+        moved = True
+    out[p, 0] = vx
+    out[p, 1] = vy
+    return moved
 
 
 @njit(cache=True, inline="always")
@@ -486,11 +581,8 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     if n:
         shifted = near.contact_shift is not None
         shift = near.contact_shift if shifted else np.zeros((0, 2))
-        kernel = contact_substeps
-        if params.hard_bodies and (params.body_stiffness > 0.0 or params.body_friction > 0.0):
-            from sfm._hard_bodies import hard_substeps  # imports this module
-
-            kernel = hard_substeps
+        hard = params.hard_bodies and (params.body_stiffness > 0.0 or params.body_friction > 0.0)
+        kernel = hard_substeps if hard else contact_substeps
         serial(kernel)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
                        np.ascontiguousarray(max_speed), near.contact_start, near.contact_items, shift, shifted,
                        *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,

@@ -88,9 +88,9 @@ class Params:
     body_friction: float = 0.0  # 1/(m s), κ of the sliding friction κ g Δv_t t per unit mass
     contact_dt: float = 0.01  # s, the longest contact sub-step (see sfm._contact)
     walls_hold: bool = False  # no step moves a centre across an obstacle boundary
-    # Bodies that do not squeeze (sfm._hard_bodies): in each contact sub-step, of every pair of listed bodies whose
-    # velocities would close more than their free gap, each removes half the excess (three passes, each agent
-    # then kept to its top speed); the spring still pushes overlaps apart. Read only with bodies (k or κ set).
+    # Bodies that do not squeeze (sfm._contact, "Hard bodies"): in each contact sub-step, of every pair of listed
+    # bodies whose velocities would close more than their free gap, each removes half the excess (three passes,
+    # each agent then kept to its top speed); the spring still pushes overlaps apart. Read only with bodies.
     hard_bodies: bool = False
     side_preference: float = 0.0  # rad: agent forces turned counter-clockwise by this (evade to the right)
     arrival_radius: float = 0.0  # m: within this of its goal an agent's desired speed falls linearly to 0
@@ -171,7 +171,7 @@ class Params:
           2000 for 80 kg, i.e. 1500 s⁻² and 3000 1/(m s) per unit mass. Integrated in sub-steps of at most
           ``contact_dt`` = 0.01 s (`sfm._contact`: stable at dt = 0.05 and 0.1 s).
         * Bodies that do not squeeze (``hard_bodies``): within each sub-step, no pair of bodies closes more than
-          its free gap (each removes half the excess; `sfm._hard_bodies`), so two 0.2 m bodies stay 0.4 m
+          its free gap (each removes half the excess; `sfm._contact`), so two 0.2 m bodies stay 0.4 m
           apart where nobody is crushed; the spring alone let them press 2-4 cm into each other.
         * Walls that hold (``walls_hold``): no sub-step moves a centre across an obstacle boundary.
         * Side preference: agent forces turned 10° counter-clockwise, so that an exactly aligned encounter
@@ -186,14 +186,14 @@ class Params:
         * Yielding: desired speed at most g / 0.2 s, g the free gap to the nearest body within 0.8 rad (46°)
           of the walking direction that does not walk at this one: people who touch the one ahead stop
           pressing into it (``yield_time``, ``yield_cone``).
-        * Field of view (``rear_push`` = 0.65): with the direction to the goal as the heading, the neighbours
+        * Field of view (``rear_push`` = 0.6): with the direction to the goal as the heading, the neighbours
           ahead share the first approach among those ahead (SPEC 2.3's t_p over what one sees), and of a
-          neighbour behind only 65 % of the push along the heading acts: the crowd behind a door does not
+          neighbour behind only 60 % of the push along the heading acts: the crowd behind a door does not
           drive the people at its front through it (Helbing & Molnár 1995 weigh what is outside the field of
           view by c = 0.5). `compute_forces` keeps SPEC 2.3's sum: the SoFGAN features are unchanged.
         * Top speed = the desired speed (``max_speed_factor`` 1.0, SPEC 2.5's default is 1.3): nobody is
-          pushed past it. 0.65, 1.0 and the yielding are chosen on the fundamental diagram and the 1 m
-          door of four rooms together (docs/verification.md, "Door flow"; with hard bodies: 2026-12-25).
+          pushed past it. 0.6, 1.0 and the yielding are chosen on the fundamental diagram and the 1 m
+          door of four rooms together (docs/verification.md, "Door flow"; with hard bodies tried again: 2026-12-25).
         * Groups (Moussaïd et al. 2010), for the agents a state puts in groups (`State.groups`; nobody else
           feels them): a member whose head must turn beyond the vision field (±90°) to see the rest of its
           group brakes, ``−β1 α v``; one farther than ``(n − 1) / 2`` m from its group's centre is drawn to
@@ -205,7 +205,7 @@ class Params:
         """
         preset = dict(body_radius=0.2, body_stiffness=1500.0, body_friction=3000.0, contact_dt=0.01,
                       walls_hold=True, hard_bodies=True, side_preference=math.radians(10.0), arrival_radius=0.5,
-                      headway_time=0.3, headway_gap=0.3, rear_push=0.65, max_speed_factor=1.0, yield_time=0.2,
+                      headway_time=0.3, headway_gap=0.3, rear_push=0.6, max_speed_factor=1.0, yield_time=0.2,
                       yield_cone=0.8,
                       group_gaze=4.0, group_attraction=3.0, group_repulsion=1.0,
                       group_repulsion_distance=0.8, group_vision=math.pi / 2)

@@ -74,7 +74,7 @@ def test_recording_calls_lists_each_kernel_a_step_runs_and_stops_after_the_block
     with recording_calls() as calls:
         ref = sfm.step(state, 0.05, params=sfm.Params.crowd())
     names = [name for name, _, _ in calls]
-    assert {"agent_forces", "near_scan", "contact_substeps"} <= set(names)
+    assert {"agent_forces", "near_scan", "hard_substeps"} <= set(names)  # the preset's bodies are hard
     with recording_calls() as again:
         pass
     sfm.step(state, 0.05, params=sfm.Params.crowd())
