@@ -201,10 +201,7 @@ def contact_substeps(
     spare_v = np.empty_like(vel)
     per_chunk = (n + n_chunks - 1) // n_chunks
     for sub in range(n_sub):
-        x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
-        v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
-        x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
-        v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
+        x, v, x_new, v_new = _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel)
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
@@ -229,10 +226,7 @@ def hard_substeps(pos, vel, social, radius, max_speed, nbr_start, nbr_items, nbr
     changed = np.zeros(n_chunks, np.bool_)
     per_chunk = (n + n_chunks - 1) // n_chunks
     for sub in range(n_sub):
-        x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
-        v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
-        x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
-        v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
+        x, v, x_new, v_new = _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel)
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
                 vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
@@ -293,6 +287,18 @@ def _no_closing(p, x, cur, radius, max_speed, nbr_start, nbr_items, nbr_shift, s
     out[p, 0] = vx
     out[p, 1] = vy
     return moved
+
+
+@njit(cache=True, inline="always")
+def _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel):
+    """Sub-step ``sub``'s ``(x, v, x_new, v_new)``: the sub-steps alternate between the spare buffers and the
+    outputs so that the last one writes into ``out_pos`` and ``out_vel`` (no copies); the first reads the step's
+    own ``pos`` and ``vel``."""
+    x = pos if sub == 0 else (out_pos if (n_sub - sub) % 2 == 0 else spare_x)
+    v = vel if sub == 0 else (out_vel if (n_sub - sub) % 2 == 0 else spare_v)
+    x_new = out_pos if (n_sub - sub) % 2 == 1 else spare_x
+    v_new = out_vel if (n_sub - sub) % 2 == 1 else spare_v
+    return x, v, x_new, v_new
 
 
 @njit(cache=True, inline="always")
