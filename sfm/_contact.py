@@ -28,7 +28,7 @@ that hold.
   Each body removes half the excess along n (the momentum-conserving share of two equal bodies, so a walker
   does not shove a waiting person away at its closing speed), then is scaled back to its top speed; a
   waiting person (top speed 0) takes none of it, and the walker removes the rest in the next pass.
-  `HARD_PASSES` Jacobi passes per sub-step, each reading everyone's previous pass (one pass left counter-flow
+  `_HARD_PASSES` Jacobi passes per sub-step, each reading everyone's previous pass (one pass left counter-flow
   pairs 1-2 cm inside 0.4 m: a correction against one neighbour opens another); a pass that changes nobody
   ends them early. A kernel of its own, not a branch in `contact_substeps`: the branch and its buffers made
   the spring's kernel, which the predictor's rollout runs, about twice as slow.
@@ -59,7 +59,7 @@ _MAX_FRICTION = 0.5  # at most this share of a tangential relative velocity remo
 _WALL_REACH_STEP = 0.05  # m: the wall lists' reach is rounded up to a multiple of this
 _NEAR_ALL_PAIRS = 16  # agents in a world up to which `near_field` scans all pairs instead of building a grid
 _SLOTS = 8  # contacts per agent `near_scan` keeps from its scan (more: that agent is scanned again)
-HARD_PASSES = 3  # hard bodies' passes per sub-step (one pass: counter-flow pairs 1-2 cm inside 0.4 m; three: 0.399 m)
+_HARD_PASSES = 3  # hard bodies' passes per sub-step (one left counter-flow pairs 1-2 cm inside 0.4 m; three: 0.399)
 
 
 @njit(cache=True, parallel=True)
@@ -204,11 +204,12 @@ def contact_substeps(
         x, v, x_new, v_new = _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel)
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
-                                      vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
-                                      shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
-                sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox,
-                         shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
+                vx, vy = _sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift,
+                                       shifted, vertices, chain_start, chain_closed, shape_start, shape_solid,
+                                       shape_bbox, shape_of_chain, wall_start, wall_chain, wall_segment, k_body,
+                                       kappa, h)
+                _sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox,
+                          shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
 
 
 @njit(cache=True, parallel=True)
@@ -229,14 +230,15 @@ def hard_substeps(pos, vel, social, radius, max_speed, nbr_start, nbr_items, nbr
         x, v, x_new, v_new = _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel)
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                vx, vy = sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted,
-                                      vertices, chain_start, chain_closed, shape_start, shape_solid, shape_bbox,
-                                      shape_of_chain, wall_start, wall_chain, wall_segment, k_body, kappa, h)
+                vx, vy = _sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift,
+                                       shifted, vertices, chain_start, chain_closed, shape_start, shape_solid,
+                                       shape_bbox, shape_of_chain, wall_start, wall_chain, wall_segment, k_body,
+                                       kappa, h)
                 first[p, 0] = vx
                 first[p, 1] = vy
         read = first
         write = second
-        for _ in range(HARD_PASSES):
+        for _ in range(_HARD_PASSES):
             changed[:] = False
             for chunk in prange(n_chunks):
                 for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
@@ -248,8 +250,8 @@ def hard_substeps(pos, vel, social, radius, max_speed, nbr_start, nbr_items, nbr
                 break  # a pass that changed nobody: every further pass would repeat it exactly
         for chunk in prange(n_chunks):
             for p in range(chunk * per_chunk, min(n, (chunk + 1) * per_chunk)):
-                sub_move(p, x, read[p, 0], read[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
-                         shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
+                _sub_move(p, x, read[p, 0], read[p, 1], hold, vertices, chain_start, chain_closed, shape_of_chain,
+                          shape_bbox, shape_solid, wall_start, wall_chain, wall_segment, h, x_new, v_new)
 
 
 @njit(cache=True, inline="always")
@@ -302,9 +304,9 @@ def _sub_buffers(sub, n_sub, pos, vel, spare_x, spare_v, out_pos, out_vel):
 
 
 @njit(cache=True, inline="always")
-def sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, vertices, chain_start,
-                 chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start, wall_chain,
-                 wall_segment, k_body, kappa, h):
+def _sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_shift, shifted, vertices,
+                  chain_start, chain_closed, shape_start, shape_solid, shape_bbox, shape_of_chain, wall_start,
+                  wall_chain, wall_segment, k_body, kappa, h):
     """Agent p's velocity after one sub-step of the step's social forces, its contacts and its walls, at most its
     top speed."""
     fx, fy = _agent_contact(p, x, v, radius, nbr_start, nbr_items, nbr_shift, shifted, k_body, kappa, h)
@@ -326,8 +328,8 @@ def sub_velocity(p, x, v, social, radius, max_speed, nbr_start, nbr_items, nbr_s
 
 
 @njit(cache=True, inline="always")
-def sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
-             wall_start, wall_chain, wall_segment, h, x_new, v_new):
+def _sub_move(p, x, vx, vy, hold, vertices, chain_start, chain_closed, shape_of_chain, shape_bbox, shape_solid,
+              wall_start, wall_chain, wall_segment, h, x_new, v_new):
     """Agent p moved by one sub-step at velocity (vx, vy), stopped before any wall it would cross (``hold``),
     into row p of ``x_new`` and ``v_new``."""
     px = x[p, 0] + vx * h
@@ -587,8 +589,7 @@ def contact_step(state, social: np.ndarray, dt: float, obstacles, params, near: 
     if n:
         shifted = near.contact_shift is not None
         shift = near.contact_shift if shifted else np.zeros((0, 2))
-        hard = params.hard_bodies and (params.body_stiffness > 0.0 or params.body_friction > 0.0)
-        kernel = hard_substeps if hard else contact_substeps
+        kernel = hard_substeps if params.hard_bodies and params.bodies else contact_substeps
         serial(kernel)(positions, np.ascontiguousarray(state.velocities), np.ascontiguousarray(social), radius,
                        np.ascontiguousarray(max_speed), near.contact_start, near.contact_items, shift, shifted,
                        *obst.kernel_args(), obst.shape_of_chain, *walls, params.body_stiffness,
@@ -631,7 +632,7 @@ def near_field(state, params, dt: float, images: tuple[np.ndarray, np.ndarray] |
     """
     n = len(state)
     lanes = params.headway_time > 0.0
-    bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0  # walls alone need no pair lists
+    bodies = params.bodies  # walls alone need no pair lists
     if n < 2 or not (lanes or bodies):
         return NearField(None, np.zeros(n + 1, np.int64), np.empty(0, np.int64))
     touch_each, window, lane_cutoff = _reaches(state, params, dt)
@@ -694,7 +695,7 @@ def _reaches(state, params, dt: float) -> tuple[np.ndarray, float, float]:
       side: the grid must hold every agent within it, else the cell layout would decide whether a neighbour
       at a lane's corner counts), or the yielding reach.
     """
-    bodies = params.body_stiffness > 0.0 or params.body_friction > 0.0
+    bodies = params.bodies
     touch_each, touch_max, r_max, speed_max = _reach_pass(state.radius, state.desired_speed,
                                                           params.max_speed_factor, dt, bodies)
     touch = 2.0 * touch_max

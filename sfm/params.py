@@ -181,8 +181,8 @@ class Params:
         * Arrival: within 0.5 m of its goal an agent's desired speed falls linearly to zero (Reynolds 1999's
           "arrival" steering), so that agents stop on their goals instead of circling them.
         * Speed and headway: desired speed at most (s − 0.3 m) / 0.3 s, s the distance to the nearest agent
-          in the lane ahead (the form of Seyfried et al. 2005, d = a + T v; T and a chosen on Weidmann's
-          fundamental diagram and the 1 m door, docs/verification.md). Two agents facing each other do not wait for each other.
+          in the lane ahead (the form of Seyfried et al. 2005, d = a + T v; T and a fitted to Weidmann's
+          fundamental diagram, docs/verification.md). Two agents facing each other do not wait for each other.
         * Yielding: desired speed at most g / 0.2 s, g the free gap to the nearest body within 0.8 rad (46°)
           of the walking direction that does not walk at this one: people who touch the one ahead stop
           pressing into it (``yield_time``, ``yield_cone``).
@@ -218,9 +218,14 @@ class Params:
         return self.group_gaze > 0.0 or self.group_attraction > 0.0 or self.group_repulsion > 0.0
 
     @property
+    def bodies(self) -> bool:
+        """Whether bodies touch (stiffness or friction set): `step` then lists the pairs that can."""
+        return self.body_stiffness > 0.0 or self.body_friction > 0.0
+
+    @property
     def contact(self) -> bool:
-        """Whether `step` integrates bodies (stiffness or friction set) or walls that hold."""
-        return self.body_stiffness > 0.0 or self.body_friction > 0.0 or self.walls_hold
+        """Whether `step` integrates bodies (`bodies`) or walls that hold."""
+        return self.bodies or self.walls_hold
 
     @property
     def cutoffs(self) -> tuple[float, float]:
